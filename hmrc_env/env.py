@@ -1,0 +1,278 @@
+"""The PettingZoo ``ParallelEnv`` of human–multi-robot collaboration (``hmrc_v0``)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
+
+from hmrc_env import model
+from hmrc_env.params import HMRCParams
+from hmrc_env.scenarios import make_params
+from hmrc_env.sim import OBSERVATIONS, Simulator
+
+__all__ = ["HMRCParallelEnv"]
+
+
+class HMRCParallelEnv(ParallelEnv):
+    """A human and N robots carry one rigid object to a target (Liu & Ge).
+
+    ## Description
+
+    The object (mass ``m``) moves under the human's force and the robots' forces,
+    ``m xdd = l1 + sum_i f_i``. The human is an impedance (PD) controller tracking a reference
+    the robots cannot see, ``l1 = Kp (xd - x) + Kd (xd_dot - xdot)`` with ``xd = V1 w``,
+    ``w_dot = U1 w``. The robots want the object on *their* reference ``xd1 = V2 w1``,
+    ``w1_dot = U2 w1``, at the least force. Both references start at the object and decay to the
+    target, the human's faster. Each robot holds its force for one control period ``dt``
+    (zero-order hold); in between the linear dynamics are integrated exactly.
+
+    The dynamics are linear and the cost quadratic, so the optimum of every scenario is
+    computable (``agents.optimum``): scores are ratios to it.
+
+    | | |
+    |---|---|
+    | Agents | ``robot_0 ... robot_{N-1}`` |
+    | Action space | ``Box(-force_limit, force_limit, (dim,), float32)`` per robot |
+    | Observation space | ``Box(-inf, inf, (n_y + N dim,), float32)`` per robot |
+    | State space | ``Box(-inf, inf, (n + N dim,), float32)`` |
+    | Import | ``from hmrc_env import parallel_env`` |
+
+    ## Action space
+
+    Robot i's force ``f_i`` in newtons (a ``dim``-vector). A finite value beyond ``force_limit``
+    is clipped per component (actuator saturation) and ``infos[agent]["force_clipped"]`` is
+    True. NaN or inf, a wrong shape, or a missing or unknown agent raise ``ValueError`` naming
+    the agent.
+
+    ## Observation space
+
+    Every robot sees the same vector, in SI units and unscaled (scaling is the learner's job):
+
+    | index | entry | unit |
+    |---|---|---|
+    | ``0 : dim`` | object velocity ``xdot`` | m/s |
+    | ``dim : 2 dim`` | object position from the target ``x - x_target`` | m |
+    | ``2 dim : n_y`` | the robots' reference state ``w1`` (their reference position when ``V2 = 1``) | m |
+    | ``n_y : n_y + N dim`` | every robot's force of the previous step (0 at reset) | N |
+
+    This is the paper's output ``y = C z`` (5) plus the communicated forces. The human's
+    reference ``w`` is hidden. In ``noisy``, Gaussian noise is added to y. With
+    ``observation="state"`` the first block is the full state ``z = [xdot, x, w, w1]``
+    (privileged, meant for oracles; no noise).
+
+    ## Rewards
+
+    Minus the exact integral of the paper's cost (6) over the step (errata E4: ``q_pos`` weighs
+    position, ``q_vel`` velocity)::
+
+        r = -int_t^{t+dt} [ q_pos |x - xd1|^2 + q_vel |xdot|^2 + sum_i R_i |f_i|^2 ] dt
+
+    so an episode's return is exactly minus the cost ``Gamma`` over the horizon, for any dt. In
+    team scenarios every robot receives this reward. With ``cost="individual"`` robot i receives
+    ``-int [ q_pos_i |x - xd1|^2 + q_vel_i |xdot|^2 + R_i |f_i|^2 ] dt``.
+
+    ## Starting state
+
+    The object at rest at ``x_start`` (0.2 m from the target in ``paper``); both references start
+    at the object. ``randomized_human`` draws the human and the start from the reset seed.
+
+    ## Episode end
+
+    No termination: the task has no failure state. Truncation after ``horizon`` seconds
+    (``n_steps = round(horizon / dt)`` steps); ``agents`` is then empty and ``step`` raises
+    until ``reset``.
+
+    ## Info
+
+    Each agent's info holds ``human_force`` (the human's force at the start of the step, N),
+    ``x_d`` and ``x_d1`` (the human's and the robots' desired positions, m, absolute), the
+    unweighted integrals ``cost_position`` and ``cost_velocity``, this robot's ``cost_force``
+    (``dt R_i |f_i|^2``), its total ``cost`` (= -reward), ``force_clipped`` and the applied
+    ``force``.
+
+    ## Arguments
+
+    ``parallel_env(scenario="paper", *, observation="output", render_mode=None, **overrides)``:
+    ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
+    ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
+    raise ``TypeError`` with the list of valid ones.
+
+    ## Version history
+
+    * v0: initial release.
+    """
+
+    metadata = {"name": "hmrc_v0", "render_modes": ["human", "rgb_array"], "render_fps": 30, "is_parallelizable": True}
+
+    def __init__(
+        self,
+        scenario: str | HMRCParams = "paper",
+        *,
+        observation: str = "output",
+        render_mode: str | None = None,
+        **overrides: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode={render_mode!r} is invalid: expected None or one of {self.metadata['render_modes']}"
+            )
+        if observation not in OBSERVATIONS:
+            raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
+        self.params = p = make_params(scenario, **overrides)
+        self.scenario = scenario if isinstance(scenario, str) else "custom"
+        self.observation = observation
+        self.render_mode = render_mode
+        self.simulator = Simulator(p, 1, observation)
+        self.possible_agents = [f"robot_{i}" for i in range(p.n_robots)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        d = p.dim
+        self.observation_spaces = {
+            a: gymnasium.spaces.Box(-np.inf, np.inf, (self.simulator.n_obs,), np.float32) for a in self.possible_agents
+        }
+        self.action_spaces = {
+            a: gymnasium.spaces.Box(-p.force_limit, p.force_limit, (d,), np.float32) for a in self.possible_agents
+        }
+        L = self.simulator.layout
+        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (L.n + L.n_u,), np.float32)
+        self._np_random: np.random.Generator | None = None
+        self._renderer = None
+        self._last_infos: dict[str, dict[str, Any]] = {}
+        self._obs_buf = np.empty((1, self.simulator.n_obs))
+
+    # ------------------------------------------------------------------------------ spaces
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.action_spaces[agent]
+
+    # ------------------------------------------------------------------------------ model views
+    @property
+    def episode_params(self) -> HMRCParams:
+        """This episode's parameters (the drawn human in ``randomized_human``). Privileged."""
+        return self.simulator.episode_params[0]
+
+    @property
+    def step_count(self) -> int:
+        return int(self.simulator.k[0])
+
+    def sampled_systems(self) -> list[model.SampledSystem]:
+        """This episode's exact sampled systems, one per step or one if constant. Privileged."""
+        return self.simulator.systems_for(0)
+
+    # ------------------------------------------------------------------------------ API
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
+        if options:
+            raise ValueError(f"options={options!r} is invalid: hmrc_v0 takes no reset options")
+        if seed is not None or self._np_random is None:
+            self._np_random, _ = seeding.np_random(seed)
+        sim = self.simulator
+        sim.rngs[0] = self._np_random
+        sim.reset()
+        self.agents = list(self.possible_agents)
+        obs = self._observations()
+        base = self._common_info()
+        zero = np.zeros(self.params.dim, dtype=np.float32)
+        self._last_infos = {a: {**base, "force": zero.copy()} for a in self.agents}
+        if self.render_mode == "human":
+            self.render()
+        return obs, {a: dict(v) for a, v in self._last_infos.items()}
+
+    def step(self, actions: dict[str, Any]):
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended (or before reset): call reset() first")
+        u = self._joint_action(actions)
+        res = self.simulator.step(u[None])
+        obs = self._observations()
+        truncated = bool(res.truncated[0])
+        costs = res.costs[0]
+        base = self._common_info()
+        base["cost_position"] = float(res.cost_position[0])
+        base["cost_velocity"] = float(res.cost_velocity[0])
+        d = self.params.dim
+        applied = self.simulator.u_prev[0].astype(np.float32)
+        rewards, infos = {}, {}
+        for i, a in enumerate(self.agents):
+            c = float(costs[i])
+            rewards[a] = -c
+            infos[a] = {
+                **base,
+                "cost_force": float(res.cost_force[0, i]),
+                "cost": c,
+                "force_clipped": bool(res.clipped[0, i]),
+                "force": applied[i * d : (i + 1) * d],
+            }
+        terminations = dict.fromkeys(self.agents, False)
+        truncations = dict.fromkeys(self.agents, truncated)
+        self._last_infos = infos
+        if truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The centralised view: ``[z, every robot's previous force]`` (float32)."""
+        sim = self.simulator
+        return np.concatenate([sim.z[0], sim.u_prev[0]]).astype(np.float32)
+
+    def render(self):
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        if self._renderer is None:
+            from hmrc_env.rendering import Renderer
+
+            self._renderer = Renderer(self.params, self.render_mode, self.metadata["render_fps"])
+        sim = self.simulator
+        xd, xd1 = sim.references()
+        return self._renderer.draw(
+            x=sim.z[0, sim.layout.pos] + self.params.x_target,
+            x_d=xd[0],
+            x_d1=xd1[0],
+            human_force=sim.human_force()[0],
+            forces=sim.u_prev[0].reshape(self.params.n_robots, self.params.dim),
+            t=self.step_count * self.params.dt,
+        )
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------------------ helpers
+    def _observations(self) -> dict[str, np.ndarray]:
+        o = self.simulator.observe(self._obs_buf)[0].astype(np.float32)
+        return {a: o.copy() for a in self.agents}
+
+    def _common_info(self) -> dict[str, Any]:
+        sim = self.simulator
+        xd, xd1 = sim.references()
+        return {"human_force": sim.human_force()[0], "x_d": xd[0], "x_d1": xd1[0]}
+
+    def _joint_action(self, actions: dict[str, Any]) -> np.ndarray:
+        if not isinstance(actions, dict):
+            raise TypeError(f"actions must be a dict from agent id to force, got {type(actions).__name__}")
+        if len(actions) != len(self.agents) or any(a not in self._index for a in actions):
+            unknown = sorted(set(actions) - set(self.agents), key=str)
+            missing = sorted(set(self.agents) - set(actions))
+            raise ValueError(f"actions: unknown agent(s) {unknown}, missing agent(s) {missing}; expected {self.agents}")
+        d = self.params.dim
+        u = np.empty(len(self.agents) * d)
+        for i, a in enumerate(self.possible_agents):
+            try:
+                f = np.asarray(actions[a], dtype=np.float64)
+            except (TypeError, ValueError) as e:
+                raise ValueError(f"action of {a}: {actions[a]!r} is not a numeric array of shape ({d},)") from e
+            if f.shape != (d,):
+                raise ValueError(f"action of {a}: shape {f.shape} is invalid, expected ({d},)")
+            u[i * d : (i + 1) * d] = f
+        if not np.isfinite(u).all():
+            bad = [a for i, a in enumerate(self.possible_agents) if not np.isfinite(u[i * d : (i + 1) * d]).all()]
+            raise ValueError(f"action of {bad[0]} is not finite (NaN or inf): {actions[bad[0]]!r}")
+        return u

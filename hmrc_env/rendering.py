@@ -1,0 +1,93 @@
+"""Rendering of ``hmrc_v0`` with pygame (imported lazily: ``pip install "hmrc[render]"``).
+
+A top view: the object (grey disc), the human (blue) with its force arrow, the robots (orange)
+around the object with their force arrows, the human's reference ``x_d`` (blue tick), the
+robots' reference ``x_d1`` (orange tick) and the target (green). In 3-D the first two axes are
+drawn.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from hmrc_env.params import HMRCParams
+
+WIDTH, HEIGHT = 640, 320
+BLUE, ORANGE, GREY, GREEN, BLACK, WHITE = (
+    (40, 90, 200),
+    (230, 130, 20),
+    (120, 120, 120),
+    (30, 150, 60),
+    (0, 0, 0),
+    (255, 255, 255),
+)
+
+
+class Renderer:
+    def __init__(self, params: HMRCParams, mode: str, fps: int) -> None:
+        try:
+            import pygame
+        except ImportError as e:  # pragma: no cover - depends on the install
+            raise ImportError('rendering needs pygame: pip install "hmrc[render]"') from e
+        self.pg = pygame
+        self.mode, self.fps, self.p = mode, fps, params
+        if mode == "rgb_array":
+            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+        pygame.init()
+        if mode == "human":
+            self.screen = pygame.display.set_mode((WIDTH, HEIGHT))
+            pygame.display.set_caption("hmrc_v0")
+        else:
+            self.screen = pygame.Surface((WIDTH, HEIGHT))
+        self.clock = pygame.time.Clock()
+        self.font = pygame.font.Font(None, 20)
+        span = np.abs(params.x_start - params.x_target).max() * 1.6 + 0.05
+        self.scale = (WIDTH - 80) / (2 * span)
+        self.origin = params.x_target
+
+    def _px(self, pos: np.ndarray) -> tuple[int, int]:
+        rel = np.zeros(2)
+        rel[: min(2, pos.size)] = (pos - self.origin)[:2]
+        return int(WIDTH / 2 + rel[0] * self.scale), int(HEIGHT / 2 - rel[1] * self.scale)
+
+    def _arrow(self, start: tuple[int, int], force: np.ndarray, color: tuple[int, int, int]) -> None:
+        f = np.zeros(2)
+        f[: min(2, force.size)] = force[:2]
+        vec = f / max(self.p.force_limit, 1e-9) * 80.0
+        end = (int(start[0] + vec[0]), int(start[1] - vec[1]))
+        self.pg.draw.line(self.screen, color, start, end, 3)
+        self.pg.draw.circle(self.screen, color, end, 4)
+
+    def draw(self, x, x_d, x_d1, human_force, forces, t):
+        pg = self.pg
+        s = self.screen
+        s.fill(WHITE)
+        cx, cy = self._px(x)
+        tx, _ = self._px(self.p.x_target)
+        pg.draw.line(s, GREEN, (tx, 0), (tx, HEIGHT), 2)
+        for ref, col in ((x_d, BLUE), (x_d1, ORANGE)):
+            rx, ry = self._px(ref)
+            pg.draw.line(s, col, (rx, ry - 40), (rx, ry + 40), 2)
+        pg.draw.circle(s, GREY, (cx, cy), 28)
+        hx, hy = cx - 42, cy
+        pg.draw.rect(s, BLUE, pg.Rect(hx - 8, hy - 14, 16, 28))
+        self._arrow((hx, hy), np.asarray(human_force), BLUE)
+        n = len(forces)
+        for i, f in enumerate(forces):
+            ang = np.pi / 2 + np.pi * (i + 0.5) / n
+            rx, ry = int(cx + 38 * np.cos(ang + np.pi)), int(cy - 38 * np.sin(ang + np.pi))
+            pg.draw.circle(s, ORANGE, (rx, ry), 7)
+            self._arrow((rx, ry), np.asarray(f), ORANGE)
+        s.blit(self.font.render(f"t = {t:5.2f} s   x = {np.round(x, 4)} m", True, BLACK), (10, 10))
+        if self.mode == "human":
+            pg.event.pump()
+            pg.display.flip()
+            self.clock.tick(self.fps)
+            return None
+        return np.transpose(pg.surfarray.array3d(s), (1, 0, 2)).copy()
+
+    def close(self) -> None:
+        if self.mode == "human":
+            self.pg.display.quit()

@@ -1,0 +1,94 @@
+"""The vectorised simulator: B episodes of one scenario stepped at once in NumPy, auto-resetting.
+
+It runs :class:`~hmrc_env.sim.Simulator`, the same code the ``ParallelEnv`` runs with B = 1, so
+given the same seeds and forces the two agree to rounding. Env b is seeded with ``seed + b`` and
+draws exactly what ``parallel_env(...).reset(seed=seed + b)`` would.
+
+For Stable-Baselines3, :mod:`hmrc_env.sb3_vec` wraps it as a ``VecEnv`` in two forms (joint
+action, or one sub-env per robot with its id in the observation).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium
+import numpy as np
+from gymnasium.utils import seeding
+
+from hmrc_env.params import HMRCParams
+from hmrc_env.scenarios import make_params
+from hmrc_env.sim import Simulator
+
+__all__ = ["HMRCVectorEnv"]
+
+
+class HMRCVectorEnv:
+    """``num_envs`` copies of a scenario; same-step auto-reset (the SB3 convention).
+
+    ``step(u)`` takes forces ``(B, N * dim)`` or ``(B, N, dim)`` [N] and returns
+    ``(obs, rewards, terminated, truncated, final_obs)``: ``obs`` ``(B, n_obs)`` float32, already
+    reset where an episode ended, ``rewards`` ``(B, N)`` per robot, ``terminated``/``truncated``
+    ``(B,)`` and ``final_obs`` ``(B, n_obs)``, the last observation of each ended episode (rows of
+    envs still running are stale). There is no termination; truncation is at the horizon.
+    """
+
+    def __init__(
+        self, scenario: str | HMRCParams = "paper", num_envs: int = 1, *, observation: str = "output", **overrides: Any
+    ) -> None:
+        self.params = p = make_params(scenario, **overrides)
+        self.scenario = scenario if isinstance(scenario, str) else "custom"
+        self.sim = Simulator(p, num_envs, observation)
+        self.num_envs = num_envs
+        self.n_robots, self.dim = p.n_robots, p.dim
+        self.n_obs = self.sim.n_obs
+        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.n_obs,), np.float32)
+        self.single_action_space = gymnasium.spaces.Box(
+            -p.force_limit, p.force_limit, (p.n_robots * p.dim,), np.float32
+        )
+        self._obs64 = np.empty((num_envs, self.n_obs))
+        self._started = False
+
+    def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
+        """Reset every env; ``seed`` an int (env b gets ``seed + b``), one seed per env, or None."""
+        B = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * B
+        elif isinstance(seed, int | np.integer):
+            seeds = [int(seed) + b for b in range(B)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != B:
+                raise ValueError(f"seed has {len(seeds)} entries: expected one per env ({B})")
+        for b, s in enumerate(seeds):
+            if s is not None or self.sim.rngs[b] is None:
+                self.sim.rngs[b] = seeding.np_random(s)[0]
+        self.sim.reset()
+        self._started = True
+        return self.sim.observe(self._obs64).astype(np.float32)
+
+    def step(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        if not self._started:
+            raise RuntimeError("step() called before reset()")
+        B, m = self.num_envs, self.n_robots * self.dim
+        u = np.asarray(u, dtype=np.float64)
+        if u.shape not in ((B, m), (B, self.n_robots, self.dim)):
+            raise ValueError(f"forces have shape {u.shape}: expected ({B}, {m}) or ({B}, {self.n_robots}, {self.dim})")
+        u = u.reshape(B, m)
+        if not np.isfinite(u).all():
+            b, j = np.argwhere(~np.isfinite(u))[0]
+            raise ValueError(f"force of robot_{j // self.dim} in env {b} is not finite: {u[b, j]}")
+        res = self.sim.step(u)
+        obs = self.sim.observe(self._obs64)
+        done = res.truncated
+        final_obs = obs
+        if done.any():
+            final_obs = obs.astype(np.float32)
+            self.sim.reset(np.flatnonzero(done))
+            obs = self.sim.observe(self._obs64)
+        rewards = -res.costs
+        return obs.astype(np.float32), rewards, np.zeros(B, dtype=bool), done.copy(), np.asarray(final_obs, np.float32)
+
+    def close(self) -> None:
+        pass

@@ -1,0 +1,1 @@
+"""Training, evaluation and benchmarking scripts of HMRC (the ``hmrc`` command)."""
