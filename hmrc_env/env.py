@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import gymnasium
@@ -168,7 +169,8 @@ class HMRCParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------------------ API
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None):
         if options:
-            raise ValueError(f"options={options!r} is invalid: hmrc_v0 takes no reset options")
+            # Not an error: PettingZoo's parallel_api_test passes a dummy option. Never silent, though.
+            warnings.warn(f"hmrc_v0 takes no reset options; ignoring {sorted(options)}", stacklevel=2)
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
         sim = self.simulator

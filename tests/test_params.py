@@ -1,0 +1,88 @@
+"""Parameter validation and scenario presets: every bad value names the field."""
+
+import math
+
+import numpy as np
+import pytest
+
+from hmrc_env import HMRCParams, make_params, scenario_names
+from hmrc_env.model import initial_state
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"m": 0.0}, "m="),
+        ({"m": -1.0}, "m="),
+        ({"m": math.nan}, "m="),
+        ({"R": (0.01, 0.0)}, "R="),
+        ({"R": (0.01, 0.001, 0.002)}, "R="),
+        ({"n_robots": 3, "R": (0.01, 0.001)}, "R="),
+        ({"n_robots": 0}, "n_robots="),
+        ({"dt": 0.0}, "dt="),
+        ({"dt": -0.01}, "dt="),
+        ({"horizon": 0.005, "dt": 0.01}, "horizon="),
+        ({"force_limit": 0.0}, "force_limit="),
+        ({"Kp": np.eye(2)}, "Kp="),
+        ({"V1": np.ones((1, 2))}, "V1="),
+        ({"U1": np.ones((2, 3))}, "U1="),
+        ({"w0": (0.1, 0.2)}, "w0="),
+        ({"x_start": (0.1, 0.2)}, "x_start="),
+        ({"q_pos": -1.0}, "q_pos="),
+        ({"q_pos": (1.0, 2.0)}, "q_pos="),
+        ({"coupling": "sloppy"}, "coupling="),
+        ({"cost": "selfish"}, "cost="),
+        ({"obs_noise_std": (0.1, 0.1)}, "obs_noise_std="),
+        ({"obs_noise_std": -0.1}, "obs_noise_std="),
+        ({"Kd": np.inf}, "Kd="),
+    ],
+)
+def test_impossible_values_raise_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        HMRCParams(**kwargs)
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [({"n_robots": 2.0}, "n_robots="), ({"m": "1"}, "m="), ({"dim": True}, "dim=")])
+def test_wrong_types_raise_type_error(kwargs, field):
+    with pytest.raises(TypeError, match=field):
+        HMRCParams(**kwargs)
+
+
+def test_unknown_scenario_and_parameter_list_the_valid_names():
+    with pytest.raises(ValueError, match="valid names.*paper"):
+        make_params("papr")
+    with pytest.raises(TypeError, match=r"unknown parameter.*\['n_robot'\].*n_robots"):
+        make_params("paper", n_robot=3)
+
+
+def test_references_start_at_the_object_also_when_the_start_is_overridden():
+    p = make_params("paper", x_start=0.35, x_target=0.05)
+    z0 = initial_state(p)
+    np.testing.assert_allclose(z0, [0.0, 0.3, 0.3, 0.3])
+    # a 2-D reference generator (damped oscillator) still starts at the object: V1 w0 = x - x_target
+    q = make_params("paper", U1=[[0.0, 1.0], [-4.0, -2.0]], V1=[[1.0, 0.0]], coupling="physical")
+    np.testing.assert_allclose(q.V1 @ q.w0_resolved, q.x_start - q.x_target)
+
+
+def test_force_weights_follow_n_robots():
+    assert np.allclose(make_params("paper").R_resolved, [0.01, 0.001])
+    r = make_params("paper", n_robots=4, dt=0.001).R_resolved
+    assert r.shape == (4,) and r[0] == pytest.approx(0.01) and r[-1] == pytest.approx(0.001)
+    assert len(set(np.round(make_params("many_robots", n_robots=256).R_resolved, 12))) == 256
+
+
+def test_every_scenario_builds_and_accepts_overrides():
+    for name in scenario_names():
+        p = make_params(name, dt=0.02)
+        assert p.dt == 0.02 and p.n_steps == round(p.horizon / 0.02)
+    ind = make_params("individual_costs", n_robots=5)
+    assert ind.q_pos.shape == (5,) and ind.cost == "individual"
+    assert make_params("spatial").dim == 3
+
+
+def test_params_are_frozen_and_arrays_read_only():
+    p = make_params("paper")
+    with pytest.raises(AttributeError):
+        p.m = 2.0
+    with pytest.raises(ValueError):
+        p.Kp[0, 0] = 1.0

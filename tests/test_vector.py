@@ -1,0 +1,78 @@
+"""The vectorised simulator agrees with the ParallelEnv; the SB3 VecEnv adapters keep SB3's contract."""
+
+import numpy as np
+import pytest
+
+from hmrc_env import parallel_env
+from hmrc_env.vector import HMRCVectorEnv
+
+
+@pytest.mark.parametrize("scenario", ["paper", "randomized_human", "noisy", "adaptive_human", "individual_costs", "spatial"])
+def test_vector_matches_parallel_env_across_auto_resets(scenario):
+    B, seed, horizon = 3, 7, 0.3
+    venv = HMRCVectorEnv(scenario, B, horizon=horizon)
+    envs = [parallel_env(scenario, horizon=horizon) for _ in range(B)]
+    n, N, d = venv.params.n_steps, venv.n_robots, venv.dim
+    rng = np.random.default_rng(0)
+    obs_v = venv.reset(seed=seed)
+    obs_p = [e.reset(seed=seed + b)[0] for b, e in enumerate(envs)]
+    for k in range(2 * n + 3):  # more than two episodes: auto-reset continues each env's generator
+        for b in range(B):
+            np.testing.assert_array_equal(obs_v[b], obs_p[b]["robot_0"])
+            np.testing.assert_allclose(venv.sim.z[b], envs[b].simulator.z[0], rtol=1e-12, atol=1e-15)
+        u = rng.uniform(-8, 8, (B, N, d))
+        obs_v, rew_v, term, trunc, final = venv.step(u)
+        for b, e in enumerate(envs):
+            obs, rew, _, tr, _ = e.step({f"robot_{i}": u[b, i].astype(np.float64) for i in range(N)})
+            np.testing.assert_allclose(rew_v[b], [rew[f"robot_{i}"] for i in range(N)], rtol=1e-12, atol=0)
+            assert trunc[b] == tr["robot_0"] and not term[b]
+            if tr["robot_0"]:
+                np.testing.assert_array_equal(final[b], obs["robot_0"])
+                obs = e.reset()[0]
+            obs_p[b] = obs
+
+
+def test_vector_rejects_bad_forces():
+    v = HMRCVectorEnv("paper", 4)
+    with pytest.raises(RuntimeError, match="reset"):
+        v.step(np.zeros((4, 2)))
+    v.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(4, 3\)"):
+        v.step(np.zeros((4, 3)))
+    bad = np.zeros((4, 2))
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match="robot_1 in env 2"):
+        v.step(bad)
+    with pytest.raises(ValueError, match="one per env"):
+        v.reset(seed=[1, 2])
+
+
+def test_joint_vec_env_contract():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from hmrc_env.sb3_vec import JointVecEnv
+
+    env = JointVecEnv("paper", num_envs=4, horizon=0.05)
+    env.seed(3)
+    obs = env.reset()
+    assert obs.shape == (4, 5) and obs.dtype == np.float32
+    for k in range(5):
+        obs, rew, done, infos = env.step(np.full((4, 2), 1.0, np.float32))
+    assert done.all() and all(i["TimeLimit.truncated"] and "terminal_observation" in i for i in infos)
+    assert infos[0]["episode"]["l"] == 5 and infos[0]["episode"]["r"] < 0
+    np.testing.assert_array_equal(obs[:, 1], np.float32(0.2))  # auto-reset to the start
+    assert sb3.common.vec_env.VecMonitor(env).reset().shape == (4, 5)
+
+
+def test_shared_vec_env_has_one_robot_per_sub_env_with_its_id():
+    pytest.importorskip("stable_baselines3")
+    from hmrc_env.sb3_vec import SharedVecEnv
+
+    env = SharedVecEnv("individual_costs", num_envs=2, n_robots=3)
+    obs = env.reset()
+    assert env.num_envs == 6 and obs.shape == (6, 3 + 3 + 3)  # y, three forces, one-hot id
+    np.testing.assert_array_equal(obs[:3, -3:], np.eye(3))
+    act = np.arange(6, dtype=np.float32).reshape(6, 1)
+    obs, rew, done, _ = env.step(act)
+    np.testing.assert_allclose(obs[0, 3:6], [0, 1, 2])  # the forces of env 0's three robots
+    np.testing.assert_allclose(obs[3, 3:6], [3, 4, 5])
+    assert rew.shape == (6,) and len(set(rew[:3].tolist())) == 3  # individual rewards per robot
