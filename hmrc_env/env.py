@@ -143,7 +143,7 @@ class HMRCParallelEnv(ParallelEnv):
         self._np_random: np.random.Generator | None = None
         self._renderer = None
         self._last_infos: dict[str, dict[str, Any]] = {}
-        self._obs_buf = np.empty((1, self.simulator.n_obs))
+        self._obs_buf = np.empty((1, self.simulator.n_obs), np.float32)
 
     # ------------------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
@@ -249,7 +249,7 @@ class HMRCParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------ helpers
     def _observations(self) -> dict[str, np.ndarray]:
-        o = self.simulator.observe(self._obs_buf)[0].astype(np.float32)
+        o = self.simulator.observe(self._obs_buf)[0]
         return {a: o.copy() for a in self.agents}
 
     def _common_info(self) -> dict[str, Any]:

@@ -24,22 +24,47 @@ class StepResult:
     """What one step of B envs produced (arrays of the applied, clipped forces' consequences)."""
 
     costs: np.ndarray  # (B, N) each robot's cost over the step (= -reward)
-    cost_position: np.ndarray  # (B,) int |x - xd1|^2 dt (unweighted)
-    cost_velocity: np.ndarray  # (B,) int |xdot|^2 dt (unweighted)
-    cost_force: np.ndarray  # (B, N) dt R_i |f_i|^2
+    cost_position: np.ndarray | None  # (B,) int |x - xd1|^2 dt (unweighted); None without cost_terms
+    cost_velocity: np.ndarray | None  # (B,) int |xdot|^2 dt (unweighted)
+    cost_force: np.ndarray | None  # (B, N) dt R_i |f_i|^2
     clipped: np.ndarray  # (B, N) bool: robot i's force was saturated
     truncated: np.ndarray  # (B,) bool: the horizon was reached
+
+
+def step_table(s: model.SampledSystem, p: HMRCParams, cost_terms: bool) -> np.ndarray:
+    """The rows ``WT`` with ``WT @ [z; u] = [z+; M_1 X; ...]``, each cost integral being ``X' M_j X``.
+
+    ``cost_terms``: ``M_pos`` and ``M_vel``, the unweighted position and velocity integrals
+    (for infos and individual costs; force terms are added exactly outside). Otherwise one
+    ``M = [[Qd, Nd], [Nd', Rd]]``, the whole team cost, which saves a third of the arithmetic.
+    """
+    n, m = s.Bd.shape
+    blocks = [np.hstack([s.Ad, s.Bd])]
+    if cost_terms:
+        T = np.zeros((2 * n, n + m))  # [z; v] = T [z; u], v = B u
+        T[:n, :n] = np.eye(n)
+        T[n:, n:] = s.B
+        blocks += [T.T @ s.G_pos @ T, T.T @ s.G_vel @ T]
+    else:
+        Qd, Rd, Nd = s.team_cost_matrices(p)
+        blocks.append(np.block([[Qd, Nd], [Nd.T, Rd]]))
+    return np.vstack(blocks)
 
 
 class Simulator:
     """B independent episodes of ``params``; ``observation`` is ``"output"`` (y, noisy if the
     scenario says so, plus every robot's previous force) or ``"state"`` (z, privileged, plus forces).
 
-    Tables of sampled systems have shape ``(E, T, ...)``: ``E = 1`` when every env shares one human
-    (else B, when the human is drawn per episode), ``T = 1`` unless the human varies in time.
+    ``cost_terms=False`` computes only each robot's total cost (faster; team scenarios).
+
+    Each distinct sampled system is stored once as a step table; ``_sys[e, t]`` names the table of
+    env e at step t, with ``E = 1`` row when every env shares one human (else B, one per drawn
+    human) and ``T = 1`` column unless the human varies in time.
     """
 
-    def __init__(self, params: HMRCParams, num_envs: int = 1, observation: str = "output") -> None:
+    def __init__(
+        self, params: HMRCParams, num_envs: int = 1, observation: str = "output", cost_terms: bool = True
+    ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} is invalid: expected an integer >= 1")
         if observation not in OBSERVATIONS:
@@ -51,15 +76,15 @@ class Simulator:
         self.n_obs = (L.n if observation == "state" else L.n_y) + L.n_u
         self.n_steps = params.n_steps
         self._team = params.cost == "team"
+        self._terms = cost_terms or not self._team  # individual costs need the separate terms
         self._shared = params.randomization is None
         self._noisy = bool(np.any(params.obs_noise_std > 0))
-        E, T = (1 if self._shared else B), (self.n_steps if params.time_varying else 1)
         n, m = L.n, L.n_u
-        self._Ad = np.zeros((E, T, n, n))
-        self._Bd = np.zeros((E, T, n, m))
-        self._G = np.zeros((E, T, 2, 2 * n, 2 * n))  # [G_pos, G_vel]
-        self._B = np.zeros((E, n, m))
-        self._A_vel = np.zeros((E, T, L.dim, n))
+        # One system table per distinct sampled system; _sys[e, t] picks env e's system at step t.
+        E, T = (1 if self._shared else B), (self.n_steps if params.time_varying else 1)
+        self._sys = np.zeros((E, T), dtype=np.int64)
+        self._WT = np.zeros((0, n + (2 if self._terms else 1) * (n + m), n + m))
+        self._A_vel = np.zeros((0, L.dim, n))
         self._z0 = np.zeros((E, n))
         self.episode_params: list[HMRCParams] = [params] * B
         if self._shared:
@@ -67,21 +92,45 @@ class Simulator:
         self._dtR = params.dt * params.R_resolved  # (N,)
         self._qp = params.q_pos_per_robot.astype(float)
         self._qv = params.q_vel_per_robot.astype(float)
-        self.z = np.zeros((B, n))
-        self.u_prev = np.zeros((B, m))
+        # XT = [z; u_prev], feature-major (n + n_u, B): the state and the forces last applied, kept
+        # together so that one matrix product steps them, and with B contiguous so that every
+        # elementwise pass runs over long rows. z and u_prev are (B, .) views of it.
+        self.XT = np.zeros((n + m, B))
+        self._dtR_col = self._dtR[:, None]
         self.k = np.zeros(B, dtype=np.int64)
         self._noise = np.zeros((B, self.n_steps + 1, L.n_y)) if self._noisy else None
         self.rngs: list[np.random.Generator | None] = [None] * B
         self._all = np.arange(B)
 
+    @property
+    def z(self) -> np.ndarray:
+        """The states ``(B, n)`` (a view)."""
+        return self.XT[: self.layout.n].T
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        """The forces applied in the last step ``(B, n_u)`` [N] (a view; 0 after reset)."""
+        return self.XT[self.layout.n :].T
+
     # ------------------------------------------------------------------------------- tables
     def _load(self, e: int, p: HMRCParams) -> None:
+        """Install env e's sampled systems (every env's, when shared) as step tables (``step_table``).
+
+        One matrix product with a table gives the next state and the cost integrals. Env e owns the
+        slots ``e S ... e S + S - 1``, S being the number of distinct systems in an episode.
+        """
         systems = model.sampled_systems(p)
-        for t, s in enumerate(systems):
-            self._Ad[e, t], self._Bd[e, t] = s.Ad, s.Bd
-            self._G[e, t, 0], self._G[e, t, 1] = s.G_pos, s.G_vel
-            self._A_vel[e, t] = s.A[self.layout.vel]
-        self._B[e] = systems[0].B
+        distinct = list({id(s): s for s in systems}.values())
+        S = len(distinct)
+        if self._WT.shape[0] != self._sys.shape[0] * S:
+            self._WT = np.zeros((self._sys.shape[0] * S, *self._WT.shape[1:]))
+            self._A_vel = np.zeros((self._sys.shape[0] * S, *self._A_vel.shape[1:]))
+        slot = {}
+        for j, s in enumerate(distinct):
+            slot[id(s)] = e * S + j
+            self._WT[e * S + j] = step_table(s, p, self._terms)
+            self._A_vel[e * S + j] = s.A[self.layout.vel]
+        self._sys[e] = [slot[id(s)] for s in systems] if self._sys.shape[1] > 1 else slot[id(systems[0])]
         self._z0[e] = model.initial_state(p)
 
     def systems_for(self, b: int) -> list[model.SampledSystem]:
@@ -110,26 +159,28 @@ class Simulator:
         self.k[envs] = 0
 
     def observe(self, out: np.ndarray | None = None) -> np.ndarray:
-        """Observations ``(B, n_obs)`` as float64: ``[y (+ noise), u_prev]`` or ``[z, u_prev]``."""
+        """Observations ``(B, n_obs)``: ``[y (+ noise), u_prev]`` or ``[z, u_prev]``; written into
+        ``out`` (any float dtype) when given, else float64."""
         L = self.layout
         out = np.empty((self.num_envs, self.n_obs)) if out is None else out
         if self.observation == "state":
-            out[:, : L.n] = self.z
-            out[:, L.n :] = self.u_prev
-        else:
-            out[:, : L.n_y] = self.z[:, L.y_index]
-            if self._noisy:
-                out[:, : L.n_y] += self._noise[self._all, self.k]
-            out[:, L.n_y :] = self.u_prev
+            out[:] = self.XT.T
+            return out
+        d2, n_y, XT = 2 * L.dim, L.n_y, self.XT
+        out[:, :d2] = XT[:d2].T
+        out[:, d2:n_y] = XT[L.w1].T
+        if self._noisy:
+            out[:, :n_y] += self._noise[self._all, self.k]
+        out[:, n_y:] = XT[L.n :].T
         return out
 
     def _select(self, table: np.ndarray) -> np.ndarray:
-        """This step's matrices: ``(r, c)`` when shared and constant, else ``(B, r, c)``."""
-        if table.shape[0] == 1 and table.shape[1] == 1:
-            return table[0, 0]
-        e = 0 if table.shape[0] == 1 else self._all
-        t = 0 if table.shape[1] == 1 else np.minimum(self.k, table.shape[1] - 1)
-        return table[e, t]
+        """This step's entry of ``table``: one 2-D matrix when every env shares it, else ``(B, r, c)``."""
+        if self._sys.size == 1:
+            return table[self._sys[0, 0]]
+        e = 0 if self._sys.shape[0] == 1 else self._all
+        t = 0 if self._sys.shape[1] == 1 else np.minimum(self.k, self._sys.shape[1] - 1)
+        return table[self._sys[e, t]]
 
     def step(self, u: np.ndarray) -> StepResult:
         """Advance every env one control period under forces ``u`` of shape ``(B, n_u)`` [N].
@@ -137,33 +188,37 @@ class Simulator:
         Finite forces beyond ``force_limit`` are clipped (actuator saturation); the caller rejects
         non-finite ones. Envs that reached the horizon must be reset before they step again.
         """
-        p, L, B = self.params, self.layout, self.num_envs
-        lim = p.force_limit
-        uc = np.clip(u, -lim, lim)
-        clipped = (uc != u).reshape(B, p.n_robots, L.dim).any(axis=2)
-        z = self.z
-        Ad, Bd, G = self._select(self._Ad), self._select(self._Bd), self._select(self._G)
-        Bc = self._B[0] if self._B.shape[0] == 1 else self._B
-        if Ad.ndim == 2:
-            zv = np.concatenate([z, uc @ Bc.T], axis=1)
-            zG = zv @ G.reshape(-1, 2 * L.n).T  # rows: [G_pos zv, G_vel zv]... stacked
-            c = (zG.reshape(B, 2, 2 * L.n) * zv[:, None, :]).sum(axis=2)
-            self.z = z @ Ad.T + uc @ Bd.T
+        p, n, XT = self.params, self.layout.n, self.XT
+        uT = u.T
+        np.clip(uT, -p.force_limit, p.force_limit, out=XT[n:])
+        ucT = XT[n:]
+        clipped = ucT != uT
+        if p.dim > 1:
+            clipped = clipped.reshape(p.n_robots, p.dim, -1).any(axis=1)
+        WT = self._select(self._WT)
+        # YT = [z+; M_1 X; ...] (see step_table); each cost integral is X' M_j X.
+        YT = WT @ XT if WT.ndim == 2 else np.einsum("bji,ib->jb", WT, XT)
+        nx = XT.shape[0]
+        c_pos = c_vel = c_force = None
+        if not self._terms:
+            total = (YT[n:] * XT).sum(axis=0)
+            costs = np.broadcast_to(total[:, None], (self.num_envs, p.n_robots))
         else:
-            v = uc @ Bc.T if Bc.ndim == 2 else np.einsum("bij,bj->bi", Bc, uc)
-            zv = np.concatenate([z, v], axis=1)
-            c = np.einsum("bi,bgij,bj->bg", zv, G, zv)
-            self.z = np.einsum("bij,bj->bi", Ad, z) + np.einsum("bij,bj->bi", Bd, uc)
-        c_pos, c_vel = c[:, 0], c[:, 1]
-        c_force = (uc.reshape(B, p.n_robots, L.dim) ** 2).sum(axis=2) * self._dtR
-        if self._team:
-            total = p.q_pos * c_pos + p.q_vel * c_vel + c_force.sum(axis=1)
-            costs = np.broadcast_to(total[:, None], (B, p.n_robots))
-        else:
-            costs = self._qp * c_pos[:, None] + self._qv * c_vel[:, None] + c_force
-        self.u_prev = uc
-        self.k = self.k + 1
-        return StepResult(costs, c_pos, c_vel, c_force, clipped, self.k >= self.n_steps)
+            c_pos = (YT[n : n + nx] * XT).sum(axis=0)
+            c_vel = (YT[n + nx :] * XT).sum(axis=0)
+            sq = ucT * ucT
+            if p.dim > 1:
+                sq = sq.reshape(p.n_robots, p.dim, -1).sum(axis=1)
+            c_force = sq * self._dtR_col  # (N, B)
+            if self._team:
+                total = p.q_pos * c_pos + p.q_vel * c_vel + c_force.sum(axis=0)
+                costs = np.broadcast_to(total[:, None], (self.num_envs, p.n_robots))
+            else:
+                costs = (self._qp[:, None] * c_pos + self._qv[:, None] * c_vel + c_force).T
+            c_force = c_force.T
+        XT[:n] = YT[:n]
+        self.k += 1
+        return StepResult(costs, c_pos, c_vel, c_force, clipped.T, self.k >= self.n_steps)
 
     def human_force(self) -> np.ndarray:
         """The human's force ``l1`` at the current sample, ``(B, dim)`` [N]."""

@@ -39,7 +39,7 @@ class HMRCVectorEnv:
     ) -> None:
         self.params = p = make_params(scenario, **overrides)
         self.scenario = scenario if isinstance(scenario, str) else "custom"
-        self.sim = Simulator(p, num_envs, observation)
+        self.sim = Simulator(p, num_envs, observation, cost_terms=False)
         self.num_envs = num_envs
         self.n_robots, self.dim = p.n_robots, p.dim
         self.n_obs = self.sim.n_obs
@@ -47,7 +47,7 @@ class HMRCVectorEnv:
         self.single_action_space = gymnasium.spaces.Box(
             -p.force_limit, p.force_limit, (p.n_robots * p.dim,), np.float32
         )
-        self._obs64 = np.empty((num_envs, self.n_obs))
+        self._obs = np.empty((num_envs, self.n_obs), np.float32)
         self._started = False
 
     def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
@@ -66,7 +66,7 @@ class HMRCVectorEnv:
                 self.sim.rngs[b] = seeding.np_random(s)[0]
         self.sim.reset()
         self._started = True
-        return self.sim.observe(self._obs64).astype(np.float32)
+        return self.sim.observe(self._obs).copy()
 
     def step(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         if not self._started:
@@ -80,15 +80,14 @@ class HMRCVectorEnv:
             b, j = np.argwhere(~np.isfinite(u))[0]
             raise ValueError(f"force of robot_{j // self.dim} in env {b} is not finite: {u[b, j]}")
         res = self.sim.step(u)
-        obs = self.sim.observe(self._obs64)
+        obs = self.sim.observe(np.empty((B, self.n_obs), np.float32))
         done = res.truncated
         final_obs = obs
         if done.any():
-            final_obs = obs.astype(np.float32)
+            final_obs = obs.copy()
             self.sim.reset(np.flatnonzero(done))
-            obs = self.sim.observe(self._obs64)
-        rewards = -res.costs
-        return obs.astype(np.float32), rewards, np.zeros(B, dtype=bool), done.copy(), np.asarray(final_obs, np.float32)
+            self.sim.observe(obs)
+        return obs, -res.costs, np.zeros(B, dtype=bool), done, final_obs
 
     def close(self) -> None:
         pass

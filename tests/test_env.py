@@ -106,7 +106,9 @@ def test_return_equals_minus_lyapunov_value_for_a_fixed_gain(scenario, overrides
     A_cl = s.Ad - s.Bd @ K
     z0 = initial_state(p)
     A_N = np.linalg.matrix_power(A_cl, p.n_steps)
-    mats = [s.team_cost_matrices(p)] + ([s.robot_cost_matrices(p, i) for i in range(p.n_robots)] if p.cost == "individual" else [])
+    mats = [s.team_cost_matrices(p)] + (
+        [s.robot_cost_matrices(p, i) for i in range(p.n_robots)] if p.cost == "individual" else []
+    )
     values = []
     for Qd, Rd, Nd in mats:
         Q_cl = Qd - Nd @ K - K.T @ Nd.T + K.T @ Rd @ K
@@ -141,13 +143,20 @@ def test_observation_layout_and_infos():
     e = parallel_env("paper")
     obs, _ = e.reset(seed=0)
     np.testing.assert_array_equal(obs["robot_0"], np.array([0, 0.2, 0.2, 0, 0], np.float32))
-    obs, rew, term, trunc, infos = e.step({"robot_0": np.array([1.0], np.float32), "robot_1": np.array([500.0], np.float32)})
+    obs, rew, term, trunc, infos = e.step(
+        {"robot_0": np.array([1.0], np.float32), "robot_1": np.array([500.0], np.float32)}
+    )
     assert obs["robot_0"][3] == 1.0 and obs["robot_0"][4] == e.params.force_limit  # forces communicated, clipped
     assert infos["robot_1"]["force_clipped"] and not infos["robot_0"]["force_clipped"]
     i0 = infos["robot_0"]
     assert rew["robot_0"] == rew["robot_1"] == -i0["cost"]
     q = e.params
-    total = q.q_pos * i0["cost_position"] + q.q_vel * i0["cost_velocity"] + i0["cost_force"] + infos["robot_1"]["cost_force"]
+    total = (
+        q.q_pos * i0["cost_position"]
+        + q.q_vel * i0["cost_velocity"]
+        + i0["cost_force"]
+        + infos["robot_1"]["cost_force"]
+    )
     assert i0["cost"] == pytest.approx(total, rel=1e-12)
     assert i0["cost_force"] == pytest.approx(q.dt * 0.01 * 1.0**2)
     z = e.simulator.z[0]

@@ -26,7 +26,9 @@ def test_mass_divides_only_the_acceleration_row():
     assert cs.A[1, 0] == 1.0 and cs.A[0, 1] == -450.0 and cs.B[0, 0] == 0.5
 
 
-@pytest.mark.parametrize(("scenario", "dt"), [("paper", 0.01), ("paper", 0.05), ("spatial", 0.02), ("many_robots", 0.01)])
+@pytest.mark.parametrize(
+    ("scenario", "dt"), [("paper", 0.01), ("paper", 0.05), ("spatial", 0.02), ("many_robots", 0.01)]
+)
 def test_zoh_and_cost_integral_match_fine_quadrature(scenario, dt):
     """Ad, Bd and z'Qd z + 2 z'Nd u + u'Rd u equal an ODE solve of the trajectory and its cost."""
     p = make_params(scenario, dt=dt)

@@ -42,14 +42,16 @@ def test_impossible_values_raise_naming_the_field(kwargs, field):
         HMRCParams(**kwargs)
 
 
-@pytest.mark.parametrize(("kwargs", "field"), [({"n_robots": 2.0}, "n_robots="), ({"m": "1"}, "m="), ({"dim": True}, "dim=")])
+@pytest.mark.parametrize(
+    ("kwargs", "field"), [({"n_robots": 2.0}, "n_robots="), ({"m": "1"}, "m="), ({"dim": True}, "dim=")]
+)
 def test_wrong_types_raise_type_error(kwargs, field):
     with pytest.raises(TypeError, match=field):
         HMRCParams(**kwargs)
 
 
 def test_unknown_scenario_and_parameter_list_the_valid_names():
-    with pytest.raises(ValueError, match="valid names.*paper"):
+    with pytest.raises(ValueError, match=r"valid names.*paper"):
         make_params("papr")
     with pytest.raises(TypeError, match=r"unknown parameter.*\['n_robot'\].*n_robots"):
         make_params("paper", n_robot=3)

@@ -7,7 +7,9 @@ from hmrc_env import parallel_env
 from hmrc_env.vector import HMRCVectorEnv
 
 
-@pytest.mark.parametrize("scenario", ["paper", "randomized_human", "noisy", "adaptive_human", "individual_costs", "spatial"])
+@pytest.mark.parametrize(
+    "scenario", ["paper", "randomized_human", "noisy", "adaptive_human", "individual_costs", "spatial"]
+)
 def test_vector_matches_parallel_env_across_auto_resets(scenario):
     B, seed, horizon = 3, 7, 0.3
     venv = HMRCVectorEnv(scenario, B, horizon=horizon)
@@ -16,10 +18,10 @@ def test_vector_matches_parallel_env_across_auto_resets(scenario):
     rng = np.random.default_rng(0)
     obs_v = venv.reset(seed=seed)
     obs_p = [e.reset(seed=seed + b)[0] for b, e in enumerate(envs)]
-    for k in range(2 * n + 3):  # more than two episodes: auto-reset continues each env's generator
+    for _k in range(2 * n + 3):  # more than two episodes: auto-reset continues each env's generator
         for b in range(B):
             np.testing.assert_array_equal(obs_v[b], obs_p[b]["robot_0"])
-            np.testing.assert_allclose(venv.sim.z[b], envs[b].simulator.z[0], rtol=1e-12, atol=1e-15)
+            np.testing.assert_allclose(venv.sim.z[b], envs[b].simulator.z[0], rtol=1e-12, atol=1e-14)
         u = rng.uniform(-8, 8, (B, N, d))
         obs_v, rew_v, term, trunc, final = venv.step(u)
         for b, e in enumerate(envs):
@@ -55,8 +57,8 @@ def test_joint_vec_env_contract():
     env.seed(3)
     obs = env.reset()
     assert obs.shape == (4, 5) and obs.dtype == np.float32
-    for k in range(5):
-        obs, rew, done, infos = env.step(np.full((4, 2), 1.0, np.float32))
+    for _k in range(5):
+        obs, _rew, done, infos = env.step(np.full((4, 2), 1.0, np.float32))
     assert done.all() and all(i["TimeLimit.truncated"] and "terminal_observation" in i for i in infos)
     assert infos[0]["episode"]["l"] == 5 and infos[0]["episode"]["r"] < 0
     np.testing.assert_array_equal(obs[:, 1], np.float32(0.2))  # auto-reset to the start
@@ -72,7 +74,7 @@ def test_shared_vec_env_has_one_robot_per_sub_env_with_its_id():
     assert env.num_envs == 6 and obs.shape == (6, 3 + 3 + 3)  # y, three forces, one-hot id
     np.testing.assert_array_equal(obs[:3, -3:], np.eye(3))
     act = np.arange(6, dtype=np.float32).reshape(6, 1)
-    obs, rew, done, _ = env.step(act)
+    obs, rew, _done, _ = env.step(act)
     np.testing.assert_allclose(obs[0, 3:6], [0, 1, 2])  # the forces of env 0's three robots
     np.testing.assert_allclose(obs[3, 3:6], [3, 4, 5])
     assert rew.shape == (6,) and len(set(rew[:3].tolist())) == 3  # individual rewards per robot
