@@ -232,12 +232,12 @@ class HMRCParallelEnv(ParallelEnv):
 
             self._renderer = Renderer(self.params, self.render_mode, self.metadata["render_fps"])
         sim = self.simulator
-        xd, xd1 = sim.references()
+        l1, xd, xd1 = sim.info_quantities()
         return self._renderer.draw(
             x=sim.z[0, sim.layout.pos] + self.params.x_target,
             x_d=xd[0],
             x_d1=xd1[0],
-            human_force=sim.human_force()[0],
+            human_force=l1[0],
             forces=sim.u_prev[0].reshape(self.params.n_robots, self.params.dim),
             t=self.step_count * self.params.dt,
         )
@@ -253,14 +253,13 @@ class HMRCParallelEnv(ParallelEnv):
         return {a: o.copy() for a in self.agents}
 
     def _common_info(self) -> dict[str, Any]:
-        sim = self.simulator
-        xd, xd1 = sim.references()
-        return {"human_force": sim.human_force()[0], "x_d": xd[0], "x_d1": xd1[0]}
+        l1, xd, xd1 = self.simulator.info_quantities()
+        return {"human_force": l1[0], "x_d": xd[0], "x_d1": xd1[0]}
 
     def _joint_action(self, actions: dict[str, Any]) -> np.ndarray:
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict from agent id to force, got {type(actions).__name__}")
-        if len(actions) != len(self.agents) or any(a not in self._index for a in actions):
+        if actions.keys() != self._index.keys():
             unknown = sorted(set(actions) - set(self.agents), key=str)
             missing = sorted(set(self.agents) - set(actions))
             raise ValueError(f"actions: unknown agent(s) {unknown}, missing agent(s) {missing}; expected {self.agents}")

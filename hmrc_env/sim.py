@@ -31,6 +31,10 @@ class StepResult:
     truncated: np.ndarray  # (B,) bool: the horizon was reached
 
 
+def _sum0(a: np.ndarray) -> np.ndarray:
+    return np.add.reduce(a, axis=0)  # the ufunc itself: no wrapper overhead on the hot path
+
+
 def step_table(s: model.SampledSystem, p: HMRCParams, cost_terms: bool) -> np.ndarray:
     """The rows ``WT`` with ``WT @ [z; u] = [z+; M_1 X; ...]``, each cost integral being ``X' M_j X``.
 
@@ -84,7 +88,7 @@ class Simulator:
         E, T = (1 if self._shared else B), (self.n_steps if params.time_varying else 1)
         self._sys = np.zeros((E, T), dtype=np.int64)
         self._WT = np.zeros((0, n + (2 if self._terms else 1) * (n + m), n + m))
-        self._A_vel = np.zeros((0, L.dim, n))
+        self._INFO = np.zeros((0, 3 * L.dim, n))  # rows: human force, x_d, x_d1 (from the target)
         self._z0 = np.zeros((E, n))
         self.episode_params: list[HMRCParams] = [params] * B
         if self._shared:
@@ -124,14 +128,23 @@ class Simulator:
         S = len(distinct)
         if self._WT.shape[0] != self._sys.shape[0] * S:
             self._WT = np.zeros((self._sys.shape[0] * S, *self._WT.shape[1:]))
-            self._A_vel = np.zeros((self._sys.shape[0] * S, *self._A_vel.shape[1:]))
+            self._INFO = np.zeros((self._sys.shape[0] * S, *self._INFO.shape[1:]))
         slot = {}
         for j, s in enumerate(distinct):
             slot[id(s)] = e * S + j
             self._WT[e * S + j] = step_table(s, p, self._terms)
-            self._A_vel[e * S + j] = s.A[self.layout.vel]
+            self._INFO[e * S + j] = self._info_rows(s, p)
         self._sys[e] = [slot[id(s)] for s in systems] if self._sys.shape[1] > 1 else slot[id(systems[0])]
         self._z0[e] = model.initial_state(p)
+
+    def _info_rows(self, s: model.SampledSystem, p: HMRCParams) -> np.ndarray:
+        """``[m A_vel; V1 on w; V2 on w1]``: z -> (human force, x_d, x_d1), for infos and rendering."""
+        L = self.layout
+        M = np.zeros((3 * L.dim, L.n))
+        M[: L.dim] = p.m * s.A[L.vel]  # m xdd - sum f = l1
+        M[L.dim : 2 * L.dim, L.w] = p.V1
+        M[2 * L.dim :, L.w1] = p.V2
+        return M
 
     def systems_for(self, b: int) -> list[model.SampledSystem]:
         """Env b's sampled systems, one per control period (or one), for oracles and tests."""
@@ -190,8 +203,8 @@ class Simulator:
         """
         p, n, XT = self.params, self.layout.n, self.XT
         uT = u.T
-        np.clip(uT, -p.force_limit, p.force_limit, out=XT[n:])
         ucT = XT[n:]
+        np.minimum(np.maximum(uT, -p.force_limit), p.force_limit, out=ucT)  # saturation
         clipped = ucT != uT
         if p.dim > 1:
             clipped = clipped.reshape(p.n_robots, p.dim, -1).any(axis=1)
@@ -201,18 +214,18 @@ class Simulator:
         nx = XT.shape[0]
         c_pos = c_vel = c_force = None
         if not self._terms:
-            total = (YT[n:] * XT).sum(axis=0)
-            costs = np.broadcast_to(total[:, None], (self.num_envs, p.n_robots))
+            total = _sum0(YT[n:] * XT)
+            costs = np.repeat(total[:, None], p.n_robots, axis=1)
         else:
-            c_pos = (YT[n : n + nx] * XT).sum(axis=0)
-            c_vel = (YT[n + nx :] * XT).sum(axis=0)
+            c_pos = _sum0(YT[n : n + nx] * XT)
+            c_vel = _sum0(YT[n + nx :] * XT)
             sq = ucT * ucT
             if p.dim > 1:
                 sq = sq.reshape(p.n_robots, p.dim, -1).sum(axis=1)
             c_force = sq * self._dtR_col  # (N, B)
             if self._team:
-                total = p.q_pos * c_pos + p.q_vel * c_vel + c_force.sum(axis=0)
-                costs = np.broadcast_to(total[:, None], (self.num_envs, p.n_robots))
+                total = p.q_pos * c_pos + p.q_vel * c_vel + _sum0(c_force)
+                costs = np.repeat(total[:, None], p.n_robots, axis=1)
             else:
                 costs = (self._qp[:, None] * c_pos + self._qv[:, None] * c_vel + c_force).T
             c_force = c_force.T
@@ -220,22 +233,10 @@ class Simulator:
         self.k += 1
         return StepResult(costs, c_pos, c_vel, c_force, clipped.T, self.k >= self.n_steps)
 
-    def human_force(self) -> np.ndarray:
-        """The human's force ``l1`` at the current sample, ``(B, dim)`` [N]."""
-        A_vel = self._select(self._A_vel)
-        m = np.array([ep.m for ep in self.episode_params]) if not self._shared else self.params.m
-        l1 = self.z @ A_vel.T if A_vel.ndim == 2 else np.einsum("bij,bj->bi", A_vel, self.z)
-        return l1 * np.reshape(m, (-1, 1))
-
-    def references(self) -> tuple[np.ndarray, np.ndarray]:
-        """The human's and the robots' desired positions ``(x_d, x_d1)``, each ``(B, dim)``, in the
-        frame of the env (absolute, target added back)."""
-        L = self.layout
-        if self._shared:
-            V1, V2 = self.params.V1, self.params.V2
-            xd = self.z[:, L.w] @ V1.T
-        else:
-            V2 = self.params.V2
-            xd = np.stack([ep.V1 @ self.z[b, L.w] for b, ep in enumerate(self.episode_params)])
-        xd1 = self.z[:, L.w1] @ V2.T
-        return xd + self.params.x_target, xd1 + self.params.x_target
+    def info_quantities(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(human_force, x_d, x_d1)`` at the current sample, each ``(B, dim)``: the human's force
+        ``l1`` [N] and the human's and the robots' desired positions [m, absolute]."""
+        M = self._select(self._INFO)
+        v = self.z @ M.T if M.ndim == 2 else np.einsum("bij,bj->bi", M, self.z)
+        d, xt = self.layout.dim, self.params.x_target
+        return v[:, :d], v[:, d : 2 * d] + xt, v[:, 2 * d :] + xt
