@@ -84,6 +84,7 @@ LYAPUNOV_CASES = [
     ("paper_printed", {}),
     ("spatial", {"dt": 0.02}),
     ("many_robots", {}),
+    ("many_robots", {"n_robots": 256, "horizon": 2.0}),
     ("individual_costs", {"n_robots": 3}),
     ("randomized_human", {}),
 ]
@@ -99,10 +100,11 @@ def test_return_equals_minus_lyapunov_value_for_a_fixed_gain(scenario, overrides
     n, m = s.Bd.shape
     K = np.zeros((m, n))
     d = p.dim
-    for i in range(p.n_robots):  # a mild PD on x - V2 w1: stable, never saturates
-        K[i * d : (i + 1) * d, d : 2 * d] = 20.0 * np.eye(d)
-        K[i * d : (i + 1) * d, 2 * d + p.k1 :] = -20.0 * p.V2
-        K[i * d : (i + 1) * d, :d] = 2.0 * np.eye(d)
+    g = 40.0 / p.n_robots  # a mild team PD on x - V2 w1, shared out: stable, never saturates
+    for i in range(p.n_robots):
+        K[i * d : (i + 1) * d, d : 2 * d] = g * np.eye(d)
+        K[i * d : (i + 1) * d, 2 * d + p.k1 :] = -g * p.V2
+        K[i * d : (i + 1) * d, :d] = 0.1 * g * np.eye(d)
     A_cl = s.Ad - s.Bd @ K
     z0 = initial_state(p)
     A_N = np.linalg.matrix_power(A_cl, p.n_steps)
