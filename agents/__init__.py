@@ -35,6 +35,9 @@ register_agent("impedance", "agents.classical:Impedance")
 register_agent("load_sharing", "agents.classical:LoadSharing")
 register_agent("optimum", "agents.optimum:OptimumAgent")
 register_agent("optimum_output", "agents.optimum:OutputFeedbackOptimumAgent")
+# The same observer without the prior that the human's reference starts at the object: what
+# hiding the reference costs when the robots know nothing of it.
+register_agent("optimum_output_blind", "agents.optimum:OutputFeedbackOptimumAgent", w_init="target")
 register_agent("nash", "agents.nash:NashAgent")
 register_agent("adp", "agents.adp:ADPAgent")
 register_agent("adp_tuned", "agents.adp:ADPAgent", config="tuned")

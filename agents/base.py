@@ -60,8 +60,10 @@ class EnvConfig:
 
     @classmethod
     def from_env(cls, env: Any) -> EnvConfig:
-        """Build from any HMRC env or a wrapper around one (reads ``env.unwrapped``)."""
+        """Build from any HMRC env or a wrapper around one (reads ``env.unwrapped``; the single-agent
+        view ``HMRCJointEnv`` is looked through to the ``ParallelEnv`` it wraps)."""
         base = env.unwrapped
+        base = getattr(base, "par", base)
         p = base.params
         a0 = base.possible_agents[0]
         return cls(
@@ -156,7 +158,8 @@ class SB3PredictAdapter:
             raise ValueError(f"observation has batch size {obs.shape[0]}: this adapter drives one env (batch of 1)")
         row = obs[0] if batched else obs
         if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
-            self.agent.reset(self.seed, self.config, self.env.unwrapped if self.agent.privileged else None)
+            base = self.env.unwrapped
+            self.agent.reset(self.seed, self.config, getattr(base, "par", base) if self.agent.privileged else None)
         acts = self.agent.act({a: row for a in self.config.agents})
         joint = np.concatenate([np.asarray(acts[a], dtype=np.float32).reshape(-1) for a in self.config.agents])
         return (joint[None] if batched else joint), state

@@ -89,8 +89,9 @@ class HMRCParallelEnv(ParallelEnv):
 
     ## Info
 
-    Each agent's info holds ``human_force`` (the human's force at the start of the step, N),
-    ``x_d`` and ``x_d1`` (the human's and the robots' desired positions, m, absolute), the
+    Each agent's info holds ``human_force`` (the human's force at the new sample, i.e. at the end of
+    the step just taken, N), ``x_d`` and ``x_d1`` (the human's and the robots' desired positions at
+    that sample, m, absolute), the
     unweighted integrals ``cost_position`` and ``cost_velocity``, this robot's ``cost_force``
     (``dt R_i |f_i|^2``), its total ``cost`` (= -reward), ``force_clipped`` and the applied
     ``force``.

@@ -91,6 +91,7 @@ class Simulator:
         self._INFO = np.zeros((0, 3 * L.dim, n))  # rows: human force, x_d, x_d1 (from the target)
         self._z0 = np.zeros((E, n))
         self.episode_params: list[HMRCParams] = [params] * B
+        self._systems: list[list[model.SampledSystem]] = [[] for _ in range(E)]
         if self._shared:
             self._load(0, params)
         self._dtR = params.dt * params.R_resolved  # (N,)
@@ -124,6 +125,7 @@ class Simulator:
         slots ``e S ... e S + S - 1``, S being the number of distinct systems in an episode.
         """
         systems = model.sampled_systems(p)
+        self._systems[e] = systems
         distinct = list({id(s): s for s in systems}.values())
         S = len(distinct)
         if self._WT.shape[0] != self._sys.shape[0] * S:
@@ -148,7 +150,7 @@ class Simulator:
 
     def systems_for(self, b: int) -> list[model.SampledSystem]:
         """Env b's sampled systems, one per control period (or one), for oracles and tests."""
-        return model.sampled_systems(self.episode_params[b])
+        return self._systems[0 if self._shared else b]
 
     # ------------------------------------------------------------------------------- episode
     def reset(self, envs: np.ndarray | None = None) -> None:

@@ -1,0 +1,127 @@
+"""The Nash equilibrium is checked by its definition: no robot gains by a unilateral change."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from agents.nash import (
+    NashAgent,
+    best_response,
+    coupled_riccati_residual,
+    finite_horizon_nash,
+    game_stages,
+    nash_costs,
+    stationary_nash,
+)
+from agents.optimum import finite_horizon_lqr, lq_stages, policy_cost, reference_cost, spectral_radius
+from hmrc_env import make_params, model, parallel_env
+from train.evaluate import run_episode
+
+GAMES = {
+    "individual_costs": ("individual_costs", {}),
+    "individual N=4 dt=0.05": ("individual_costs", {"n_robots": 4, "dt": 0.05}),
+    "individual spatial": ("individual_costs", {"dim": 3, "Kp": 900.0, "Kd": 60.0, "x_start": (0.2, -0.1, 0.1)}),
+    "individual adaptive human": (
+        "adaptive_human",
+        {"cost": "individual", "q_pos": (1000.0, 500.0), "q_vel": (1.0, 2.0), "dt": 0.05},
+    ),
+}
+
+
+def rel_err(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+@pytest.mark.parametrize("game", list(GAMES))
+def test_finite_horizon_best_response_is_the_equilibrium(game: str) -> None:
+    p = make_params(GAMES[game][0], **GAMES[game][1])
+    systems = model.sampled_systems(p)
+    K, _ = finite_horizon_nash(systems, p.n_steps, p)
+    stages = game_stages(systems, p)
+    d = p.dim
+    for i in range(p.n_robots):
+        K_i = K[:, i * d : (i + 1) * d]
+        assert rel_err(best_response(stages, K, i, d), K_i) < 1e-8
+
+
+@pytest.mark.parametrize("game", ["individual_costs", "individual N=4 dt=0.05", "individual spatial"])
+def test_stationary_equilibrium_verified(game: str) -> None:
+    p = make_params(GAMES[game][0], **GAMES[game][1])
+    system = model.sampled_system(p)
+    K, P = stationary_nash(system, p)
+    (stage,) = game_stages([system], p)
+    assert coupled_riccati_residual(stage, K, P) < 1e-10
+    assert spectral_radius(system.Ad - system.Bd @ K) < 1.0
+    d = p.dim
+    for i in range(p.n_robots):
+        assert rel_err(best_response([stage], K, i, d), K[i * d : (i + 1) * d]) < 1e-8
+    # The finite-horizon recursion run long converges to it.
+    K_long, P_long = finite_horizon_nash([system], 4000 if p.dt < 0.05 else 800, p)
+    assert rel_err(K_long[0], K) < 1e-7 and rel_err(P_long[0], P) < 1e-7
+
+
+def test_no_unilateral_deviation_helps() -> None:
+    """Robot i's own cost, priced exactly, never drops when only its gain is perturbed."""
+    p = make_params("individual_costs", n_robots=3, dt=0.05)
+    systems = model.sampled_systems(p)
+    K, P = finite_horizon_nash(systems, p.n_steps, p)
+    z0 = model.initial_state(p)
+    rng = np.random.default_rng(0)
+    n = 100
+    for i in range(p.n_robots):
+        own = lq_stages(systems, p, robot=i)
+        J_i = float(z0 @ P[0, i] @ z0)
+        assert policy_cost(own, K, z0, p.n_steps) == pytest.approx(J_i, rel=1e-10)
+        dK = np.zeros((n, *K.shape[1:]))
+        dK[:, i] = rng.standard_normal((n, K.shape[2])) * np.abs(K[0, i]).max() * 10.0 ** rng.uniform(-4, -1, (n, 1))
+        J = policy_cost(own, lambda k, dK=dK: K[k] + dK, np.broadcast_to(z0, (n, z0.size)), p.n_steps)
+        assert np.all(J >= J_i * (1 - 1e-12))
+    # ... but a cooperative policy beats the equilibrium on the summed cost (Nash is not Pareto).
+    assert reference_cost(p.replace(cost="team", q_pos=float(np.sum(p.q_pos)), q_vel=float(np.sum(p.q_vel)))) < (
+        np.einsum("i,rij,j->", z0, P[0], z0)
+    )
+
+
+def test_team_game_equilibrium_is_the_team_optimum() -> None:
+    p = make_params("paper")
+    systems = model.sampled_systems(p)
+    K_nash, P_nash = finite_horizon_nash(systems, p.n_steps, p)
+    K_team, P_team = finite_horizon_lqr(systems, p.n_steps, p)
+    assert rel_err(K_nash, K_team) < 1e-10
+    assert rel_err(P_nash[:, 0], P_team) < 1e-10 and rel_err(P_nash[:, 1], P_team) < 1e-10
+
+
+def test_nash_agent_rollout_equals_predicted_costs() -> None:
+    env = parallel_env("individual_costs")
+    agent = NashAgent()
+    costs = run_episode(env, agent, seed=0)["costs"]
+    predicted = nash_costs(env.episode_params)
+    assert np.allclose(agent.diagnostics()["predicted_costs"], predicted, rtol=1e-12)
+    # float32 actions: the error is first order in the rounding for a general-sum game (not
+    # second order as at a team optimum), about 1e-9 here.
+    assert np.allclose(costs, predicted, rtol=1e-8, atol=0)
+    assert reference_cost(env.episode_params) == pytest.approx(predicted.sum(), rel=1e-12)
+    # The robot with the larger position weight pays more.
+    assert predicted[0] > predicted[1]
+
+
+def test_stationary_nash_agent_runs_its_policy() -> None:
+    env = parallel_env("individual_costs", dt=0.05)
+    agent = NashAgent(horizon="stationary")
+    costs = run_episode(env, agent, seed=0)["costs"]
+    p = env.episode_params
+    K, _ = stationary_nash(model.sampled_system(p), p)
+    z0 = model.initial_state(p)
+    for i in range(p.n_robots):
+        own = lq_stages(model.sampled_systems(p), p, robot=i)
+        assert costs[i] == pytest.approx(policy_cost(own, K, z0, p.n_steps), rel=1e-6)
+
+
+def test_bad_arguments() -> None:
+    with pytest.raises(TypeError):
+        NashAgent(players=3)
+    with pytest.raises(ValueError, match="horizon"):
+        NashAgent(horizon="eventually")
+    with pytest.raises(ValueError, match="episode_params"):
+        nash_costs(make_params("randomized_human", cost="individual", q_pos=(1.0, 2.0), q_vel=(1.0, 1.0)))

@@ -1,0 +1,555 @@
+"""Score any agent on any scenario against the exact optimum: ``hmrc evaluate`` (DESIGN §5).
+
+Python API::
+
+    from train.evaluate import evaluate
+    res = evaluate("optimum", "paper", seeds=5, episodes=1, out_dir="runs/eval/optimum")
+    res.summary["J_ratio_mean"], res.episodes[0]["J"]
+
+Command line::
+
+    hmrc evaluate --agent optimum --agent impedance --scenario paper --seeds 5 --out runs/eval
+    hmrc evaluate --agent nash --scenario individual_costs --set n_robots=4 --set dt=0.001
+
+Per episode, with the episode's own parameters ``p = env.episode_params``:
+
+* ``J``: the episode's summed cost, minus the return (team scenarios: the team cost; individual
+  costs: the sum of the robots' costs, with ``J_robot_i`` per robot).
+* ``J_star``: :func:`agents.optimum.reference_cost` ``(p)``, the exact finite-horizon team optimum
+  (individual costs: the sum of the robots' Nash costs, ``J_star_robot_i`` per robot; a cooperative
+  policy can beat it, so ``J/J*`` may be below 1 there). With saturation binding it is a lower bound.
+* ``J_ratio = J / J*`` (1 is optimal) and ``score = (J_zero - J) / (J_zero - J*)`` (1 optimal, 0 no
+  help, < 0 worse than no help), with ``J_zero`` from :func:`agents.optimum.zero_force_cost`.
+* ``peak_force_robot_i``: the largest applied (clipped) ``|f_i|`` [N]; ``clipped_fraction``: the
+  fraction of robot-steps that saturated; ``env_steps``, ``total_env_steps`` (cumulative over the
+  run, for learning curves), ``wall_time`` [s] (agent resets and acts, env steps; not the oracle's
+  J* and J_zero); and the agent's scalar ``diagnostics()`` as ``diag_<key>``.
+
+Runs and seeding: each seed is one run of ``episodes`` episodes. Run ``s`` resets the env with
+``seed=s`` at its first episode and with ``seed=None`` afterwards (the env's generator continues,
+so the whole run is reproducible from ``s``); the agent is reset likewise. An agent given by
+registry name or as a factory is built afresh for each run; an :class:`~agents.base.Agent` object
+is reused for every run and episode (learners keep their weights). The summary aggregates every
+episode row: mean and a 95% Student-t interval (:func:`mean_ci`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import csv
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import scipy.stats
+
+from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
+from agents.nash import nash_costs
+from agents.optimum import reference_cost, zero_force_cost
+from hmrc_env import model, parallel_env, scenario_names
+from hmrc_env.params import HMRCParams
+
+__all__ = ["EvalResult", "evaluate", "format_table", "main", "mean_ci", "plot_trajectory", "run_episode"]
+
+AgentSpec = str | Agent | Callable[[], Agent]
+
+#: Columns that label a row rather than measure it (never aggregated).
+LABELS = ("agent", "scenario", "seed", "episode", "total_env_steps")
+
+
+def mean_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, float, float]:
+    """``(mean, low, high)``: the mean of the finite values and its two-sided Student-t interval
+    ``mean -/+ t_{(1+confidence)/2, n-1} s / sqrt(n)`` (s the sample standard deviation).
+
+    NaNs are dropped; with no finite value all three are NaN, with one the interval is NaN.
+    """
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return math.nan, math.nan, math.nan
+    m = float(x.mean())
+    if x.size == 1:
+        return m, math.nan, math.nan
+    half = float(scipy.stats.t.ppf(0.5 + confidence / 2.0, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return m, m - half, m + half
+
+
+@dataclass
+class EvalResult:
+    """What :func:`evaluate` measured.
+
+    ``episodes``: one dict per episode (columns in the module docstring), in run order, with its
+    ``seed`` and ``episode`` index. ``summary``: ``agent``, ``scenario``, ``overrides``, counts
+    and totals, and for every numeric column ``c`` of the rows ``c_mean``, ``c_ci_low``,
+    ``c_ci_high`` (95% t-interval over all episodes). ``trajectory``: arrays of the first run's
+    last episode (``t``, ``x``, ``x_d``, ``x_d1`` of shape ``(T+1, dim)``, ``forces (T, N, dim)``,
+    ``human_force (T+1, dim)``, ``running_cost (T+1,)``, ``J_star``), or None.
+    """
+
+    agent: str
+    scenario: str
+    overrides: dict[str, Any]
+    episodes: list[dict[str, Any]]
+    summary: dict[str, Any]
+    trajectory: dict[str, Any] | None = None
+    files: dict[str, Path] = field(default_factory=dict)
+
+    def save(self, out_dir: str | Path, *, plot: bool = True) -> dict[str, Path]:
+        """Write ``episodes.csv``, ``summary.json`` (summary, run config, every row) and, with
+        ``plot``, ``trajectory.png`` into ``out_dir`` (created). Returns the paths."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files = {"episodes": out / "episodes.csv", "summary": out / "summary.json"}
+        _write_csv(files["episodes"], self.episodes)
+        files["summary"].write_text(
+            json.dumps(_jsonable({"summary": self.summary, "episodes": self.episodes}), indent=2) + "\n"
+        )
+        if plot and self.trajectory is not None:
+            files["trajectory"] = out / "trajectory.png"
+            plot_trajectory(self.trajectory, files["trajectory"], title=f"{self.agent} on {self.scenario}")
+        self.files = files
+        return files
+
+
+# ----------------------------------------------------------------------------------- running
+def _agent_factory(agent: AgentSpec, agent_kwargs: dict[str, Any] | None) -> tuple[str, Callable[[], Agent]]:
+    """``(label, build)``: ``build()`` returns the agent of a run (fresh, or the one given)."""
+    kwargs = dict(agent_kwargs or {})
+    if isinstance(agent, str):
+        make_agent(agent, **kwargs)  # fail now, with the registry's message, not mid-run
+        return agent, lambda: make_agent(agent, **kwargs)
+    if isinstance(agent, Agent):
+        if kwargs:
+            raise TypeError("agent_kwargs is only for an agent given by registry name or factory, not an Agent object")
+        return type(agent).name, lambda: agent
+    if callable(agent):
+        first = agent(**kwargs)
+        if not isinstance(first, Agent):
+            raise TypeError(f"agent factory returned {type(first).__name__}: expected an agents.base.Agent")
+        pending = [first]
+        return type(first).name, lambda: pending.pop() if pending else agent(**kwargs)
+    raise TypeError(f"agent={agent!r} is invalid: expected a registry name {sorted(AGENTS)}, an Agent or a factory")
+
+
+def _reference_values(p: HMRCParams) -> dict[str, Any]:
+    """``J_star``, ``J_zero`` (and per-robot Nash costs under individual costs) of one episode."""
+    systems = model.sampled_systems(p)
+    out: dict[str, Any] = {"J_zero": zero_force_cost(p, systems)}
+    if p.cost == "individual":
+        out["J_star_robot"] = nash_costs(p, systems)
+        out["J_star"] = float(np.sum(out["J_star_robot"]))
+    else:
+        out["J_star"] = reference_cost(p, systems)
+    return out
+
+
+def run_episode(
+    env: Any, agent: Agent, seed: int | None = None, *, config: EnvConfig | None = None, record: bool = False
+) -> dict[str, Any]:
+    """Run one episode of ``env`` (an ``HMRCParallelEnv``) with ``agent``, the protocol of
+    :mod:`agents.base`: ``env.reset(seed=seed)``, ``agent.reset(seed, config, env if privileged)``,
+    then act / step / observe to the horizon.
+
+    Returns ``costs`` (each robot's summed cost, minus its return, ``(N,)``), ``peak`` (largest
+    applied ``|f_i|``, ``(N,)``), ``clipped`` (saturated robot-steps), ``steps``, ``wall`` [s] and,
+    with ``record``, ``trajectory`` (arrays as in :class:`EvalResult`).
+    """
+    config = EnvConfig.from_env(env) if config is None else config
+    p = env.params
+    N, d = p.n_robots, p.dim
+    sim = env.simulator
+    t0 = time.perf_counter()
+    obs, infos = env.reset(seed=seed)
+    agent.reset(seed, config, env if agent.privileged else None)
+    costs = np.zeros(N)
+    peak = np.zeros(N)
+    clipped = 0
+    steps = 0
+    traj: dict[str, list[Any]] = {"x": [], "x_d": [], "x_d1": [], "human_force": [], "forces": [], "cost": [0.0]}
+
+    def snap(info: dict[str, Any]) -> None:
+        traj["x"].append(sim.z[0, sim.layout.pos] + p.x_target)
+        traj["x_d"].append(np.asarray(info["x_d"], dtype=float))
+        traj["x_d1"].append(np.asarray(info["x_d1"], dtype=float))
+        traj["human_force"].append(np.asarray(info["human_force"], dtype=float))
+
+    if record:
+        snap(infos[env.possible_agents[0]])
+    while env.agents:
+        actions = agent.act(obs)
+        next_obs, rewards, terms, truncs, infos = env.step(actions)
+        agent.observe(Transition(obs, actions, rewards, next_obs, terms, truncs, infos))
+        obs = next_obs
+        step_cost = np.array([-rewards[a] for a in env.possible_agents])
+        costs += step_cost
+        f = np.stack([infos[a]["force"] for a in env.possible_agents]).astype(float)
+        peak = np.maximum(peak, np.linalg.norm(f, axis=1))
+        clipped += sum(bool(infos[a]["force_clipped"]) for a in env.possible_agents)
+        steps += 1
+        if record:
+            snap(infos[env.possible_agents[0]])
+            traj["forces"].append(f.reshape(N, d))
+            traj["cost"].append(traj["cost"][-1] + (step_cost[0] if p.cost == "team" else step_cost.sum()))
+    wall = time.perf_counter() - t0
+    out = {"costs": costs, "peak": peak, "clipped": clipped, "steps": steps, "wall": wall}
+    if record:
+        arrays = {k: np.asarray(v, dtype=float) for k, v in traj.items()}
+        arrays["running_cost"] = arrays.pop("cost")
+        arrays["t"] = np.arange(steps + 1) * p.dt
+        out["trajectory"] = arrays
+    return out
+
+
+def evaluate(
+    agent: AgentSpec,
+    scenario: str | HMRCParams = "paper",
+    seeds: int | Sequence[int] = 1,
+    episodes: int = 1,
+    overrides: dict[str, Any] | None = None,
+    out_dir: str | Path | None = None,
+    progress: bool = False,
+    *,
+    agent_kwargs: dict[str, Any] | None = None,
+    plot: bool = True,
+) -> EvalResult:
+    """Run ``agent`` on ``scenario`` for every seed x episode and score it against the optimum.
+
+    Parameters
+    ----------
+    agent : a registry name (``agents.make_agent(agent, **agent_kwargs)``, one fresh agent per
+        seed), a factory called as ``agent(**agent_kwargs)`` per seed (e.g. a class), or an
+        :class:`~agents.base.Agent` object reused for all seeds and episodes.
+    scenario : a scenario name (``hmrc_env.scenario_names()``) or an ``HMRCParams``.
+    seeds : the run seeds: an int n means ``range(n)``, or a sequence of ints.
+    episodes : episodes per run (>= 1), the agent kept across them.
+    overrides : keyword arguments of ``hmrc_env.parallel_env`` (any ``HMRCParams`` field, or
+        ``observation``); unknown names raise ``TypeError`` listing the valid ones.
+    out_dir : if given, :meth:`EvalResult.save` writes the CSV, JSON and trajectory PNG there.
+    progress : show a tqdm bar over the episodes.
+    plot : record the first run's last episode and (with ``out_dir``) plot it.
+
+    Returns an :class:`EvalResult`. Invalid input raises ``ValueError``/``TypeError`` naming the
+    field and the valid values.
+    """
+    overrides = dict(overrides or {})
+    if isinstance(seeds, bool) or not isinstance(seeds, int | np.integer | Sequence):
+        raise TypeError(f"seeds={seeds!r} is invalid: expected an int (number of seeds) or a sequence of ints")
+    seed_list = list(range(int(seeds))) if isinstance(seeds, int | np.integer) else list(seeds)
+    if not seed_list or not all(isinstance(s, int | np.integer) and not isinstance(s, bool) for s in seed_list):
+        raise ValueError(f"seeds={seeds!r} is invalid: expected at least one seed, all integers")
+    if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r} is invalid: expected an integer >= 1")
+    env = parallel_env(scenario, **overrides)
+    label, build = _agent_factory(agent, agent_kwargs)
+    config = EnvConfig.from_env(env)
+    p = env.params
+    N = p.n_robots
+    scen = env.scenario
+    refs: dict[int, tuple[HMRCParams, dict[str, Any]]] = {}  # by id of the episode params
+    rows: list[dict[str, Any]] = []
+    trajectory = None
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(seed_list) * episodes, desc=f"{label} @ {scen}", disable=not progress, leave=False)
+    try:
+        for run, seed in enumerate(seed_list):
+            ag = build()
+            total_steps = 0
+            for e in range(episodes):
+                record = plot and run == 0 and e == episodes - 1
+                ep = run_episode(env, ag, int(seed) if e == 0 else None, config=config, record=record)
+                total_steps += ep["steps"]
+                pe = env.episode_params
+                if id(pe) not in refs:  # once per distinct human (every episode when randomised)
+                    if len(refs) > 8:
+                        refs.clear()
+                    refs[id(pe)] = (pe, _reference_values(pe))
+                ref = refs[id(pe)][1]
+                J = float(ep["costs"][0] if p.cost == "team" else ep["costs"].sum())
+                row: dict[str, Any] = {"agent": label, "scenario": scen, "seed": int(seed), "episode": e}
+                row["J"] = J
+                row["J_star"] = ref["J_star"]
+                row["J_ratio"] = J / ref["J_star"] if ref["J_star"] > 0 else math.nan
+                gap = ref["J_zero"] - ref["J_star"]
+                row["score"] = (ref["J_zero"] - J) / gap if gap > 0 else math.nan
+                row["J_zero"] = ref["J_zero"]
+                if p.cost == "individual":
+                    for i in range(N):
+                        row[f"J_robot_{i}"] = float(ep["costs"][i])
+                        row[f"J_star_robot_{i}"] = float(ref["J_star_robot"][i])
+                for i in range(N):
+                    row[f"peak_force_robot_{i}"] = float(ep["peak"][i])
+                row["clipped_fraction"] = ep["clipped"] / max(1, ep["steps"] * N)
+                row["env_steps"] = ep["steps"]
+                row["total_env_steps"] = total_steps
+                row["wall_time"] = ep["wall"]
+                for k, v in ag.diagnostics().items():
+                    if isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool):
+                        row[f"diag_{k}"] = float(v)
+                rows.append(row)
+                if record:
+                    trajectory = {**ep["trajectory"], "J_star": ref["J_star"], "seed": int(seed), "episode": e}
+                bar.update()
+    finally:
+        bar.close()
+    summary = _summarise(rows, label, scen, overrides, seed_list, episodes)
+    summary["agent_kwargs"] = dict(agent_kwargs or {})
+    result = EvalResult(label, scen, overrides, rows, summary, trajectory)
+    if out_dir is not None:
+        result.save(out_dir, plot=plot)
+    return result
+
+
+def _summarise(
+    rows: list[dict[str, Any]], agent: str, scenario: str, overrides: dict[str, Any], seeds: list[int], episodes: int
+) -> dict[str, Any]:
+    s: dict[str, Any] = {
+        "agent": agent,
+        "scenario": scenario,
+        "overrides": overrides,
+        "seeds": [int(x) for x in seeds],
+        "episodes_per_seed": episodes,
+        "n_episodes": len(rows),
+        "total_env_steps": int(sum(r["env_steps"] for r in rows)),
+        "total_wall_time": float(sum(r["wall_time"] for r in rows)),
+    }
+    peaks = [max(v for k, v in r.items() if k.startswith("peak_force_robot_")) for r in rows]
+    columns = [k for k in rows[0] if k not in LABELS and isinstance(rows[0][k], int | float)]
+    for c, values in [*((c, [r.get(c) for r in rows]) for c in columns), ("peak_force", peaks)]:
+        s[f"{c}_mean"], s[f"{c}_ci_low"], s[f"{c}_ci_high"] = mean_ci(values)
+    return s
+
+
+# ----------------------------------------------------------------------------------- output
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None  # strict JSON has no NaN
+    if isinstance(x, str | int | bool) or x is None:
+        return x
+    return repr(x)
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    fields: list[str] = []
+    for r in rows:
+        fields += [k for k in r if k not in fields]
+    with path.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def plot_trajectory(traj: dict[str, Any], path: str | Path, title: str = "") -> None:
+    """Three panels over time: position with both references, each robot's force (and the
+    human's, dashed), and the running cost against ``J*``. Agg canvas, no global pyplot state."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    t = traj["t"]
+    x, xd, xd1, fh = traj["x"], traj["x_d"], traj["x_d1"], traj["human_force"]
+    forces = traj["forces"]  # (T, N, dim)
+    _, N, d = forces.shape
+    fig = Figure(figsize=(8, 8), constrained_layout=True)
+    FigureCanvasAgg(fig)
+    ax_x, ax_f, ax_c = fig.subplots(3, 1, sharex=True)
+    for j in range(d):
+        tag = f"[{j}]" if d > 1 else ""
+        c = f"C{j}"
+        ax_x.plot(t, x[:, j], color=c, label=f"x{tag}")
+        ax_x.plot(t, xd[:, j], color=c, ls="--", label=f"x_d{tag} (human)")
+        ax_x.plot(t, xd1[:, j], color=c, ls=":", label=f"x_d1{tag} (robots)")
+    ax_x.set_ylabel("position [m]")
+    ax_x.legend(fontsize="small", ncol=min(3, 3 * d))
+    # Forces are held over each period: draw them as steps. Vectors are shown by their norm.
+    tf = t[:-1]
+    mag = (lambda f: f[..., 0]) if d == 1 else (lambda f: np.linalg.norm(f, axis=-1))
+    for i in range(N):
+        ax_f.step(
+            tf, mag(forces[:, i]), where="post", lw=1.0 if N <= 8 else 0.5, label=f"robot {i}" if N <= 8 else None
+        )
+    ax_f.plot(t, mag(fh), color="k", ls="--", lw=1.0, label="human")
+    ax_f.set_ylabel("force [N]" if d == 1 else "|force| [N]")
+    ax_f.legend(fontsize="small", ncol=4)
+    ax_c.plot(t, traj["running_cost"], label="running cost")
+    ax_c.axhline(traj["J_star"], color="k", ls=":", label="J* (episode optimum)")
+    ax_c.set_ylabel("cost")
+    ax_c.set_xlabel("time [s]")
+    ax_c.legend(fontsize="small")
+    J = traj["running_cost"][-1]
+    fig.suptitle(f"{title}: seed {traj.get('seed')}, J = {J:.6g}, J/J* = {J / traj['J_star']:.6f}")
+    fig.savefig(path, dpi=100)
+
+
+def _fmt_ci(mean: float, lo: float, hi: float, spec: str) -> str:
+    if math.isnan(lo):
+        return format(mean, spec)
+    return f"{format(mean, spec)} [{format(lo, spec)}, {format(hi, spec)}]"
+
+
+def format_table(summaries: Sequence[dict[str, Any]]) -> str:
+    """An aligned text table of summaries (one row each): mean [95% interval] where n > 1."""
+    head = ["scenario", "agent", "episodes", "J", "J*", "J/J*", "score", "peak |f| [N]", "env steps", "wall [s]"]
+    body = []
+    for s in summaries:
+        body.append(
+            [
+                s["scenario"],
+                s["agent"],
+                str(s["n_episodes"]),
+                _fmt_ci(s["J_mean"], s["J_ci_low"], s["J_ci_high"], ".6g"),
+                format(s["J_star_mean"], ".6g"),
+                _fmt_ci(s["J_ratio_mean"], s["J_ratio_ci_low"], s["J_ratio_ci_high"], ".6f"),
+                _fmt_ci(s["score_mean"], s["score_ci_low"], s["score_ci_high"], ".4f"),
+                format(s["peak_force_mean"], ".4g"),
+                str(s["total_env_steps"]),
+                format(s["total_wall_time"], ".2f"),
+            ]
+        )
+    widths = [max(len(r[j]) for r in [head, *body]) for j in range(len(head))]
+    left = {0, 1}
+
+    def line(r: list[str]) -> str:
+        return "  ".join(
+            c.ljust(w) if j in left else c.rjust(w) for j, (c, w) in enumerate(zip(r, widths, strict=True))
+        )
+
+    return "\n".join([line(head), "  ".join("-" * w for w in widths), *map(line, body)])
+
+
+# ----------------------------------------------------------------------------------- CLI
+def _parse_value(text: str) -> Any:
+    """A Python literal if it is one (``64``, ``0.001``, ``(0.01, 0.001)``, ``0.01,0.001``,
+    ``True``), else the string itself (``team``)."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def _key_value(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} is not of the form key=value")
+    return key.strip(), _parse_value(value.strip())
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="hmrc evaluate",
+        description="Score agents against the exact optimum of each episode: J, J*, J/J*, the score "
+        "(J_zero - J)/(J_zero - J*), peak forces, wall time and env steps; mean and 95% t-interval over "
+        "all seeds x episodes.",
+        epilog="example: hmrc evaluate --agent optimum --agent impedance --scenario paper --seeds 5 --out runs/eval",
+    )
+    ap.add_argument(
+        "--agent",
+        action="append",
+        required=True,
+        metavar="NAME",
+        help=f"agent registry name; repeat for several (registered: {', '.join(sorted(AGENTS))})",
+    )
+    ap.add_argument(
+        "--scenario",
+        action="append",
+        metavar="NAME",
+        help=f"scenario; repeat for several (default paper; one of: {', '.join(scenario_names())})",
+    )
+    ap.add_argument("--seeds", type=int, default=1, metavar="N", help="number of runs, seeds S..S+N-1 (default 1)")
+    ap.add_argument("--seed-start", type=int, default=0, metavar="S", help="first seed (default 0)")
+    ap.add_argument("--episodes", type=int, default=1, metavar="E", help="episodes per run, agent kept (default 1)")
+    ap.add_argument(
+        "--set",
+        type=_key_value,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="env override, any HMRCParams field, value parsed as a Python literal (e.g. --set n_robots=64 "
+        "--set dt=0.001 --set R=0.01,0.001); repeatable",
+    )
+    ap.add_argument(
+        "--agent-arg",
+        type=_key_value,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="keyword argument for every --agent's constructor (e.g. --agent-arg horizon=stationary); repeatable",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="write DIR/<scenario>/<agent>/{episodes.csv,summary.json,trajectory.png} and DIR/summary.csv "
+        "(default: print the table only)",
+    )
+    ap.add_argument("--no-plot", action="store_true", help="do not record or plot a trajectory")
+    ap.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="tqdm progress bar (default: on when stderr is a terminal)",
+    )
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``hmrc evaluate``: run every --agent on every --scenario, print the table, write files."""
+    ap = _parser()
+    args = ap.parse_args(argv)
+    scenarios = args.scenario or ["paper"]
+    overrides = dict(args.set)
+    agent_kwargs = dict(args.agent_arg)
+    if args.seeds < 1 or args.episodes < 1:
+        ap.error("--seeds and --episodes must be >= 1")
+    seeds = list(range(args.seed_start, args.seed_start + args.seeds))
+    progress = sys.stderr.isatty() if args.progress is None else args.progress
+    # Validate names and options before running anything: a clear message, exit status 2.
+    try:
+        for sc in scenarios:
+            parallel_env(sc, **overrides)
+        for name in args.agent:
+            make_agent(name, **agent_kwargs)
+    except (ValueError, TypeError) as e:
+        ap.error(str(e))
+    summaries = []
+    for sc in scenarios:
+        for name in args.agent:
+            out = None if args.out is None else args.out / sc / name
+            res = evaluate(
+                name,
+                sc,
+                seeds,
+                args.episodes,
+                overrides,
+                out,
+                progress,
+                agent_kwargs=agent_kwargs,
+                plot=not args.no_plot,
+            )
+            summaries.append(res.summary)
+    print(format_table(summaries))
+    if args.out is not None:
+        rows = [{k: v for k, v in s.items() if not isinstance(v, dict | list)} for s in summaries]
+        args.out.mkdir(parents=True, exist_ok=True)
+        _write_csv(args.out / "summary.csv", rows)
+        print(f"\nwrote {args.out}/summary.csv and one directory per scenario/agent")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
