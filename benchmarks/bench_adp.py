@@ -1,0 +1,116 @@
+"""Throughput of the ADP agent (agents/adp.py): env steps/s of the agent alone and of the closed loop.
+
+    python benchmarks/bench_adp.py                 # dt = 0.01, median of 5 repeats of 4 episodes
+    python benchmarks/bench_adp.py --repeats 9 --dt 0.001
+
+Agent alone: one episode of observations is recorded beforehand, then replayed through
+``act`` + ``observe`` (each env step: the integration of (11), (13), (17) over the step with its
+substeps, the forces (14), the divergence check and the per-step trace), so the env's time is not
+counted. Closed loop: the same agent driving ``parallel_env`` through the agents/base.py protocol.
+Reports the median over repeats of env-steps/s and wall time per simulated second.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from agents.adp import ADPAgent
+from agents.base import EnvConfig, Transition
+from hmrc_env import parallel_env
+
+
+def _record(scenario: str, dt: float, **agent_kwargs) -> tuple[EnvConfig, list[Transition]]:
+    """One episode of transitions, driven by an ADP agent (so the observations are realistic)."""
+    env = parallel_env(scenario, dt=dt)
+    agent = ADPAgent(**agent_kwargs)
+    obs, _ = env.reset(seed=0)
+    config = EnvConfig.from_env(env)
+    agent.reset(0, config)
+    out = []
+    while env.agents:
+        act = agent.act(obs)
+        nxt, rew, term, trunc, info = env.step(act)
+        tr = Transition(obs, act, rew, nxt, term, trunc, info)
+        agent.observe(tr)
+        out.append(tr)
+        obs = nxt
+    return config, out
+
+
+def agent_case(
+    scenario: str, dt: float, episodes: int, **agent_kwargs
+) -> tuple[Callable[[], tuple[float, float]], int]:
+    config, transitions = _record(scenario, dt, **agent_kwargs)
+    agent = ADPAgent(**agent_kwargs)
+
+    def run() -> tuple[float, float]:
+        t, c = time.perf_counter(), time.process_time()
+        for e in range(episodes):
+            agent.reset(e, config)
+            for tr in transitions:
+                agent.act(tr.observations)
+                agent.observe(tr)
+        return time.perf_counter() - t, time.process_time() - c
+
+    return run, episodes * len(transitions)
+
+
+def loop_case(scenario: str, dt: float, episodes: int, **agent_kwargs) -> tuple[Callable[[], tuple[float, float]], int]:
+    env = parallel_env(scenario, dt=dt)
+    config = EnvConfig.from_env(env)
+    agent = ADPAgent(**agent_kwargs)
+
+    def run() -> tuple[float, float]:
+        t, c = time.perf_counter(), time.process_time()
+        for e in range(episodes):
+            obs, _ = env.reset(seed=e)
+            agent.reset(e, config)
+            while env.agents:
+                act = agent.act(obs)
+                nxt, rew, term, trunc, info = env.step(act)
+                agent.observe(Transition(obs, act, rew, nxt, term, trunc, info))
+                obs = nxt
+        return time.perf_counter() - t, time.process_time() - c
+
+    return run, episodes * config.n_steps
+
+
+def measure(name: str, case: tuple[Callable[[], tuple[float, float]], int], dt: float, repeats: int) -> dict:
+    """Median over repeats of wall-clock env-steps/s (and of CPU-time steps/s: on a shared machine the
+    process's CPU time is what the code costs, wall time also counts the other processes)."""
+    run, steps = case
+    run()  # warm-up
+    walls, cpus = zip(*(run() for _ in range(repeats)), strict=True)
+    med, med_cpu = statistics.median(walls), statistics.median(cpus)
+    rate = steps / med
+    per_sim_s = med / (steps * dt)
+    print(
+        f"{name:<44} {rate:>9,.0f} env-steps/s (min {steps / max(walls):>7,.0f}, max {steps / min(walls):>7,.0f})"
+        f"  {per_sim_s * 1e3:6.2f} ms wall per simulated s  | CPU time: {steps / med_cpu:>7,.0f} steps/s"
+    )
+    return {"case": name, "env_steps_per_s": rate, "wall_per_sim_s": per_sim_s, "cpu_steps_per_s": steps / med_cpu}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5, help="timed repeats per case (median reported)")
+    ap.add_argument("--episodes", type=int, default=4, help="episodes of 8 s per repeat")
+    ap.add_argument("--dt", type=float, default=0.01, help="env control period [s] (default 0.01)")
+    args = ap.parse_args(argv)
+    dt, E, r = args.dt, args.episodes, args.repeats
+    print(f"median of {r} repeats of {E} episodes, dt = {dt:g} s, numpy {np.__version__}")
+    measure("agent alone, adp (exponential Euler)", agent_case("paper", dt, E), dt, r)
+    measure("agent alone, adp_tuned", agent_case("paper", dt, E, config="tuned"), dt, r)
+    measure("agent alone, adp, integrator=rk4", agent_case("paper", dt, E, integrator="rk4"), dt, r)
+    measure("agent alone, adp, decentralised (2 copies)", agent_case("paper", dt, E, mode="decentralised"), dt, r)
+    measure("closed loop with parallel_env, adp", loop_case("paper", dt, E), dt, r)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,372 @@
+"""Rerun the paper's simulation (section 5) with the NN-observer ADP agent: ``hmrc reproduce``.
+
+Command line::
+
+    hmrc reproduce                                   # paper_printed and paper, 50 episodes, ~1 min
+    hmrc reproduce --episodes 1 --out runs/repro-1   # the paper's single run
+    hmrc reproduce --config tuned --scenario paper   # the tuned configuration only on paper
+    hmrc reproduce --variant printed                 # eqs (13), (17), (18) exactly as printed
+
+For each scenario (default ``paper_printed``, the paper's A as printed, and ``paper``, the
+physical A; DESIGN §2 E2) one :class:`agents.adp.ADPAgent` learns online over ``--episodes``
+episodes (the env resets, the agent keeps its weights), then the script writes, into
+``OUT/<scenario>/``:
+
+* ``fig3_W1_V1.png``: W1 and V1 over the whole run (Fig. 3), episode boundaries dotted;
+* ``fig4_W2.png``: the critic weights W2 (Fig. 4), with the optimum's ``P`` read in the basis (20);
+* ``fig5_states.png``: the states and the observer's estimates in the last episode (Fig. 5),
+  including the human's hidden reference ``w``;
+* ``fig6_forces.png``: the two robots' forces in the last episode (Fig. 6), with the optimum's;
+
+and ``OUT/metrics.json``: per scenario ``J`` (last episode), ``J_star``, ``J_zero``,
+``J_ratio = J / J*``, ``score = (J_zero - J) / (J_zero - J*)``, the per-episode ``J`` and
+``J_ratio`` over the training episodes, the final observer output error, the forces' RMS and peak
+and whether ``f1 < f2`` as the paper claims for ``R1 > R2`` (by RMS over the last episode),
+divergence, and wall time. ``J*`` and ``J_zero`` come from :mod:`agents.optimum`.
+
+Seeding: the env and the agent are reset with ``--seed`` at the first episode and ``None``
+afterwards (the env's generator continues), so a run is reproducible from ``--seed``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from agents.adp import CONFIGS, MODES, VARIANTS, ADPAgent
+from agents.base import EnvConfig, Transition
+from hmrc_env import parallel_env, scenario_names
+
+DEFAULT_SCENARIOS = ("paper_printed", "paper")
+
+
+def _references(params: Any) -> tuple[float, float]:
+    """``(J*, J_zero)`` of one episode's parameters (lazy import: the optimum is another module)."""
+    from agents.optimum import reference_cost, zero_force_cost
+
+    return float(reference_cost(params)), float(zero_force_cost(params))
+
+
+def _optimal_rollout(scenario: str, seed: int) -> dict[str, np.ndarray]:
+    """The optimum's forces and states on the same episode, for the figures (privileged oracle)."""
+    from agents.optimum import OptimumAgent
+
+    env = parallel_env(scenario)
+    agent = OptimumAgent()
+    obs, _ = env.reset(seed=seed)
+    agent.reset(seed, EnvConfig.from_env(env), env)
+    forces, states = [], [env.state()[: env.simulator.layout.n].astype(float)]
+    while env.agents:
+        act = agent.act(obs)
+        forces.append(np.concatenate([act[a] for a in env.possible_agents]))
+        obs, *_ = env.step(act)
+        states.append(env.state()[: env.simulator.layout.n].astype(float))
+    return {"force": np.array(forces, dtype=float), "z": np.array(states)}
+
+
+def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """Train one ADP agent online on ``scenario``; return the metrics and what the figures need."""
+    env = parallel_env(scenario)
+    config = EnvConfig.from_env(env)
+    agent = ADPAgent(**agent_kwargs)
+    a0 = env.possible_agents[0]
+    J_ep, ratio_ep, score_ep, traces = [], [], [], []
+    refs: dict[int, tuple[float, float]] = {}
+    wall = 0.0
+    states: list[np.ndarray] = []
+    for e in range(episodes):
+        s = seed if e == 0 else None
+        last = e == episodes - 1
+        t0 = time.perf_counter()
+        obs, _ = env.reset(seed=s)
+        agent.reset(s, config)
+        if last:
+            states = [env.state()[: env.simulator.layout.n].astype(float)]
+        J = 0.0
+        while env.agents:
+            act = agent.act(obs)
+            nxt, rew, term, trunc, info = env.step(act)
+            agent.observe(Transition(obs, act, rew, nxt, term, trunc, info))
+            J -= rew[a0] if config.cost == "team" else sum(rew.values())
+            obs = nxt
+            if last:
+                states.append(env.state()[: env.simulator.layout.n].astype(float))
+        wall += time.perf_counter() - t0
+        pe = env.episode_params
+        if id(pe) not in refs:
+            refs[id(pe)] = _references(pe)
+        J_star, J_zero = refs[id(pe)]
+        J_ep.append(J)
+        ratio_ep.append(J / J_star)
+        score_ep.append((J_zero - J) / (J_zero - J_star))
+        tr = agent.trace()
+        stride = max(1, len(tr["t"]) // 200)  # keep ~200 points per episode for Figs 3-4
+        traces.append({k: tr[k][::stride] for k in ("t", "W1", "V1", "W2")})
+    tr = agent.trace()
+    diag = agent.diagnostics()
+    f = tr["force"][:-1]
+    rms = np.sqrt(np.mean(f * f, axis=0))
+    peak = np.max(np.abs(f), axis=0)
+    steps = episodes * config.n_steps
+    metrics = {
+        "scenario": scenario,
+        "episodes": episodes,
+        "J": J_ep[-1],
+        "J_star": J_star,
+        "J_zero": J_zero,
+        "J_ratio": ratio_ep[-1],
+        "score": score_ep[-1],
+        "episode_J": J_ep,
+        "episode_J_ratio": ratio_ep,
+        "episode_score": score_ep,
+        "final_output_error": float(np.max(tr["ytilde_norm"][-1])),
+        "mean_output_error_last_episode": float(np.nanmean(tr["ytilde_norm"])),
+        "force_rms": rms.tolist(),
+        "force_peak": peak.tolist(),
+        "f1_lt_f2": bool(rms[0] < rms[1]) if rms.size >= 2 else None,
+        "force_rms_ratio_f2_f1": float(rms[1] / rms[0]) if rms.size >= 2 and rms[0] > 0 else None,
+        "diverged": diag["diverged"],
+        "divergence": diag["divergence"],
+        "wall_time_s": wall,
+        "env_steps_per_s": steps / wall,
+        "wall_s_per_simulated_s": wall / (steps * config.dt),
+        "final_W2": tr["W2"][-1].tolist(),
+    }
+    return {
+        "metrics": metrics,
+        "trace": tr,
+        "traces": traces,
+        "states": np.array(states),
+        "agent": agent,
+        "dt": config.dt,
+        "n_steps": config.n_steps,
+    }
+
+
+# ----------------------------------------------------------------------------------------------- figures
+def _run_time(traces: list[dict[str, np.ndarray]], horizon: float) -> tuple[np.ndarray, list[float]]:
+    t = np.concatenate([e * horizon + tr["t"] for e, tr in enumerate(traces)])
+    return t, [e * horizon for e in range(1, len(traces))]
+
+
+def write_figures(res: dict[str, Any], scenario: str, out: Path, optimum: dict[str, np.ndarray] | None) -> list[Path]:
+    """Figs 3-6 of the paper for one run, as PNGs in ``out``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    horizon = res["n_steps"] * res["dt"]
+    traces = res["traces"]
+    t_run, bounds = _run_time(traces, horizon)
+    agent: ADPAgent = res["agent"]
+    paths = []
+
+    def marks(ax: Any) -> None:
+        for b in bounds if len(bounds) <= 60 else []:
+            ax.axvline(b, color="0.85", lw=0.5, ls=":")
+
+    # Fig 3: W1 and V1 (copy 0) over the run
+    W1 = np.concatenate([tr["W1"][:, 0] for tr in traces])
+    V1 = np.concatenate([tr["V1"][:, 0] for tr in traces])
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    axes[0].plot(t_run, W1.reshape(len(t_run), -1), lw=0.6)
+    axes[0].set_ylabel(r"$\hat W_1$ entries")
+    axes[1].plot(t_run, V1.reshape(len(t_run), -1), lw=0.6)
+    axes[1].set_ylabel(r"$\hat V_1$ entries")
+    axes[1].set_xlabel(f"time over the run [s] ({len(traces)} episodes of {horizon:g} s)")
+    for ax in axes:
+        marks(ax)
+    fig.suptitle(f"Fig. 3: observer NN weights, {scenario}")
+    paths.append(_save(fig, out / "fig3_W1_V1.png"))
+
+    # Fig 4: W2 (copy 0), with the optimum's P in the basis (20) as dashed levels when known
+    W2 = np.concatenate([tr["W2"][:, 0] for tr in traces])
+    fig, ax = plt.subplots(figsize=(8, 4))
+    a, b = np.triu_indices(agent.n)
+    labels = [f"$z_{i + 1}^2$" if i == j else f"$z_{i + 1} z_{j + 1}$" for i, j in zip(a, b, strict=True)]
+    lines = ax.plot(t_run, W2, lw=0.8, label=labels)
+    if len(lines) <= 10:
+        ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, title="basis (20)")
+    if optimum is not None and "W2_star" in optimum:
+        for ln, w in zip(lines, optimum["W2_star"], strict=True):
+            ax.axhline(w, color=ln.get_color(), lw=0.6, ls="--")
+    marks(ax)
+    ax.set_xlabel(f"time over the run [s] ({len(traces)} episodes)")
+    ax.set_ylabel(r"$\hat W_2$ entries")
+    ax.set_yscale("symlog", linthresh=1e-2)
+    ax.set_title(f"Fig. 4: critic weights, {scenario} (dashed: the optimum's P in the basis (20))")
+    paths.append(_save(fig, out / "fig4_W2.png"))
+
+    # Fig 5: states and estimates, last episode
+    tr, z = res["trace"], res["states"]
+    t = tr["t"]
+    zh = tr["zhat"][:, 0]
+    n, d = agent.n, agent.dim
+    k = (n - 2 * d) // 2
+    names = [
+        (r"$\dot x$ [m/s]", 0, 0),
+        (r"$x$ [m]", d, d),
+        (r"$w$ (human's reference, hidden) [m]", 2 * d, 2 * d),
+        (r"$w_1$ ($x_{d1}$ with $V_2 = 1$) [m]", 2 * d + k, z.shape[1] - k),
+    ]
+    fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
+    for ax, (label, i_hat, i_true) in zip(axes, names, strict=True):
+        ax.plot(t, z[:, i_true], label="true", lw=1.2)
+        ax.plot(t, zh[:, i_hat], "--", label="estimate", lw=1.2)
+        ax.set_ylabel(label)
+    axes[0].legend(loc="upper right")
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle(f"Fig. 5: states and observer estimates, last episode, {scenario}")
+    paths.append(_save(fig, out / "fig5_states.png"))
+
+    # Fig 6: forces, last episode
+    f = tr["force"][:-1]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for i in range(f.shape[1]):
+        (ln,) = ax.plot(t[:-1], f[:, i], label=f"$f_{i + 1}$ (ADP, $R_{i + 1}$ = {agent.R[i // d]:g})", lw=1.2)
+        if optimum is not None:
+            ax.plot(t[:-1], optimum["force"][:, i], ls=":", color=ln.get_color(), label=f"$f_{i + 1}^*$ (optimum)")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("force [N]")
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(f"Fig. 6: the robots' forces, last episode, {scenario}")
+    paths.append(_save(fig, out / "fig6_forces.png"))
+    return paths
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
+    """The optimum's value ``z0' P0 z0`` written in the basis (20): ``W2* = [P_aa or 2 P_ab]``."""
+    try:
+        from agents.optimum import finite_horizon_lqr
+        from hmrc_env import model
+
+        p = parallel_env(scenario).params
+        P0 = finite_horizon_lqr(model.sampled_systems(p), p.n_steps, p)[1][0]
+    except Exception:  # the figure is still drawn without the reference levels
+        return None
+    if P0.shape != (n, n):  # the agent's state has another size than the model's (k1 != k2)
+        return None
+    a, b = np.triu_indices(n)
+    return np.where(a == b, 1.0, 2.0) * P0[a, b]
+
+
+# ----------------------------------------------------------------------------------------------- command line
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="hmrc reproduce",
+        description="Rerun the paper's ADP simulation (section 5): Figs 3-6 as PNGs and a JSON of J, J/J*, the "
+        "score, per-episode J, the final observer error and the f1 < f2 check, per scenario.",
+    )
+    ap.add_argument(
+        "--scenario",
+        action="append",
+        metavar="NAME",
+        help=f"scenario; repeat for several (default: {' and '.join(DEFAULT_SCENARIOS)}; one of: "
+        f"{', '.join(scenario_names())})",
+    )
+    ap.add_argument(
+        "--episodes",
+        type=int,
+        default=50,
+        metavar="E",
+        help="online training episodes, the agent kept across them (default 50, about a minute)",
+    )
+    ap.add_argument("--seed", type=int, default=0, help="seed of the first reset of env and agent (default 0)")
+    ap.add_argument("--config", default="paper", choices=sorted(CONFIGS), help="ADP configuration (default paper)")
+    ap.add_argument("--variant", default="corrected", choices=VARIANTS, help="equations (default corrected)")
+    ap.add_argument("--mode", default="centralised", choices=MODES, help="multi-agent reading (default centralised)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/reproduce"),
+        metavar="DIR",
+        help="output directory (default runs/reproduce)",
+    )
+    ap.add_argument("--no-plot", action="store_true", help="write the metrics only")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``hmrc reproduce``: train, score, plot; print a one-line summary per scenario."""
+    ap = _parser()
+    args = ap.parse_args(argv)
+    scenarios = args.scenario or list(DEFAULT_SCENARIOS)
+    if args.episodes < 1:
+        ap.error("--episodes must be >= 1")
+    for sc in scenarios:
+        if sc not in scenario_names():
+            ap.error(f"unknown scenario {sc!r}: valid names are {scenario_names()}")
+    agent_kwargs = {"config": args.config, "variant": args.variant, "mode": args.mode}
+    args.out.mkdir(parents=True, exist_ok=True)
+    report: dict[str, Any] = {"agent": agent_kwargs, "seed": args.seed, "episodes": args.episodes, "scenarios": {}}
+    t0 = time.perf_counter()
+    for sc in scenarios:
+        res = run_scenario(sc, args.episodes, args.seed, agent_kwargs)
+        m = res["metrics"]
+        if not args.no_plot:
+            opt = None
+            try:
+                opt = _optimal_rollout(sc, args.seed)
+                w2 = _optimum_W2(sc, res["agent"].n)
+                if w2 is not None:
+                    opt["W2_star"] = w2
+            except ImportError:
+                pass
+            m["figures"] = [str(p) for p in write_figures(res, sc, args.out / sc, opt)]
+        report["scenarios"][sc] = m
+        r = m["episode_J_ratio"]
+        div = m["divergence"]
+        div_text = f"episode {div['episode']}, step {div['step']} ({div['reason']})" if div else "no"
+        picks = ", ".join(f"{i}: {r[i - 1]:.3f}" for i in (1, 10, 50) if i <= len(r))
+        print(
+            f"{sc:14s} J/J* by episode ({picks}); last {m['J_ratio']:.4f}, score {m['score']:+.3f}, "
+            f"observer error {m['final_output_error']:.2e}, f1 < f2: {m['f1_lt_f2']}, "
+            f"diverged: {div_text}"
+        )
+    report["wall_time_s"] = time.perf_counter() - t0
+    path = args.out / "metrics.json"
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(_jsonable(report), indent=2, allow_nan=False))
+    tmp.replace(path)
+    figs = "" if args.no_plot else f" and Figs 3-6 under {args.out}/<scenario>/"
+    print(f"wrote {path}{figs} in {report['wall_time_s']:.1f} s")
+    return 0
+
+
+def _jsonable(x: Any) -> Any:
+    """Plain JSON: numpy scalars to Python, non-finite floats to None."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.bool_ | bool):
+        return bool(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, float | np.floating):
+        return float(x) if math.isfinite(x) else None
+    return x
+
+
+if __name__ == "__main__":
+    sys.exit(main())
