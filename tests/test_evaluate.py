@@ -13,7 +13,8 @@ import pytest
 from agents.base import Agent, EnvConfig, Transition
 from agents.optimum import reference_cost
 from hmrc_env import make_params
-from train.evaluate import _parse_value, evaluate, format_table, main, mean_ci
+from train.common import parse_value
+from train.evaluate import evaluate, format_table, main, mean_ci
 
 SHORT = {"dt": 0.05, "horizon": 2.0}  # 40 steps: the evaluator's logic, cheaply
 
@@ -168,12 +169,12 @@ def test_cli_help_documents_every_option(capsys) -> None:
 
 
 def test_parse_values() -> None:
-    assert _parse_value("64") == 64 and isinstance(_parse_value("64"), int)
-    assert _parse_value("0.001") == 0.001
-    assert _parse_value("0.01,0.001") == (0.01, 0.001)
-    assert _parse_value("(1, 2)") == (1, 2)
-    assert _parse_value("individual") == "individual"
-    assert _parse_value("True") is True
+    assert parse_value("64") == 64 and isinstance(parse_value("64"), int)
+    assert parse_value("0.001") == 0.001
+    assert parse_value("0.01,0.001") == (0.01, 0.001)
+    assert parse_value("(1, 2)") == (1, 2)
+    assert parse_value("individual") == "individual"
+    assert parse_value("True") is True
 
 
 def test_bad_input_names_the_field_and_the_valid_values(capsys) -> None:

@@ -36,8 +36,6 @@ episode row: mean and a 95% Student-t interval (:func:`mean_ci`).
 from __future__ import annotations
 
 import argparse
-import ast
-import csv
 import json
 import math
 import sys
@@ -55,6 +53,7 @@ from agents.nash import nash_costs
 from agents.optimum import reference_cost, zero_force_cost
 from hmrc_env import model, parallel_env, scenario_names
 from hmrc_env.params import HMRCParams
+from train.common import jsonable, parse_key_value, write_csv
 
 __all__ = ["EvalResult", "evaluate", "format_table", "main", "mean_ci", "plot_trajectory", "run_episode"]
 
@@ -107,9 +106,9 @@ class EvalResult:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         files = {"episodes": out / "episodes.csv", "summary": out / "summary.json"}
-        _write_csv(files["episodes"], self.episodes)
+        write_csv(files["episodes"], self.episodes)
         files["summary"].write_text(
-            json.dumps(_jsonable({"summary": self.summary, "episodes": self.episodes}), indent=2) + "\n"
+            json.dumps(jsonable({"summary": self.summary, "episodes": self.episodes}), indent=2) + "\n"
         )
         if plot and self.trajectory is not None:
             files["trajectory"] = out / "trajectory.png"
@@ -328,32 +327,6 @@ def _summarise(
 
 
 # ----------------------------------------------------------------------------------- output
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(x) else None  # strict JSON has no NaN
-    if isinstance(x, str | int | bool) or x is None:
-        return x
-    return repr(x)
-
-
-def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
-    fields: list[str] = []
-    for r in rows:
-        fields += [k for k in r if k not in fields]
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=fields)
-        w.writeheader()
-        w.writerows(rows)
-
-
 def plot_trajectory(traj: dict[str, Any], path: str | Path, title: str = "") -> None:
     """Three panels over time: position with both references, each robot's force (and the
     human's, dashed), and the running cost against ``J*``. Agg canvas, no global pyplot state."""
@@ -432,22 +405,6 @@ def format_table(summaries: Sequence[dict[str, Any]]) -> str:
 
 
 # ----------------------------------------------------------------------------------- CLI
-def _parse_value(text: str) -> Any:
-    """A Python literal if it is one (``64``, ``0.001``, ``(0.01, 0.001)``, ``0.01,0.001``,
-    ``True``), else the string itself (``team``)."""
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-
-
-def _key_value(text: str) -> tuple[str, Any]:
-    key, sep, value = text.partition("=")
-    if not sep or not key.strip():
-        raise argparse.ArgumentTypeError(f"{text!r} is not of the form key=value")
-    return key.strip(), _parse_value(value.strip())
-
-
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="hmrc evaluate",
@@ -474,7 +431,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--episodes", type=int, default=1, metavar="E", help="episodes per run, agent kept (default 1)")
     ap.add_argument(
         "--set",
-        type=_key_value,
+        type=parse_key_value,
         action="append",
         default=[],
         metavar="KEY=VALUE",
@@ -483,7 +440,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--agent-arg",
-        type=_key_value,
+        type=parse_key_value,
         action="append",
         default=[],
         metavar="KEY=VALUE",
@@ -546,7 +503,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.out is not None:
         rows = [{k: v for k, v in s.items() if not isinstance(v, dict | list)} for s in summaries]
         args.out.mkdir(parents=True, exist_ok=True)
-        _write_csv(args.out / "summary.csv", rows)
+        write_csv(args.out / "summary.csv", rows)
         print(f"\nwrote {args.out}/summary.csv and one directory per scenario/agent")
     return 0
 

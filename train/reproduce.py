@@ -32,8 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -43,6 +41,7 @@ import numpy as np
 from agents.adp import CONFIGS, MODES, VARIANTS, ADPAgent
 from agents.base import EnvConfig, Transition
 from hmrc_env import parallel_env, scenario_names
+from train.common import atomic_write, jsonable
 
 DEFAULT_SCENARIOS = ("paper_printed", "paper")
 
@@ -343,30 +342,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     report["wall_time_s"] = time.perf_counter() - t0
     path = args.out / "metrics.json"
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(_jsonable(report), indent=2, allow_nan=False))
-    tmp.replace(path)
+    atomic_write(path, json.dumps(jsonable(report), indent=2, allow_nan=False))
     figs = "" if args.no_plot else f" and Figs 3-6 under {args.out}/<scenario>/"
     print(f"wrote {path}{figs} in {report['wall_time_s']:.1f} s")
     return 0
-
-
-def _jsonable(x: Any) -> Any:
-    """Plain JSON: numpy scalars to Python, non-finite floats to None."""
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.bool_ | bool):
-        return bool(x)
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(x) else None
-    return x
-
-
-if __name__ == "__main__":
-    sys.exit(main())
