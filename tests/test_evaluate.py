@@ -197,7 +197,7 @@ def test_bad_input_names_the_field_and_the_valid_values(capsys) -> None:
     for argv, message in [
         (["--agent", "optimun"], "valid names"),
         (["--agent", "zero", "--set", "n_robot=4"], "n_robots"),
-        (["--agent", "zero", "--set", "dt"], "key=value"),
+        (["--agent", "zero", "--set", "dt"], "KEY=VALUE"),
         (["--agent", "zero", "--bogus"], "unrecognized arguments"),
     ]:
         with pytest.raises(SystemExit) as e:
