@@ -1,0 +1,132 @@
+"""A trained Stable-Baselines3 baseline (``hmrc train``) as an agent of the common protocol.
+
+``SB3Agent(path=...)`` takes a run directory (it loads ``final/``, else ``best/``, else the newest
+checkpoint), a model directory (one holding ``meta.json``) or a ``model_0.zip`` inside one. The
+model's whole observation pipeline is replayed: the fixed feature map, the frame stack
+(``VecFrameStack`` semantics) and the frozen ``VecNormalize`` statistics, then ``[-1, 1]`` actions
+are mapped back to newtons. Every mode loads: centralised (one model, joint force), shared (one
+model per robot row, one-hot id appended) and independent (one model per robot).
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from agents.base import Agent, EnvConfig
+
+__all__ = ["SB3Agent", "resolve_model_dir"]
+
+_LAYOUT = {"centralised": "joint", "shared": "shared", "independent": "robot"}
+
+
+def resolve_model_dir(path: str | Path, which: str = "final") -> Path:
+    """The model directory that ``path`` names (see the module docstring)."""
+    p = Path(path)
+    if p.is_file() and p.suffix == ".zip":
+        p = p.parent
+    if (p / "meta.json").exists():
+        return p
+    candidates = [p / which, p / "final", p / "best"]
+    latest = p / "checkpoints" / "latest"
+    if latest.exists():
+        candidates.append(p / "checkpoints" / latest.read_text().strip())
+    for c in candidates:
+        if (c / "meta.json").exists():
+            return c
+    raise FileNotFoundError(f"{path}: no SB3 model here (expected meta.json in it, or a run dir with final/)")
+
+
+class SB3Agent(Agent):
+    """Acts with a model trained by ``hmrc train`` (any algorithm, any mode). Not an online learner:
+    ``observe`` does nothing; ``save`` copies the model directory."""
+
+    name: ClassVar[str] = "sb3"
+
+    def __init__(self, path: str | Path | None = None, *, which: str = "final", deterministic: bool = True) -> None:
+        self.which, self.deterministic = which, deterministic
+        self.meta: dict[str, Any] = {}
+        self.model_dir: Path | None = None
+        self._ctrls: list[Any] = []
+        self._config: EnvConfig | None = None
+        self._start = True
+        if path is not None:
+            self.load(path)
+
+    # ------------------------------------------------------------------------------ persistence
+    def load(self, path: str | Path) -> None:
+        from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
+
+        from train.sb3_wrappers import Controller, Featurizer
+
+        d = resolve_model_dir(path, self.which)
+        meta = json.loads((d / "meta.json").read_text())
+        cls = {"ppo": PPO, "sac": SAC, "td3": TD3, "a2c": A2C, "ddpg": DDPG}[meta["algo"]]
+        feat = Featurizer.from_dict(meta["featurizer"])
+        ctrls = []
+        for i, name in enumerate(meta["models"]):
+            vn = None
+            if meta["vecnormalize"][i]:
+                with open(d / meta["vecnormalize"][i], "rb") as f:
+                    vn = pickle.load(f)  # VecNormalize without its venv: only its statistics are used
+                vn.training = False
+            ctrls.append(
+                Controller(
+                    cls.load(str(d / name), device="cpu"),
+                    feat,
+                    layout=_LAYOUT[meta["mode"]],
+                    n_robots=int(meta["n_robots"]),
+                    action_scale=float(meta["action_scale"]),
+                    frame_stack=int(meta["frame_stack"]),
+                    vecnorm=vn,
+                    deterministic=self.deterministic,
+                )
+            )
+        self.meta, self.model_dir, self._ctrls = meta, d, ctrls
+
+    def save(self, path: str | Path) -> None:
+        if self.model_dir is None:
+            raise RuntimeError("SB3Agent has no model: pass path= or call load() first")
+        shutil.copytree(self.model_dir, Path(path), dirs_exist_ok=True)
+
+    # ------------------------------------------------------------------------------ protocol
+    def reset(self, seed: int | None, config: EnvConfig, env: Any = None) -> None:
+        if not self._ctrls:
+            raise RuntimeError("SB3Agent has no model: pass path= or call load() first")
+        m = self.meta
+        n_obs = int(config.observation_space.shape[0])
+        got = (config.n_robots, config.dim, n_obs, config.observation)
+        want = (m["n_robots"], m["dim"], m["n_obs"], m.get("observation", "output"))
+        if got != want:
+            raise ValueError(
+                f"SB3 model {self.model_dir} was trained for (n_robots, dim, n_obs, observation) = {want}, "
+                f"the env has {got}"
+            )
+        if config.scenario != m["scenario"]:
+            import warnings
+
+            warnings.warn(f"SB3 model trained on {m['scenario']!r} now acts in {config.scenario!r}", stacklevel=2)
+        self._config = config
+        for c in self._ctrls:
+            c.reset()
+        self._start = True
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        cfg = self._config
+        if cfg is None:
+            raise RuntimeError("call reset() before act()")
+        d = cfg.dim
+        start = np.array([self._start])
+        self._start = False
+        if self.meta["mode"] == "independent":
+            rows = [np.asarray(observations[a], np.float32)[None] for a in cfg.agents]
+            u = np.concatenate([c(o, start) for o, c in zip(rows, self._ctrls, strict=True)], axis=1)[0]
+        else:
+            row = np.asarray(observations[next(iter(observations))], np.float32)[None]
+            u = self._ctrls[0](row, start)[0]
+        return {a: u[i * d : (i + 1) * d].astype(np.float32) for i, a in enumerate(cfg.agents) if a in observations}

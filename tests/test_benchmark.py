@@ -1,0 +1,364 @@
+"""``hmrc benchmark`` (issue #6): the plan, both executors, resumption, determinism, the report.
+
+Small on purpose: half-second episodes (``horizon=0.5``), a stand-in agent and a stand-in online
+learner defined here (the workers import this module by the registry's import path), two scenarios.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import pytest
+import yaml
+
+from agents import Agent, EnvConfig, register_agent
+from hmrc_env import scenario_names
+from train import benchmark as bm
+from train.evaluate import evaluate
+
+FAIL_VAR = "HMRC_TEST_STANDIN_FAIL"  # "interrupt:<seed>" or "error:<seed>": the stand-in fails on that run seed
+HORIZON = {"horizon": 0.5}
+
+
+class StandIn(Agent):
+    """A proportional-derivative pull toward the robots' reference, split equally (no hidden state)."""
+
+    name: ClassVar[str] = "standin"
+
+    def __init__(self, gain: float = 200.0) -> None:
+        self.gain = float(gain)
+
+    def reset(self, seed: int | None, config: EnvConfig, env: Any = None) -> None:
+        self.config = config
+        kind, _, s = os.environ.get(FAIL_VAR, "").partition(":")
+        if kind and seed == int(s):
+            raise (KeyboardInterrupt if kind == "interrupt" else RuntimeError)(f"stand-in told to fail on seed {s}")
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        c, d = self.config, self.config.dim
+        o = np.asarray(observations[c.agents[0]], dtype=float)
+        f = (self.gain * (c.V2 @ o[2 * d : c.n_y] - o[d : 2 * d]) - np.sqrt(self.gain) * o[:d]) / c.n_robots
+        return {a: f.astype(np.float32) for a in c.agents}
+
+
+class StandInLearner(StandIn):
+    """An online "learner": its gain grows by half after every episode while ``learning``."""
+
+    name: ClassVar[str] = "standin_learner"
+
+    def __init__(self, gain: float = 20.0) -> None:
+        super().__init__(gain)
+        self.learning = True
+        self._started = False
+
+    def reset(self, seed: int | None, config: EnvConfig, env: Any = None) -> None:
+        super().reset(seed, config, env)
+        if self._started and self.learning:
+            self.gain *= 1.5
+        self._started = True
+
+    def diagnostics(self) -> dict[str, Any]:
+        return {"gain": self.gain, "diverged": False}
+
+
+register_agent("standin", f"{__name__}:StandIn")
+register_agent("standin_learner", f"{__name__}:StandInLearner")
+
+PRESETS = {
+    "entries": {
+        "standin": {"agent": "standin"},
+        "standin_learner": {"agent": "standin_learner", "learner": "online"},
+        "impedance": {"agent": "impedance"},
+        "optimum": {"agent": "optimum"},
+        "zero": {"agent": "zero"},
+        "sb3_tiny": {
+            "agent": "sb3",
+            "learner": "sb3",
+            "algo": "ppo",
+            "mode": "centralised",
+            "sets": [
+                "n_envs=4",
+                "hyperparams.n_steps=32",
+                "hyperparams.batch_size=64",
+                "hyperparams.n_epochs=1",
+                "eval_freq=128",
+                "eval_episodes=1",
+                "checkpoint_freq=100000",
+            ],
+        },
+    },
+    "presets": {
+        "short": {
+            "agents": ["standin", "standin_learner", "impedance", "optimum"],
+            "scenarios": ["paper", "randomized_human"],
+            "seeds": 2,
+            "episodes": 2,
+            "train_episodes": 3,
+            "sb3_timesteps": 256,
+        },
+        "full": {"agents": ["zero"], "scenarios": "all", "seeds": 1, "episodes": 1},
+    },
+}
+
+
+@pytest.fixture(scope="module")
+def presets(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("presets") / "presets.yaml"
+    path.write_text(yaml.safe_dump(PRESETS))
+    return path
+
+
+@pytest.fixture(scope="module")
+def cells(presets: Path) -> list[bm.Cell]:
+    return bm.plan_cells(overrides=HORIZON, presets_file=presets)
+
+
+@pytest.fixture(scope="module")
+def process_run(cells: list[bm.Cell], tmp_path_factory: pytest.TempPathFactory) -> bm.BenchmarkRun:
+    """The default (test) preset, run once by the local process pool."""
+    out = tmp_path_factory.mktemp("process")
+    run = bm.run_benchmark(cells, out, executor="process", workers=2)
+    assert not run.failed and not run.interrupted
+    bm.write_report(out, cells, command="hmrc benchmark (test)")
+    return run
+
+
+def _results(out: Path, cells: list[bm.Cell]) -> dict[str, dict[str, Any]]:
+    return {c.key: r for c in cells if (r := bm.load_result(out / "cells", c)) is not None}
+
+
+def _cell(cells: list[bm.Cell], entry: str, scenario: str, seed: int) -> bm.Cell:
+    return next(c for c in cells if (c.entry, c.scenario, c.seed) == (entry, scenario, seed))
+
+
+# ------------------------------------------------------------------------------------------------ the plan
+def test_plan_of_the_real_presets() -> None:
+    short = bm.plan_cells()
+    assert {c.entry for c in short} >= {"zero", "impedance", "load_sharing", "optimum", "optimum_output", "adp"}
+    assert {c.entry for c in short} >= {"adp_tuned", "sb3_ppo"}
+    assert len(short) == len({c.key for c in short}), "cell keys must be unique"
+    assert [c.key for c in bm.plan_cells()] == [c.key for c in short], "keys must be stable"
+    full = bm.plan_cells(preset="full")
+    n_seeds = lambda cs: len({c.seed for c in cs})  # noqa: E731
+    assert n_seeds(full) > n_seeds(short) and full[0].episodes > short[0].episodes
+    assert {c.scenario for c in full} == {c.scenario for c in short} == set(scenario_names())
+    assert max(c.sb3["timesteps"] for c in full if c.sb3) > max(c.sb3["timesteps"] for c in short if c.sb3)
+
+
+def test_keys_follow_configuration_and_code(presets: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A finished cell is reused only for the same resolved configuration and the same source code."""
+    base = bm.plan_cells(["standin"], ["paper"], [0], 1, presets_file=presets)[0]
+    assert bm.plan_cells(["standin"], ["paper"], [0], 2, presets_file=presets)[0].key != base.key
+    assert bm.plan_cells(["standin"], ["paper"], [0], 1, overrides=HORIZON, presets_file=presets)[0].key != base.key
+    monkeypatch.setattr(bm, "code_fingerprint", lambda modules: "edited")
+    assert bm.plan_cells(["standin"], ["paper"], [0], 1, presets_file=presets)[0].key != base.key
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"agents": ["optimum", "no_such_agent"]}, "valid names are"),
+        ({"scenarios": "paper,atlantis"}, "valid names are"),
+        ({"overrides": {"no_such_field": 1}}, "valid names are"),
+        ({"preset": "medium"}, "valid presets are"),
+    ],
+)
+def test_bad_names_are_rejected_with_the_valid_ones(kwargs: dict[str, Any], message: str) -> None:
+    with pytest.raises((ValueError, TypeError), match=message) as e:
+        bm.plan_cells(**kwargs)
+    if "agents" in kwargs:
+        assert "optimum" in str(e.value) and "adp_tuned" in str(e.value) and "sb3_ppo" in str(e.value)
+    if "scenarios" in kwargs:
+        assert "randomized_human" in str(e.value)
+
+
+def test_cli_rejects_bad_names_before_any_work(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    for argv in (["--agents", "optimum,nope"], ["--scenarios", "nowhere"], ["--executor", "dask"]):
+        with pytest.raises(SystemExit) as e:
+            bm.main([*argv, "--out", str(tmp_path / "out")])
+        assert e.value.code == 2
+        err = capsys.readouterr().err
+        assert "valid names are" in err or "invalid choice" in err
+    assert not (tmp_path / "out").exists(), "nothing may run or be written"
+
+
+def test_help_documents_every_option() -> None:
+    text = bm.build_parser().format_help()
+    for opt in ("--agents", "--scenarios", "--seeds", "--episodes", "--out", "--workers", "--full", "--executor"):
+        assert opt in text
+    for opt in ("--address", "--resume", "--fresh", "--train-episodes", "--sb3-timesteps", "--set", "--list"):
+        assert opt in text
+
+
+# ------------------------------------------------------------------------------------------------ running
+def test_table_matches_the_evaluator(process_run: bm.BenchmarkRun, cells: list[bm.Cell]) -> None:
+    out = process_run.out
+    assert len(process_run.ran) == len(cells) and not process_run.skipped
+    res = _results(out, cells)
+    # a fixed agent: the evaluator on the same seeds, directly
+    direct = evaluate("impedance", "randomized_human", [0, 1], 2, HORIZON, plot=False)
+    rows = [r for s in (0, 1) for r in res[_cell(cells, "impedance", "randomized_human", s).key]["rows"]]
+    assert [r["J"] for r in rows] == [r["J"] for r in direct.episodes]
+    summary = {(s["scenario"], s["agent"]): s for s in bm.summarise(cells, res)}
+    row = summary[("randomized_human", "impedance")]
+    assert row["J_ratio_mean"] == pytest.approx(direct.summary["J_ratio_mean"], rel=1e-12)
+    table = (out / "tables" / "randomized_human.md").read_text()
+    line = next(ln for ln in table.splitlines() if ln.startswith("| `impedance`"))
+    assert f"| {direct.summary['J_ratio_mean']:.4f} |" in line
+    # an online learner: train on the training seed, freeze, evaluate on the cell's seed
+    c = _cell(cells, "standin_learner", "paper", 1)
+    agent = StandInLearner()
+    train = evaluate(agent, "paper", [bm.TRAIN_SEED_OFFSET + 1], c.train_episodes, HORIZON, plot=False)
+    agent.learning = False
+    ev = evaluate(agent, "paper", [1], c.episodes, HORIZON, plot=False)
+    got = res[c.key]
+    assert [r["J"] for r in got["rows"] if r["phase"] == "train"] == [r["J"] for r in train.episodes]
+    assert [r["J"] for r in got["rows"] if r["phase"] == "eval"] == [r["J"] for r in ev.episodes]
+    assert got["train_env_steps"] == train.summary["total_env_steps"] == 3 * 50
+    assert [p["J_ratio"] for p in got["learning_curve"]] == [r["J_ratio"] for r in train.episodes]
+    assert got["diagnostics"]["gain"] == pytest.approx(20.0 * 1.5**2)  # grown at the 2nd and 3rd training reset
+
+
+def test_results_folder(process_run: bm.BenchmarkRun, cells: list[bm.Cell]) -> None:
+    out = process_run.out
+    for name in ("episodes.csv", "learning_curves.csv", "summary.csv", "README_table.md", "config.yaml"):
+        assert (out / name).stat().st_size > 0, name
+    for sc in ("paper", "randomized_human"):
+        assert (out / "tables" / f"{sc}.md").exists()
+        assert (out / "plots" / f"learning_{sc}.png").stat().st_size > 1000
+        assert (out / "plots" / f"trajectory_{sc}.png").stat().st_size > 1000
+    with (out / "episodes.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    n_eval = sum(c.episodes for c in cells)
+    n_train = sum(c.train_episodes for c in cells)
+    assert sum(r["phase"] == "eval" for r in rows) == n_eval and sum(r["phase"] == "train" for r in rows) == n_train
+    assert {"J", "J_star", "J_ratio", "score", "peak_force_robot_0", "wall_time", "env_steps"} <= set(rows[0])
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    assert [c["key"] for c in config["cells"]] == [c.key for c in cells]
+    versions = json.loads((out / "versions.json").read_text())
+    assert versions["packages"]["numpy"] == np.__version__ and versions["cpu_count"] == os.cpu_count()
+    readme = (out / "README_table.md").read_text()
+    assert readme.startswith("Generated by `hmrc benchmark (test)` on ") and f"{os.cpu_count()} CPUs" in readme
+
+
+def test_deterministic_tables(process_run: bm.BenchmarkRun, cells: list[bm.Cell], tmp_path: Path) -> None:
+    """A second run (another executor, another folder) gives the same tables but for wall time."""
+    run = bm.run_benchmark(cells, tmp_path, executor="serial")
+    assert len(run.ran) == len(cells)
+    a = bm.render_tables(cells, _results(process_run.out, cells), wall_time=False)
+    b = bm.render_tables(cells, _results(tmp_path, cells), wall_time=False)
+    assert a == b and set(a) == {"paper", "randomized_human"}
+
+
+def test_resume_runs_only_missing_cells(process_run: bm.BenchmarkRun, cells: list[bm.Cell], tmp_path: Path) -> None:
+    out = tmp_path / "r"
+    shutil.copytree(process_run.out, out)
+    victim = _cell(cells, "standin", "randomized_human", 1)
+    (out / "cells" / f"{victim.filename}.json").unlink()
+    mtimes = {p.name: p.stat().st_mtime_ns for p in (out / "cells").glob("*.json")}
+    run = bm.run_benchmark(cells, out, executor="process", workers=2)
+    assert run.ran == [victim.key] and len(run.skipped) == len(cells) - 1
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "cells").glob("*.json") if p.name in mtimes} == mtimes
+    log = (out / "benchmark.log").read_text().splitlines()
+    assert sum(" ran " in ln for ln in log) == len(cells) + 1  # the first run's cells, then the victim only
+    # --fresh starts over
+    assert len(bm.run_benchmark(cells, out, executor="serial", resume=False).ran) == len(cells)
+
+
+def test_interrupted_benchmark_resumes(cells: list[bm.Cell], tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C in a cell (a KeyboardInterrupt raised in the worker) stops the run; the rerun continues."""
+    sub = [c for c in cells if c.entry == "standin"]
+    monkeypatch.setenv(FAIL_VAR, "interrupt:1")
+    first = bm.run_benchmark(sub, tmp_path, executor="process", workers=1)
+    assert first.interrupted
+    done = set(first.ran)
+    assert done and len(done) < len(sub)
+    assert all(c.key not in done for c in sub if c.seed == 1)
+    monkeypatch.delenv(FAIL_VAR)
+    second = bm.run_benchmark(sub, tmp_path, executor="process", workers=1)
+    assert not second.interrupted and not second.failed
+    assert set(second.ran).isdisjoint(done) and set(second.ran) | done == {c.key for c in sub}
+    assert set(second.skipped) == done
+
+
+def test_failed_cell_is_reported_and_rerun(
+    cells: list[bm.Cell], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sub = [c for c in cells if c.entry == "standin" and c.scenario == "paper"]
+    monkeypatch.setenv(FAIL_VAR, "error:0")
+    run = bm.run_benchmark(sub, tmp_path, executor="process", workers=2)
+    bad = _cell(sub, "standin", "paper", 0).key
+    assert list(run.failed) == [bad] and "stand-in told to fail" in run.failed[bad]
+    assert run.ran == [_cell(sub, "standin", "paper", 1).key]
+    table = bm.render_tables(sub, _results(tmp_path, sub))["paper"]
+    assert "1 cell(s) missing" in table
+    monkeypatch.delenv(FAIL_VAR)
+    assert bm.run_benchmark(sub, tmp_path, executor="serial").ran == [bad]
+
+
+def test_ray_executor_matches_process(process_run: bm.BenchmarkRun, cells: list[bm.Cell], tmp_path: Path) -> None:
+    ray = pytest.importorskip("ray")
+    # Ray workers import agents by module path, so registry agents only (this test module is not on their path)
+    sub = [c for c in cells if c.entry in ("impedance", "optimum")]
+    run = bm.run_benchmark(sub, tmp_path, executor="ray", workers=2)  # starts and stops a local Ray instance
+    assert not ray.is_initialized(), "the executor must shut down the Ray instance it started"
+    assert len(run.ran) == len(sub) and not run.failed
+    a = bm.render_tables(sub, _results(process_run.out, sub), wall_time=False)
+    b = bm.render_tables(sub, _results(tmp_path, sub), wall_time=False)
+    assert a == b
+    assert any(r["pid"] != os.getpid() for r in _results(tmp_path, sub).values())
+
+
+def test_ray_cluster_address(tmp_path: Path) -> None:
+    """``--address``: the command joins a running Ray cluster (here a local instance started by the test)
+    and ships this checkout's packages to it; a driver already connected is reused and left running."""
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        address = ray.get_runtime_context().gcs_address
+        argv = ["--executor", "ray", "--address", address, "--agents", "optimum", "--scenarios", "paper"]
+        argv += ["--seeds", "2", "--set", "horizon=0.5", "--out", str(tmp_path / "cli"), "--no-plots"]
+        p = subprocess.run(
+            [sys.executable, "-m", "train.cli", "benchmark", *argv], capture_output=True, text=True, timeout=180
+        )
+        assert p.returncode == 0, p.stderr
+        assert "| `optimum` | 1.0000 | 1.000 [1.000, 1.000] |" in p.stdout
+        cells = bm.plan_cells(["zero"], ["paper"], [0], 1, overrides=HORIZON)
+        run = bm.run_benchmark(cells, tmp_path / "connected", executor="ray")
+        assert run.ran == [cells[0].key] and ray.is_initialized()
+    finally:
+        ray.shutdown()
+
+
+def test_cli_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["--agents", "zero", "optimum", "--scenarios", "paper", "--seeds", "2", "--set", "horizon=0.5"]
+    argv += ["--out", str(tmp_path), "--executor", "serial", "--no-progress"]
+    assert bm.main(argv) == 0
+    printed = capsys.readouterr()
+    readme = (tmp_path / "README_table.md").read_text()
+    assert printed.out.strip() == readme.strip()
+    assert f"`hmrc benchmark {' '.join(argv)}`" in readme
+    assert "| `optimum` | 1.0000 | 1.000 [1.000, 1.000] |" in readme
+    assert "| `zero` |" in readme and "0.000 [" in readme
+    assert bm.main(argv) == 0
+    assert "ran 0, skipped 4" in capsys.readouterr().err  # 2 agents x 2 seeds, all done
+
+
+def test_sb3_cell(cells: list[bm.Cell], presets: Path, tmp_path: Path) -> None:
+    pytest.importorskip("stable_baselines3")
+    sb3 = bm.plan_cells(["sb3_tiny"], ["paper"], [0], 1, overrides=HORIZON, presets_file=presets)
+    run = bm.run_benchmark(sb3, tmp_path, executor="serial")
+    assert not run.failed, run.failed
+    res = _results(tmp_path, sb3)[sb3[0].key]
+    assert res["train_env_steps"] >= 256 and len(res["learning_curve"]) >= 2
+    assert (tmp_path / "models" / sb3[0].key / "run" / "final").is_dir()
+    table = bm.render_tables(sb3, {sb3[0].key: res})["paper"]
+    assert "| `sb3_tiny` |" in table and "PPO (centralised), a budget of 256 env steps" in table

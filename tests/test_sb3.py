@@ -1,0 +1,245 @@
+"""Stable-Baselines3 baselines (issue #5): every mode trains, saves, resumes and acts as an agent."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents import EnvConfig, make_agent
+from hmrc_env import parallel_env
+from train import sb3_train
+from train.sb3_train import main, train
+
+# Small budgets: rollouts of 8 envs x 32 steps, off-policy updates from step 200.
+FAST = {
+    "ppo": ["n_envs=8", "hyperparams.n_steps=32", "hyperparams.batch_size=64", "hyperparams.n_epochs=2"],
+    "a2c": ["n_envs=8", "hyperparams.n_steps=8"],
+    "sac": ["n_envs=4", "hyperparams.learning_starts=200", "hyperparams.train_freq=4", "hyperparams.gradient_steps=2"],
+    "td3": ["n_envs=4", "hyperparams.learning_starts=200", "hyperparams.train_freq=4", "hyperparams.gradient_steps=2"],
+    "ddpg": ["n_envs=4", "hyperparams.learning_starts=200", "hyperparams.train_freq=4", "hyperparams.gradient_steps=2"],
+}
+SMALL = ["eval_freq=256", "checkpoint_freq=256", "eval_episodes=2"]
+
+
+def _rows(run_dir: Path) -> list[dict[str, str]]:
+    with (run_dir / "eval.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def _episode_cost(agent, scenario: str = "paper", seed: int = 0, observation: str = "output") -> float:
+    env = parallel_env(scenario, observation=observation)
+    obs, _ = env.reset(seed=seed)
+    agent.reset(seed, EnvConfig.from_env(env))
+    J = 0.0
+    while env.agents:
+        obs, rewards, _, _, _ = env.step(agent.act(obs))
+        J -= rewards["robot_0"]
+    return J
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--algo", "dqn"],
+        ["--algo", "ppo", "--mode", "anarchy"],
+        ["--algo", "ppo", "--scenario", "nowhere"],
+        ["--algo", "ppo", "--bogus-option", "1"],
+        ["--algo", "ppo", "--set", "no_such_key=1"],
+        ["--algo", "ppo", "--env", "no_such_field=1"],
+        ["--mode", "shared"],  # no --algo
+    ],
+)
+def test_cli_rejects_invalid(argv: list[str], tmp_path: Path, capsys) -> None:
+    assert main([*argv, "--out", str(tmp_path), "--timesteps", "10"]) == 2
+    assert not any(tmp_path.iterdir())  # nothing is created for a bad command
+    err = capsys.readouterr().err
+    assert "valid" in err or "invalid choice" in err or "required" in err or "unrecognized" in err
+
+
+def test_cli_lists_valid_algos(capsys) -> None:
+    assert main(["--algo", "dqn"]) == 2
+    err = capsys.readouterr().err
+    assert all(a in err for a in ("ppo", "sac", "td3", "a2c", "ddpg"))
+
+
+# ------------------------------------------------------------------------------------------------ modes
+@pytest.mark.parametrize(
+    ("algo", "mode", "extra"),
+    [
+        ("ppo", "centralised", []),
+        ("sac", "shared", ["frame_stack=3", "norm_obs=true", "norm_reward=true"]),
+        ("td3", "independent", ["rounds=2", "frame_stack=2", "norm_obs=true"]),
+        ("a2c", "shared", []),
+        ("ddpg", "centralised", []),
+    ],
+)
+def test_mode_trains_saves_and_acts_as_agent(algo: str, mode: str, extra: list[str], tmp_path: Path) -> None:
+    run = train(algo, mode, "paper", 512, seed=1, out=tmp_path, sets=[*FAST[algo], *SMALL, *extra])
+    cfg = (run / "config.yaml").read_text()
+    assert f"algo: {algo}" in cfg and f"mode: {mode}" in cfg
+    meta = json.loads((run / "final" / "meta.json").read_text())
+    assert meta["env_steps"] >= 512 and meta["mode"] == mode
+    n_models = 2 if mode == "independent" else 1
+    assert len(meta["models"]) == n_models
+    assert all((run / "final" / m).exists() for m in meta["models"])
+    if "norm_obs=true" in extra:
+        assert all((run / "final" / v).exists() for v in meta["vecnormalize"])
+    assert list((run / "tb").iterdir()), "no TensorBoard logs"
+    rows = _rows(run)
+    assert rows[0]["step"] == "0" and int(rows[-1]["step"]) == meta["env_steps"]
+    assert all(np.isfinite(float(r["J_ratio"])) and float(r["J_ratio"]) >= 1.0 - 1e-9 for r in rows)
+    # The evaluator's route: make_agent("sb3", path=run_dir) through the protocol in the ParallelEnv,
+    # with the same VecNormalize statistics and frame stack, gives the trainer's own final evaluation.
+    agent = make_agent("sb3", path=run)
+    J = _episode_cost(agent)
+    assert J == pytest.approx(float(rows[-1]["J"]), rel=1e-5)
+
+
+def test_controller_replays_training_pipeline(tmp_path: Path) -> None:
+    """What the Controller feeds the model equals what the training VecEnv stack emits (frame stack
+    with resets at the horizon, VecNormalize, fixed scale and error feature)."""
+    from hmrc_env.sb3_vec import JointVecEnv
+
+    run = {
+        "algo": "ppo",
+        "mode": "centralised",
+        "scenario": "paper",
+        "env": {"horizon": 0.5},
+        "seed": 0,
+        "timesteps": 0,
+        "learner": sb3_train.load_config("ppo", sets=[*FAST["ppo"], "frame_stack=3", "norm_obs=true"]),
+    }
+    tr = sb3_train.Trainer(run, tmp_path)
+    stack = tr.envs[0]
+    raw = JointVecEnv("paper", 8, horizon=0.5)
+    rng = np.random.default_rng(0)
+    o_stack, o_raw = stack.reset(), raw.reset()
+    for _ in range(120):  # past two horizons: the stack clears at episode starts
+        a = rng.uniform(-1, 1, (8, 2)).astype(np.float32)
+        o_stack, _, done, _ = stack.step(a)
+        o_raw, _, done_raw, _ = raw.step(a * tr.cfg["action_scale"])
+        assert (done == done_raw).all()
+    ctrl = tr.controllers()[0]  # frozen copy of the statistics the stack has now
+    stack.training = False
+    ctrl.reset()
+    # Replay an episode from its start through both.
+    o_stack, o_raw = stack.reset(), raw.reset()
+    f = ctrl.features(o_raw, np.ones(8, bool))
+    np.testing.assert_allclose(f, o_stack, rtol=1e-5, atol=1e-5)
+    for _ in range(60):
+        a = rng.uniform(-1, 1, (8, 2)).astype(np.float32)
+        o_stack, _, done, _ = stack.step(a)
+        o_raw, *_ = raw.step(a * tr.cfg["action_scale"])
+        f = ctrl.features(o_raw, done)
+        np.testing.assert_allclose(f, o_stack, rtol=1e-5, atol=1e-5)
+
+
+def test_privileged_state_observation(tmp_path: Path) -> None:
+    run = train("ppo", "centralised", "paper", 256, out=tmp_path, sets=[*FAST["ppo"], *SMALL], observation="state")
+    agent = make_agent("sb3", path=run)
+    assert _episode_cost(agent, observation="state") == pytest.approx(float(_rows(run)[-1]["J"]), rel=1e-5)
+    with pytest.raises(ValueError, match="observation"):
+        _episode_cost(agent)  # trained on z, handed y
+
+
+def test_agent_rejects_mismatched_env(tmp_path: Path) -> None:
+    run = train("ppo", "centralised", "paper", 256, out=tmp_path, sets=[*FAST["ppo"], *SMALL])
+    agent = make_agent("sb3", path=run)
+    env = parallel_env("paper", n_robots=3)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="n_robots"):
+        agent.reset(0, EnvConfig.from_env(env))
+
+
+# ------------------------------------------------------------------------------------------------ runs
+def test_same_seed_same_result(tmp_path: Path) -> None:
+    runs = [train("ppo", "shared", "paper", 512, seed=3, out=tmp_path, sets=[*FAST["ppo"], *SMALL]) for _ in range(2)]
+    a, b = (_rows(r) for r in runs)
+    assert [r["J"] for r in a] == [r["J"] for r in b]
+    other = train("ppo", "shared", "paper", 512, seed=4, out=tmp_path, sets=[*FAST["ppo"], *SMALL])
+    assert [r["J"] for r in _rows(other)] != [r["J"] for r in a]
+
+
+@pytest.mark.parametrize(("algo", "mode"), [("td3", "centralised"), ("ppo", "independent")])
+def test_interrupt_checkpoints_and_resume_continues(algo: str, mode: str, tmp_path: Path, monkeypatch) -> None:
+    # Ctrl-C arrives in the middle of training (at the third evaluation).
+    calls = {"n": 0}
+    original = sb3_train.Trainer.evaluate
+
+    def interrupting(self):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return original(self)
+
+    monkeypatch.setattr(sb3_train.Trainer, "evaluate", interrupting)
+    sets = [*FAST[algo], *SMALL, "rounds=2"]
+    with pytest.raises(KeyboardInterrupt):
+        train(algo, mode, "paper", 2048, seed=0, out=tmp_path, sets=sets, run_name="r")
+    monkeypatch.setattr(sb3_train.Trainer, "evaluate", original)
+    run = tmp_path / "r"
+    latest = run / "checkpoints" / (run / "checkpoints" / "latest").read_text().strip()
+    done = json.loads((latest / "meta.json").read_text())["env_steps"]
+    assert 0 < done < 2048
+    assert not (run / "final").exists()
+    if algo == "td3":
+        assert (latest / "replay_buffer_0.pkl").exists()
+    assert not list(run.glob("**/.*tmp*")), "temporary files left behind"
+
+    assert main(["--resume", str(run), "--timesteps", "2560", "--no-progress"]) == 0
+    meta = json.loads((run / "final" / "meta.json").read_text())
+    assert 2560 <= meta["env_steps"] < 2560 + 512
+    steps = [int(r["step"]) for r in _rows(run)]
+    assert steps == sorted(steps) and steps[0] == 0 and steps.count(0) == 1  # no restart from zero
+    if algo == "td3":
+        from stable_baselines3 import TD3
+
+        m = TD3.load(run / "final" / "model_0.zip")
+        assert m.num_timesteps == meta["env_steps"]
+
+
+# ------------------------------------------------------------------------------------------------ learning
+def test_learning_improves_on_paper(tmp_path: Path) -> None:
+    """The documented best configuration (SAC, centralised, defaults of sb3_config.yaml), on a CI budget
+    of 16k env steps (~13 s of CPU), must clearly beat its initial policy (measured: 2.31 -> 1.33)."""
+    run = train("sac", "centralised", "paper", 16_000, seed=0, out=tmp_path, sets=["eval_freq=4000"])
+    rows = _rows(run)
+    first, last = float(rows[0]["J_ratio"]), float(rows[-1]["J_ratio"])
+    assert first > 2.0  # the untrained policy is about as bad as no help at all (J_zero/J* = 2.27)
+    assert last < 1.5 and last < first - 0.7, rows
+    assert float(rows[-1]["score"]) > 0.5
+
+
+def test_wall_clock_budget_stops_and_saves(tmp_path: Path) -> None:
+    argv = ["--algo", "ppo", "--timesteps", "1000000", "--out", str(tmp_path), "--run-name", "w", "--no-progress"]
+    assert main([*argv, "--max-minutes", "0.02", *[x for s in [*FAST["ppo"], *SMALL] for x in ("--set", s)]]) == 0
+    meta = json.loads((tmp_path / "w" / "final" / "meta.json").read_text())
+    assert 0 < meta["env_steps"] < 1_000_000 and meta["wall_time"] < 30
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_signal_saves_checkpoint(sig: str, tmp_path: Path) -> None:
+    """A real Ctrl-C (or SIGTERM) in the middle of `hmrc train` writes a checkpoint and exits 130."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    sets = [x for s in [*FAST["ppo"], *SMALL] for x in ("--set", s)]
+    cmd = [sys.executable, "-m", "train.cli", "train", "--algo", "ppo", "--timesteps", "100000000"]
+    proc = subprocess.Popen([*cmd, "--out", str(tmp_path), "--run-name", "s", "--no-progress", *sets])
+    csv_path = tmp_path / "s" / "eval.csv"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not csv_path.exists() or len(csv_path.read_text().splitlines()) < 3):
+        time.sleep(0.2)
+    proc.send_signal(getattr(signal, sig))
+    assert proc.wait(timeout=60) == 130
+    ck = tmp_path / "s" / "checkpoints"
+    assert (ck / (ck / "latest").read_text().strip() / "model_0.zip").exists()

@@ -1,0 +1,49 @@
+# `hmrc benchmark`: the agents it knows (entries) and its two presets (train/benchmark.py).
+#
+# An entry is a row of the results table: a registry agent (agents.AGENTS) with keyword arguments
+# and how it is prepared before evaluation:
+#   learner: none    evaluated as built (classical controllers, oracles)
+#   learner: online  learns online for `train_episodes` episodes, then is evaluated with learning
+#                    frozen (`freeze: false` keeps it learning during evaluation)
+#   learner: sb3     `train.sb3_train.train(algo, mode, ...)` for `sb3_timesteps` env steps, then the
+#                    trained model is evaluated as `make_agent("sb3", path=run_dir)`; `sets` are
+#                    `hmrc train --set` overrides of train/sb3_config.yaml
+# Any registry name that is not an entry can be passed to --agents too (learner: none).
+
+entries:
+  zero: {agent: zero}
+  impedance: {agent: impedance}
+  load_sharing: {agent: load_sharing}
+  optimum: {agent: optimum}
+  optimum_output: {agent: optimum_output}
+  optimum_output_blind: {agent: optimum_output_blind}
+  nash: {agent: nash}
+  adp: {agent: adp, learner: online}
+  adp_tuned: {agent: adp_tuned, learner: online}
+  adp_printed: {agent: adp_printed, learner: online}
+  sb3_ppo: {agent: sb3, learner: sb3, algo: ppo, mode: centralised}
+  sb3_a2c: {agent: sb3, learner: sb3, algo: a2c, mode: centralised}
+  sb3_sac: {agent: sb3, learner: sb3, algo: sac, mode: centralised}
+  sb3_td3: {agent: sb3, learner: sb3, algo: td3, mode: centralised}
+
+presets:
+  # The default: every default agent on every scenario, 3 seeds, in under 5 minutes on 2 cores.
+  # Learners get tiny budgets (ADP: 5 episodes = 4,000 env steps; PPO: 25k env steps, a few seconds):
+  # enough to show where they stand early on, not what they can reach (see --full).
+  short:
+    agents: [zero, impedance, load_sharing, optimum, optimum_output, optimum_output_blind, adp, adp_tuned, sb3_ppo]
+    scenarios: all
+    seeds: 3
+    episodes: 2
+    train_episodes: 5
+    sb3_timesteps: 25000
+  # `--full`: the published table. About 4 hours of CPU on 2 cores (SAC is bound by gradient steps,
+  # ~40/s on this kind of CPU, hence its smaller budget); meant for `--executor ray --address ...`.
+  full:
+    agents: [zero, impedance, load_sharing, optimum, optimum_output, optimum_output_blind, nash, adp, adp_tuned,
+             adp_printed, sb3_ppo, sb3_a2c, sb3_sac]
+    scenarios: all
+    seeds: 5
+    episodes: 5
+    train_episodes: 50
+    sb3_timesteps: {default: 500000, sb3_sac: 100000}

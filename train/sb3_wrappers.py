@@ -1,0 +1,390 @@
+"""Learner-side wrappers for the Stable-Baselines3 baselines (the env keeps speaking newtons and SI units).
+
+The training stack, innermost first::
+
+    JointVecEnv | SharedVecEnv | RobotVecEnv     (hmrc_env.sb3_vec / below: forces [N], SI observations)
+    -> ScaleAction      policy acts in [-1, 1]; times ``action_scale`` newtons
+    -> ScaleReward      fixed reward multiplier (rewards are ~ -1e-4 per step)
+    -> Featurize        fixed observation scale and the tracking-error feature ``x - V2 w1``
+    -> VecFrameStack    optional observation history (y hides the human's reference)
+    -> VecNormalize     optional running obs / reward normalisation (saved with the model)
+
+VecFrameStack sits *inside* VecNormalize so that off-policy replay buffers, which store
+``VecNormalize.get_original_obs()``, see stacked observations of the right shape.
+
+:class:`Controller` replays the same pipeline outside SB3's loop (for a batch of raw observations):
+the evaluation callback, the frozen co-players of independent learning and ``agents.sb3_agent``
+all act through it, so a trained model is scored exactly as it was trained.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import gymnasium
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
+from stable_baselines3.common.vec_env.stacked_observations import StackedObservations
+
+from hmrc_env.params import HMRCParams
+from hmrc_env.vector import HMRCVectorEnv
+
+__all__ = [
+    "Controller",
+    "Featurize",
+    "Featurizer",
+    "RobotVecEnv",
+    "ScaleAction",
+    "ScaleReward",
+    "make_featurizer",
+]
+
+
+# ---------------------------------------------------------------------------------------------- actions / rewards
+class ScaleAction(VecEnvWrapper):
+    """The policy acts in ``Box(-1, 1)``; the env receives ``clip(a, -1, 1) * action_scale`` newtons."""
+
+    def __init__(self, venv: VecEnv, action_scale: float) -> None:
+        if not action_scale > 0:
+            raise ValueError(f"action_scale={action_scale!r} is invalid: expected newtons > 0")
+        self.action_scale = float(action_scale)
+        shape = venv.action_space.shape
+        super().__init__(venv, action_space=gymnasium.spaces.Box(-1.0, 1.0, shape, np.float32))
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.venv.step_async(np.clip(actions, -1.0, 1.0) * self.action_scale)
+
+    def step_wait(self):
+        return self.venv.step_wait()
+
+    def reset(self):
+        return self.venv.reset()
+
+
+class ScaleReward(VecEnvWrapper):
+    """Multiply rewards by a fixed ``scale`` (episode infos keep the unscaled return)."""
+
+    def __init__(self, venv: VecEnv, scale: float) -> None:
+        self.scale = float(scale)
+        super().__init__(venv)
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        return obs, (rewards * self.scale).astype(np.float32), dones, infos
+
+    def reset(self):
+        return self.venv.reset()
+
+
+# ---------------------------------------------------------------------------------------------- observations
+@dataclass(frozen=True)
+class Featurizer:
+    """A fixed, JSON-serialisable observation map: ``[raw / scale, (x - V2 w1) / error_scale]``.
+
+    ``raw`` is the env's observation (``[y, forces]``), optionally followed by ``n_ids`` one-hot id
+    entries (parameter sharing) that pass through unscaled. The error block (the position error the
+    robots pay for) is appended when ``error_scale`` is not empty.
+    """
+
+    scale: tuple[float, ...]  # one per raw entry
+    pos: tuple[int, int]  # slice of x in raw
+    w1: tuple[int, int]  # slice of w1 in raw
+    V2: tuple[tuple[float, ...], ...]  # dim x k2
+    error_scale: tuple[float, ...]  # one per dim, or () for no error feature
+    n_ids: int = 0
+
+    @property
+    def n_raw(self) -> int:
+        return len(self.scale)
+
+    @property
+    def n_features(self) -> int:
+        return self.n_raw + len(self.error_scale) + self.n_ids
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs, dtype=np.float64)
+        n = self.n_raw
+        parts = [obs[:, :n] / np.asarray(self.scale)]
+        if self.error_scale:
+            e = obs[:, slice(*self.pos)] - obs[:, slice(*self.w1)] @ np.asarray(self.V2).T
+            parts.append(e / np.asarray(self.error_scale))
+        if self.n_ids:
+            parts.append(obs[:, n : n + self.n_ids])
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Featurizer:
+        return cls(
+            scale=tuple(d["scale"]),
+            pos=tuple(d["pos"]),
+            w1=tuple(d["w1"]),
+            V2=tuple(tuple(r) for r in d["V2"]),
+            error_scale=tuple(d["error_scale"]),
+            n_ids=int(d.get("n_ids", 0)),
+        )
+
+    def with_ids(self, n_ids: int) -> Featurizer:
+        return Featurizer(self.scale, self.pos, self.w1, self.V2, self.error_scale, n_ids)
+
+
+def make_featurizer(
+    params: HMRCParams,
+    action_scale: float,
+    *,
+    obs_scale: str = "rollout",
+    error_feature: bool = True,
+    observation: str = "output",
+    seed: int = 12345,
+) -> Featurizer:
+    """Build the observation map of a scenario.
+
+    ``obs_scale="rollout"`` divides each entry of y by its RMS over a zero-force rollout (8 episodes
+    from ``seed``; learner-side: it only runs the env) and each force by ``action_scale``;
+    ``"none"`` leaves them in SI units. ``error_feature`` appends ``x - V2 w1`` (V2 is the robots'
+    own reference map, public in ``EnvConfig``), scaled by its rollout RMS.
+    """
+    if obs_scale not in ("rollout", "none"):
+        raise ValueError(f"obs_scale={obs_scale!r} is invalid: expected 'rollout' or 'none'")
+    d, k1, k2, N = params.dim, params.k1, params.k2, params.n_robots
+    w1_start = 2 * d if observation == "output" else 2 * d + k1
+    pos, w1 = (d, 2 * d), (w1_start, w1_start + k2)
+    V2 = np.asarray(params.V2, dtype=float)
+    venv = HMRCVectorEnv(params, 8, observation=observation)
+    obs = [venv.reset(seed)]
+    zero = np.zeros((8, N * d))
+    for _ in range(params.n_steps - 1):
+        obs.append(venv.step(zero)[0])
+    o = np.concatenate(obs).astype(np.float64)
+    n_y = o.shape[1] - N * d
+
+    def rms(a: np.ndarray) -> np.ndarray:
+        r = np.sqrt(np.mean(a**2, axis=0))
+        return np.where(r > 1e-9, r, 1.0)
+
+    scale = np.ones(o.shape[1])
+    if obs_scale == "rollout":
+        scale[:n_y] = rms(o[:, :n_y])
+        scale[n_y:] = action_scale
+    err = rms(o[:, slice(*pos)] - o[:, slice(*w1)] @ V2.T) if error_feature else np.zeros(0)
+    return Featurizer(
+        scale=tuple(float(s) for s in scale),
+        pos=pos,
+        w1=w1,
+        V2=tuple(tuple(float(v) for v in r) for r in V2),
+        error_scale=tuple(float(s) for s in err),
+    )
+
+
+class Featurize(VecEnvWrapper):
+    """Apply a :class:`Featurizer` to every observation (and to ``terminal_observation``)."""
+
+    def __init__(self, venv: VecEnv, featurizer: Featurizer) -> None:
+        self.featurizer = featurizer
+        space = gymnasium.spaces.Box(-np.inf, np.inf, (featurizer.n_features,), np.float32)
+        super().__init__(venv, observation_space=space)
+
+    def reset(self):
+        return self.featurizer(self.venv.reset())
+
+    def step_wait(self):
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                info["terminal_observation"] = self.featurizer(info["terminal_observation"][None])[0]
+        return self.featurizer(obs), rewards, dones, infos
+
+
+# ---------------------------------------------------------------------------------------------- acting
+class Controller:
+    """Batched acting through a trained model's pipeline: raw observations ``(B, n_obs)`` -> forces.
+
+    ``layout`` is ``"joint"`` (one model, forces ``(B, N dim)``), ``"shared"`` (one model applied to
+    each robot with its one-hot id appended, forces ``(B, N dim)``) or ``"robot"`` (one robot's
+    model, forces ``(B, dim)``). ``vecnorm`` is a frozen copy of the training ``VecNormalize`` (or
+    None); frame stacking follows ``VecFrameStack`` exactly (zeros before the first frame).
+    """
+
+    def __init__(
+        self,
+        model: BaseAlgorithm,
+        featurizer: Featurizer,
+        *,
+        layout: str,
+        n_robots: int,
+        action_scale: float,
+        frame_stack: int = 1,
+        vecnorm: VecNormalize | None = None,
+        deterministic: bool = True,
+    ) -> None:
+        if layout not in ("joint", "shared", "robot"):
+            raise ValueError(f"layout={layout!r} is invalid: expected 'joint', 'shared' or 'robot'")
+        self.model, self.layout, self.n_robots = model, layout, n_robots
+        self.featurizer = featurizer.with_ids(n_robots) if layout == "shared" else featurizer
+        self.action_scale, self.frame_stack = float(action_scale), int(frame_stack)
+        self.vecnorm = vecnorm
+        self.deterministic = deterministic
+        self._stack: StackedObservations | None = None
+        self._space = gymnasium.spaces.Box(-np.inf, np.inf, (self.featurizer.n_features,), np.float32)
+
+    def reset(self) -> None:
+        """Forget the observation history (call at the start of every episode batch)."""
+        self._stack = None
+
+    def _rows(self, obs: np.ndarray) -> np.ndarray:
+        if self.layout != "shared":
+            return obs
+        B, N = obs.shape[0], self.n_robots
+        ids = np.broadcast_to(np.eye(N, dtype=obs.dtype), (B, N, N))
+        return np.concatenate([np.repeat(obs[:, None, :], N, axis=1), ids], axis=2).reshape(B * N, -1)
+
+    def features(self, obs: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
+        """What the model sees for raw observations ``obs`` ``(B, n_obs)`` (rows ``(B N, .)`` when
+        shared); ``episode_start`` ``(B,)`` marks rows whose episode just began (history cleared)."""
+        obs = np.asarray(obs, dtype=np.float32)
+        B = obs.shape[0]
+        feats = self.featurizer(self._rows(obs))
+        if self.frame_stack > 1:
+            rows = feats.shape[0]
+            if self._stack is None or self._stack.stacked_obs.shape[0] != rows:
+                self._stack = StackedObservations(rows, self.frame_stack, self._space)
+                feats = self._stack.reset(feats)
+            else:
+                starts = np.zeros(B, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(B)
+                if self.layout == "shared":
+                    starts = np.repeat(starts, self.n_robots)
+                infos = [{"terminal_observation": feats[j]} if s else {} for j, s in enumerate(starts)]
+                feats, _ = self._stack.update(feats, starts, infos)
+                feats = feats.copy()
+        if self.vecnorm is not None:
+            feats = self.vecnorm.normalize_obs(feats)
+        return feats
+
+    def __call__(self, obs: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
+        """Forces [N] ``(B, N dim)`` (``(B, dim)`` for layout ``"robot"``) for raw observations."""
+        B = np.shape(obs)[0]
+        act, _ = self.model.predict(self.features(obs, episode_start), deterministic=self.deterministic)
+        forces = np.clip(act, -1.0, 1.0).astype(np.float64) * self.action_scale
+        return forces.reshape(B, -1)
+
+
+def frozen_vecnorm(venv: VecEnv | None) -> VecNormalize | None:
+    """A detached, non-updating copy of the ``VecNormalize`` in ``venv``'s stack (or None)."""
+    while venv is not None and not isinstance(venv, VecNormalize):
+        venv = getattr(venv, "venv", None)
+    if venv is None:
+        return None
+    inner = venv.venv
+    venv.venv = None  # do not deep-copy the simulator
+    try:
+        vn = copy.deepcopy(venv)
+    finally:
+        venv.venv = inner
+    vn.training = False
+    return vn
+
+
+# ---------------------------------------------------------------------------------------------- independent learners
+class RobotVecEnv(VecEnv):
+    """Robot ``robot``'s single-agent view of B envs: the other robots act through frozen
+    :class:`Controller`\\ s (``others[j]`` for robot j; ``None`` applies zero force).
+
+    Observation: the common raw observation; action: this robot's force ``(B, dim)`` [N]; reward:
+    this robot's (the team reward in team scenarios). Same-step auto-reset, ``TimeLimit.truncated``,
+    ``terminal_observation`` and ``episode`` infos, as :mod:`hmrc_env.sb3_vec`.
+    """
+
+    render_mode = None
+
+    def __init__(
+        self,
+        scenario: str | HMRCParams,
+        num_envs: int,
+        robot: int,
+        others: list[Controller | None] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.venv = HMRCVectorEnv(scenario, num_envs, **kwargs)
+        self.params = p = self.venv.params
+        if not 0 <= robot < p.n_robots:
+            raise ValueError(f"robot={robot} is invalid: expected 0 <= robot < n_robots={p.n_robots}")
+        self.robot, self.dim = robot, p.dim
+        self.others: list[Controller | None] = list(others) if others is not None else [None] * p.n_robots
+        obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.venv.n_obs,), np.float32)
+        act_space = gymnasium.spaces.Box(-p.force_limit, p.force_limit, (p.dim,), np.float32)
+        super().__init__(num_envs, obs_space, act_space)
+        self._obs = np.zeros((num_envs, self.venv.n_obs), np.float32)
+        self._start = np.ones(num_envs, bool)
+        self._ret = np.zeros(num_envs)
+        self._len = np.zeros(num_envs, dtype=np.int64)
+        self._actions: np.ndarray | None = None
+        self._t0 = time.perf_counter()
+
+    def set_others(self, others: list[Controller | None]) -> None:
+        self.others = list(others)
+
+    def reset(self):
+        seeds = self._seeds
+        seed = None if all(s is None for s in seeds) else [int(s) for s in seeds]
+        self._reset_seeds()
+        self._obs = self.venv.reset(seed)
+        for c in self.others:
+            if c is not None:
+                c.reset()
+        self._start[:] = True
+        self._ret[:] = 0.0
+        self._len[:] = 0
+        return self._obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        B, d = self.num_envs, self.dim
+        u = np.zeros((B, self.params.n_robots * d))
+        for j in range(self.params.n_robots):
+            sl = slice(j * d, (j + 1) * d)
+            if j == self.robot:
+                u[:, sl] = np.asarray(self._actions, dtype=np.float64).reshape(B, d)
+            elif self.others[j] is not None:
+                u[:, sl] = self.others[j](self._obs, self._start)
+        obs, rewards, _, done, final = self.venv.step(u)
+        r = rewards[:, self.robot]
+        self._ret += r
+        self._len += 1
+        infos: list[dict[str, Any]] = [{} for _ in range(B)]
+        for b in np.flatnonzero(done).tolist():
+            infos[b] = {
+                "TimeLimit.truncated": True,
+                "terminal_observation": final[b],
+                "episode": {
+                    "r": float(self._ret[b]),
+                    "l": int(self._len[b]),
+                    "t": round(time.perf_counter() - self._t0, 6),
+                },
+            }
+        self._ret[done] = 0.0
+        self._len[done] = 0
+        self._obs, self._start = obs, done.copy()
+        return obs, r.astype(np.float32), done.copy(), infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(f"RobotVecEnv sub-envs share one simulator: cannot set {attr_name!r} per env")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise AttributeError(f"RobotVecEnv has no per-env methods (asked for {method_name!r})")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
