@@ -821,6 +821,25 @@ class ADPAgent(Agent):
         _, W1, V1, W2 = self._views(self._X)
         return {"W1": W1.copy(), "V1": V1.copy(), "W2": W2.copy()}
 
+    def implied_gain(self) -> np.ndarray:
+        """The linear gain the current weights imply at the origin, ``u = -K_hat z`` (``(n_u, n)``).
+
+        Linearising (12) at ``xi = 0`` gives ``B_hat = dGhat/du``; the critic is ``z' P_hat z`` with
+        ``P_hat = sum_q W2_q T_q``, so (14) with ``Gamma_z = 2 P_hat z`` is ``K_hat = R^-1 B_hat' P_hat``.
+        In decentralised mode robot i's rows come from its own copy. Compare with the continuous-time
+        optimum ``agents.optimum.continuous_lqr`` (DESIGN §5: ``||K_hat - K*|| / ||K*||``).
+        """
+        w = self.weights
+        n, d = self.n, self.dim
+        K = np.empty((self.n_u, n))
+        for m in range(self.M):
+            B_hat = input_jacobian(w["W1"][m], w["V1"][m], np.zeros(n + self.n_u), n)
+            P_hat = (w["W2"][m] @ self._T).reshape(n, n)
+            Km = self._Rinv[:, None] * (B_hat.T @ P_hat)
+            rows = slice(None) if self.M == 1 else slice(m * d, (m + 1) * d)
+            K[rows] = Km[rows]
+        return K
+
     @property
     def zhat(self) -> np.ndarray:
         """The observer state, ``(M, n)``."""

@@ -39,6 +39,7 @@ __all__ = [
     "OptimumAgent",
     "OutputFeedbackOptimumAgent",
     "Stage",
+    "continuous_lqr",
     "finite_horizon_lqr",
     "lq_stages",
     "policy_cost",
@@ -134,6 +135,29 @@ def finite_horizon_lqr(
     ``P (n_steps + 1, n, n)``; the episode's optimal cost is ``z_0' P[0] z_0``.
     """
     return riccati_recursion(lq_stages(systems, params), n_steps)
+
+
+def continuous_lqr(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, *, tol: float = 1e-12, max_iter: int = 100
+) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time LQR ``u = -K z`` by Kleinman's iteration from ``K = 0`` (A must be Hurwitz):
+    ``(A - BK)' P + P (A - BK) + Q + K'RK = 0``, ``K = R^-1 B' P``. The reference for continuous-time
+    learners such as the ADP agent; like the sampled solvers it avoids a generic CARE solver, which
+    the uncontrollable reference modes can mislead. Raises if the CARE residual stays above 1e-8."""
+    K = np.zeros((B.shape[1], A.shape[0]))
+    for _ in range(max_iter):
+        Acl = A - B @ K
+        P = scipy.linalg.solve_continuous_lyapunov(Acl.T, -(Q + K.T @ R @ K))
+        P = 0.5 * (P + P.T)
+        K_next = np.linalg.solve(R, B.T @ P)
+        step = np.linalg.norm(K_next - K)
+        K = K_next
+        if step <= tol * max(np.linalg.norm(K), 1.0):
+            break
+    res = A.T @ P + P @ A + Q - P @ B @ np.linalg.solve(R, B.T @ P)
+    if np.linalg.norm(res) > 1e-8 * max(np.linalg.norm(Q), 1.0):
+        raise RuntimeError(f"Kleinman iteration: CARE residual {np.linalg.norm(res):.3g}")
+    return K, P
 
 
 def riccati_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, N: np.ndarray, P: np.ndarray) -> float:

@@ -401,3 +401,46 @@ def test_paper_defaults_learn_zero_force_and_tuned_beats_zero_force():
             assert np.abs(forces).max() < 1e-3
     assert abs(scores["paper"]) < 1e-3
     assert scores["tuned"] > 0.5
+
+
+def test_implied_gain_is_the_linearisation_of_the_force_law():
+    """u = -K_hat z to first order: (14) with the pure laws, at a small zhat and zero previous force."""
+    from agents.adp import ADPAgent, input_jacobian, value_gradient
+    from agents.base import EnvConfig
+    from hmrc_env import parallel_env
+
+    env = parallel_env("paper")
+    env.reset(seed=0)
+    agent = ADPAgent()
+    agent.reset(0, EnvConfig.from_env(env))
+    rng = np.random.default_rng(1)
+    agent.set_weights(W2=rng.uniform(-1, 1, agent.weights["W2"].shape))
+    w = agent.weights
+    K = agent.implied_gain()
+    n, n_u = agent.n, agent.n_u
+    v = rng.standard_normal(n)
+    eps = 1e-6
+    xi = np.concatenate([eps * v, np.zeros(n_u)])
+    B = input_jacobian(w["W1"][0], w["V1"][0], xi, n)
+    f = -0.5 * (1.0 / np.repeat(env.params.R_resolved, 1)) * (B.T @ value_gradient(w["W2"][0], eps * v))
+    np.testing.assert_allclose(f / eps, -K @ v, rtol=1e-5)
+
+
+def test_continuous_lqr_solves_the_care_and_matches_the_fast_sampled_gain():
+    from agents.optimum import continuous_lqr, lq_stages, stationary_lqr
+    from hmrc_env import make_params
+    from hmrc_env.model import continuous_system, sampled_systems
+
+    cs = continuous_system(make_params("paper"))
+    K, P = continuous_lqr(cs.A, cs.B, cs.Q_z, cs.R)
+    res = cs.A.T @ P + P @ cs.A + cs.Q_z - P @ cs.B @ np.linalg.solve(cs.R, cs.B.T @ P)
+    assert np.linalg.norm(res) < 1e-8 * np.linalg.norm(cs.Q_z)
+    assert np.linalg.eigvals(cs.A - cs.B @ K).real.max() < 0
+    errs = []
+    for dt in (0.002, 0.001, 0.0005):  # the sampled optimum's gain tends to K at first order in dt
+        p = make_params("paper", dt=dt)
+        ((A, B, Q, R, N),) = lq_stages(sampled_systems(p), p)
+        K_d, _ = stationary_lqr(A, B, Q, R, N)
+        errs.append(np.linalg.norm(K_d - K) / np.linalg.norm(K))
+    assert errs[-1] < 1e-2
+    np.testing.assert_allclose([errs[0] / errs[1], errs[1] / errs[2]], 2.0, rtol=0.05)

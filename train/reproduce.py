@@ -137,6 +137,7 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
         "env_steps_per_s": steps / wall,
         "wall_s_per_simulated_s": wall / (steps * config.dt),
         "final_W2": tr["W2"][-1].tolist(),
+        "gain_error": _gain_error(agent, pe),
     }
     return {
         "metrics": metrics,
@@ -268,6 +269,17 @@ def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
 
 
 # ----------------------------------------------------------------------------------------------- command line
+def _gain_error(agent: ADPAgent, p: Any) -> float:
+    """``||K_hat - K*|| / ||K*||``: the gain the final weights imply against the continuous-time
+    optimum of the true model (DESIGN §5)."""
+    from agents.optimum import continuous_lqr
+    from hmrc_env.model import continuous_system
+
+    cs = continuous_system(p)
+    K_star, _ = continuous_lqr(cs.A, cs.B, cs.Q_z, cs.R)
+    return float(np.linalg.norm(agent.implied_gain() - K_star) / np.linalg.norm(K_star))
+
+
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="hmrc reproduce",
@@ -337,7 +349,8 @@ def main(argv: list[str] | None = None) -> int:
         picks = ", ".join(f"{i}: {r[i - 1]:.3f}" for i in (1, 10, 50) if i <= len(r))
         print(
             f"{sc:14s} J/J* by episode ({picks}); last {m['J_ratio']:.4f}, score {m['score']:+.3f}, "
-            f"observer error {m['final_output_error']:.2e}, f1 < f2: {m['f1_lt_f2']}, "
+            f"observer error {m['final_output_error']:.2e}, gain error {m['gain_error']:.3f}, "
+            f"f1 < f2: {m['f1_lt_f2']}, "
             f"diverged: {div_text}"
         )
     report["wall_time_s"] = time.perf_counter() - t0
