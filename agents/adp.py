@@ -646,6 +646,7 @@ class ADPAgent(Agent):
         The first reset draws the initial weights from ``seed``; a later one re-reads the config
         (a new dt or new cost weights keep the weights) and reseeds the probing noise if ``seed`` is given.
         """
+        config.require_output("ADPAgent")
         first = self._X is None
         if not first and (config.n_robots, config.dim, config.n_y) != (
             self._env.n_robots,

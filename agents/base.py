@@ -58,6 +58,13 @@ class EnvConfig:
     observation_space: gymnasium.spaces.Box
     action_space: gymnasium.spaces.Box
 
+    def require_output(self, agent: str) -> None:
+        """Raise unless the observation is the robots' output y (``observation="output"``)."""
+        if self.observation != "output":
+            raise ValueError(
+                f"observation={self.observation!r} is invalid for {agent}: it reads y, expected observation='output'"
+            )
+
     @classmethod
     def from_env(cls, env: Any) -> EnvConfig:
         """Build from any HMRC env or a wrapper around one (reads ``env.unwrapped``; the single-agent

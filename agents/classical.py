@@ -39,6 +39,7 @@ class _ObservationAgent(Agent):
     """Shared plumbing: split the common observation, return float32 forces per robot."""
 
     def reset(self, seed: int | None, config: EnvConfig, env: Any = None) -> None:
+        config.require_output(type(self).__name__)
         self.config = config
         d = config.dim
         self._vel, self._pos, self._w1 = slice(0, d), slice(d, 2 * d), slice(2 * d, config.n_y)
@@ -58,6 +59,9 @@ class ZeroForce(_ObservationAgent):
     """Every robot applies zero force: the human carries the object alone (``J = J_zero``)."""
 
     name: ClassVar[str] = "zero"
+
+    def reset(self, seed: int | None, config: EnvConfig, env: Any = None) -> None:
+        self.config = config  # reads nothing, so any observation will do
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         return self._forces(np.zeros(self.config.n_robots * self.config.dim))

@@ -24,6 +24,7 @@ binds (``noisy``: 3 N) ``J*`` is a lower bound that no agent attains.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, Literal
 
@@ -426,12 +427,15 @@ class OutputFeedbackOptimumAgent(OptimumAgent):
         if w_init not in W_INITS:
             raise ValueError(f"w_init={w_init!r} is invalid: expected one of {W_INITS}")
         for name, v in (("w_prior_std", w_prior_std), ("min_noise_std", min_noise_std)):
-            if not (isinstance(v, int | float) and np.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not isinstance(v, numbers.Real):
+                raise TypeError(f"{name}={v!r} is invalid: expected a real number")
+            if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"{name}={v!r} is invalid: expected a finite number > 0")
         self.w_init, self.w_prior_std, self.min_noise_std = w_init, float(w_prior_std), float(min_noise_std)
         self.w_hat = np.zeros(0)
 
     def reset(self, seed: int | None, config: EnvConfig, env: Any = None) -> None:
+        config.require_output(type(self).__name__)
         base = _model_env(env)
         params = base.episode_params
         if params is not self._params:

@@ -267,10 +267,9 @@ class HMRCParallelEnv(ParallelEnv):
         d = self.params.dim
         u = np.empty(len(self.agents) * d)
         for i, a in enumerate(self.possible_agents):
-            try:
-                f = np.asarray(actions[a], dtype=np.float64)
-            except (TypeError, ValueError) as e:
-                raise ValueError(f"action of {a}: {actions[a]!r} is not a numeric array of shape ({d},)") from e
+            f = np.asarray(actions[a])
+            if f.dtype.kind not in "iuf":
+                raise ValueError(f"action of {a}: {actions[a]!r} is not a real numeric array of shape ({d},)")
             if f.shape != (d,):
                 raise ValueError(f"action of {a}: shape {f.shape} is invalid, expected ({d},)")
             u[i * d : (i + 1) * d] = f

@@ -88,6 +88,8 @@ class HumanProfile:
         n = len(self.times)
         if n == 0 or len(self.kp_scale) != n or len(self.kd_scale) != n:
             _fail("HumanProfile", (self.times, self.kp_scale, self.kd_scale), "three tuples of one length >= 1")
+        if not all(math.isfinite(t) for t in self.times + self.kp_scale + self.kd_scale):
+            _fail("HumanProfile", (self.times, self.kp_scale, self.kd_scale), "finite times and scales")
         if any(b <= a for a, b in zip(self.times, self.times[1:], strict=False)):
             _fail("HumanProfile.times", self.times, "strictly increasing times")
         if any(s <= 0 for s in self.kp_scale + self.kd_scale):
@@ -202,8 +204,15 @@ class HMRCParams:
             s(self, name, v)
         if self.horizon < self.dt:
             _fail("horizon", self.horizon, f"at least one control period dt={self.dt}")
-        s(self, "Kp", _array("Kp", self.Kp, (d, d), scalar_eye=True))
-        s(self, "Kd", _array("Kd", self.Kd, (d, d), scalar_eye=True))
+        ratio = self.horizon / self.dt
+        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+            _fail("horizon", self.horizon, f"a whole number of control periods dt={self.dt} (horizon/dt = {ratio:.6g})")
+        for name in ("Kp", "Kd"):
+            K = _array(name, getattr(self, name), (d, d), scalar_eye=True)
+            # A human's stiffness and damping are passive: their symmetric parts are PSD.
+            if np.linalg.eigvalsh(0.5 * (K + K.T)).min() < -1e-12 * max(1.0, np.abs(K).max()):
+                _fail(name, getattr(self, name), "a stiffness/damping whose symmetric part is positive semidefinite")
+            s(self, name, K)
         for U, V, w0 in (("U1", "V1", "w0"), ("U2", "V2", "w1_0")):
             u = np.asarray(getattr(self, U))
             k = d if u.ndim == 0 else (u.shape[0] if u.ndim == 2 else -1)

@@ -40,13 +40,10 @@ class _HMRCVecEnv(VecEnv):
         self._t0 = time.perf_counter()
         self._actions: np.ndarray | None = None
 
-    def _seed_list(self) -> int | list[int] | None:
-        seeds = self._seeds[:: self._per_env]
-        if all(s is None for s in seeds):
-            return None
-        if any(s is None for s in seeds):
-            raise ValueError(f"seeds {self._seeds} mix None and integers")
-        return [int(s) for s in seeds]
+    def _seed_list(self) -> int | None:
+        """The simulated envs' base seed: ``VecEnv.seed(s)`` sets sub-env j to ``s + j``, so sub-env 0
+        holds ``s``; simulated env b then gets ``s + b`` (also when it has N robot sub-envs)."""
+        return None if self._seeds[0] is None else int(self._seeds[0])
 
     def reset(self):
         obs = self.venv.reset(self._seed_list())

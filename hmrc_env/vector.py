@@ -58,6 +58,8 @@ class HMRCVectorEnv:
         elif isinstance(seed, int | np.integer):
             seeds = [int(seed) + b for b in range(B)]
         else:
+            if isinstance(seed, str) or not hasattr(seed, "__len__"):
+                raise TypeError(f"seed={seed!r} is invalid: expected None, an int or a sequence of ints")
             seeds = list(seed)
             if len(seeds) != B:
                 raise ValueError(f"seed has {len(seeds)} entries: expected one per env ({B})")
@@ -72,7 +74,10 @@ class HMRCVectorEnv:
         if not self._started:
             raise RuntimeError("step() called before reset()")
         B, m = self.num_envs, self.n_robots * self.dim
-        u = np.asarray(u, dtype=np.float64)
+        u = np.asarray(u)
+        if u.dtype.kind not in "iuf":
+            raise ValueError(f"forces have dtype {u.dtype}: expected real numbers")
+        u = u.astype(np.float64, copy=False)
         if u.shape not in ((B, m), (B, self.n_robots, self.dim)):
             raise ValueError(f"forces have shape {u.shape}: expected ({B}, {m}) or ({B}, {self.n_robots}, {self.dim})")
         u = u.reshape(B, m)

@@ -202,6 +202,9 @@ def test_truncation_at_the_horizon():
         ({"robot_0": [0.0]}, r"missing agent\(s\) \['robot_1'\]"),
         ({"robot_0": [0.0], "robot_1": [0.0], "robot_7": [0.0]}, r"unknown agent\(s\) \['robot_7'\]"),
         ({"robot_0": ["a"], "robot_1": [0.0]}, "robot_0"),
+        ({"robot_0": np.array(["1"]), "robot_1": [0.0]}, "robot_0.*real numeric"),
+        ({"robot_0": [0.0], "robot_1": np.array([1 + 1j])}, "robot_1.*real numeric"),
+        ({"robot_0": [True], "robot_1": [0.0]}, "robot_0.*real numeric"),
     ],
 )
 def test_bad_actions_raise_naming_the_agent(actions, match):

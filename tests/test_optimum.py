@@ -227,3 +227,15 @@ def test_bad_arguments() -> None:
         OptimumAgent().reset(0, EnvConfig.from_env(env), None)
     with pytest.raises(ValueError, match="n_steps"):
         riccati_recursion([], 10)
+
+
+def test_output_feedback_agents_reject_the_state_observation_and_bad_numbers():
+    from agents import make_agent
+    from train.evaluate import evaluate
+
+    for name in ("optimum_output", "impedance"):
+        with pytest.raises(ValueError, match="observation='output'"):
+            evaluate(name, "paper", overrides={"observation": "state"}, plot=False)
+    assert make_agent("optimum_output", w_prior_std=np.float32(0.2)).w_prior_std == pytest.approx(0.2)
+    with pytest.raises(TypeError, match="w_prior_std"):
+        make_agent("optimum_output", w_prior_std=True)

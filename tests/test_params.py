@@ -35,6 +35,9 @@ from hmrc_env.model import initial_state
         ({"obs_noise_std": (0.1, 0.1)}, "obs_noise_std="),
         ({"obs_noise_std": -0.1}, "obs_noise_std="),
         ({"Kd": np.inf}, "Kd="),
+        ({"Kp": -900.0}, "Kp="),
+        ({"Kd": [[60.0, 0.0], [0.0, -1.0]], "dim": 2, "Kp": 900.0, "x_start": (0.2, 0.1)}, "Kd="),
+        ({"horizon": 0.015, "dt": 0.01}, "horizon="),
     ],
 )
 def test_impossible_values_raise_naming_the_field(kwargs, field):
@@ -88,3 +91,10 @@ def test_params_are_frozen_and_arrays_read_only():
         p.m = 2.0
     with pytest.raises(ValueError):
         p.Kp[0, 0] = 1.0
+
+
+def test_profile_times_must_be_finite():
+    from hmrc_env import HumanProfile
+
+    with pytest.raises(ValueError, match="finite"):
+        HumanProfile(times=(0.0, np.inf), kp_scale=(1.0, 2.0), kd_scale=(1.0, 1.0))

@@ -47,6 +47,10 @@ def test_vector_rejects_bad_forces():
         v.step(bad)
     with pytest.raises(ValueError, match="one per env"):
         v.reset(seed=[1, 2])
+    with pytest.raises(TypeError, match=r"seed=1\.5"):
+        v.reset(seed=1.5)
+    with pytest.raises(ValueError, match="real numbers"):
+        v.step(np.full((4, 2), "1"))
 
 
 def test_joint_vec_env_contract():
@@ -78,3 +82,15 @@ def test_shared_vec_env_has_one_robot_per_sub_env_with_its_id():
     np.testing.assert_allclose(obs[0, 3:6], [0, 1, 2])  # the forces of env 0's three robots
     np.testing.assert_allclose(obs[3, 3:6], [3, 4, 5])
     assert rew.shape == (6,) and len(set(rew[:3].tolist())) == 3  # individual rewards per robot
+
+
+def test_sb3_vec_envs_seed_simulated_env_b_with_seed_plus_b():
+    pytest.importorskip("stable_baselines3")
+    from hmrc_env.sb3_vec import JointVecEnv, SharedVecEnv
+
+    starts = [parallel_env("randomized_human").reset(seed=5 + b)[0]["robot_0"][1] for b in range(3)]
+    for cls in (JointVecEnv, SharedVecEnv):
+        env = cls("randomized_human", num_envs=3)
+        env.seed(5)
+        x0 = env.reset()[:, 1]
+        np.testing.assert_array_equal(x0[:: len(x0) // 3], starts)
