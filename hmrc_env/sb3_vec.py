@@ -24,11 +24,33 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from hmrc_env.params import HMRCParams
 from hmrc_env.vector import HMRCVectorEnv
 
-__all__ = ["JointVecEnv", "SharedVecEnv"]
+__all__ = ["JointVecEnv", "SharedVecEnv", "SimulatorVecEnvBase"]
 
 
-class _HMRCVecEnv(VecEnv):
+class SimulatorVecEnvBase(VecEnv):
+    """The ``VecEnv`` plumbing shared by every adapter whose sub-envs live in one ``self.venv``
+    (an :class:`HMRCVectorEnv`): attributes are the adapter's own, there are no per-env methods."""
+
     render_mode = None
+    venv: HMRCVectorEnv
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
+        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        raise AttributeError(f"{type(self).__name__} sub-envs share one simulator: cannot set {attr_name!r} per env")
+
+    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        raise AttributeError(f"{type(self).__name__} has no per-env methods (asked for {method_name!r})")
+
+    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
+        return [False for _ in self._get_indices(indices)]
+
+
+class _HMRCVecEnv(SimulatorVecEnvBase):
     _per_env = 1  # sub-envs per simulated env
 
     def __init__(self, scenario: str | HMRCParams, num_envs: int, observation_space, action_space, **kwargs: Any):
@@ -72,21 +94,6 @@ class _HMRCVecEnv(VecEnv):
             self._ret[d] = 0.0
             self._len[d] = 0
         return self._obs(obs), r.astype(np.float32), d, infos
-
-    def close(self) -> None:
-        self.venv.close()
-
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        raise AttributeError(f"{type(self).__name__} sub-envs share one simulator: cannot set {attr_name!r} per env")
-
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        raise AttributeError(f"{type(self).__name__} has no per-env methods (asked for {method_name!r})")
-
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
 
 
 class JointVecEnv(_HMRCVecEnv):

@@ -31,6 +31,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.stacked_observations import StackedObservations
 
 from hmrc_env.params import HMRCParams
+from hmrc_env.sb3_vec import SimulatorVecEnvBase
 from hmrc_env.vector import HMRCVectorEnv
 
 __all__ = [
@@ -291,7 +292,7 @@ def frozen_vecnorm(venv: VecEnv | None) -> VecNormalize | None:
 
 
 # ---------------------------------------------------------------------------------------------- independent learners
-class RobotVecEnv(VecEnv):
+class RobotVecEnv(SimulatorVecEnvBase):
     """Robot ``robot``'s single-agent view of B envs: the other robots act through frozen
     :class:`Controller`\\ s (``others[j]`` for robot j; ``None`` applies zero force).
 
@@ -299,8 +300,6 @@ class RobotVecEnv(VecEnv):
     this robot's (the team reward in team scenarios). Same-step auto-reset, ``TimeLimit.truncated``,
     ``terminal_observation`` and ``episode`` infos, as :mod:`hmrc_env.sb3_vec`.
     """
-
-    render_mode = None
 
     def __init__(
         self,
@@ -373,18 +372,3 @@ class RobotVecEnv(VecEnv):
         self._len[done] = 0
         self._obs, self._start = obs, done.copy()
         return obs, r.astype(np.float32), done.copy(), infos
-
-    def close(self) -> None:
-        self.venv.close()
-
-    def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        return [getattr(self, attr_name) for _ in self._get_indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        raise AttributeError(f"RobotVecEnv sub-envs share one simulator: cannot set {attr_name!r} per env")
-
-    def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
-        raise AttributeError(f"RobotVecEnv has no per-env methods (asked for {method_name!r})")
-
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
