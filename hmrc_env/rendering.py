@@ -15,6 +15,7 @@ import numpy as np
 from hmrc_env.params import HMRCParams
 
 WIDTH, HEIGHT = 640, 320
+PX_PER_N, MAX_ARROW = 6.0, 120.0  # force arrows: 6 px per newton, at most 120 px
 BLUE, ORANGE, GREY, GREEN, BLACK, WHITE = (
     (40, 90, 200),
     (230, 130, 20),
@@ -55,7 +56,10 @@ class Renderer:
     def _arrow(self, start: tuple[int, int], force: np.ndarray, color: tuple[int, int, int]) -> None:
         f = np.zeros(2)
         f[: min(2, force.size)] = force[:2]
-        vec = f / max(self.p.force_limit, 1e-9) * 80.0
+        vec = f * PX_PER_N
+        n = np.linalg.norm(vec)
+        if n > MAX_ARROW:  # long arrows are drawn at full length (saturating the drawing, not the force)
+            vec *= MAX_ARROW / n
         end = (int(start[0] + vec[0]), int(start[1] - vec[1]))
         self.pg.draw.line(self.screen, color, start, end, 3)
         self.pg.draw.circle(self.screen, color, end, 4)
@@ -81,6 +85,8 @@ class Renderer:
             pg.draw.circle(s, ORANGE, (rx, ry), 7)
             self._arrow((rx, ry), np.asarray(f), ORANGE)
         s.blit(self.font.render(f"t = {t:5.2f} s   x = {np.round(x, 4)} m", True, BLACK), (10, 10))
+        legend = "blue: human and x_d   orange: robots and x_d1   green: target   arrows: 6 px/N"
+        s.blit(self.font.render(legend, True, BLACK), (10, HEIGHT - 22))
         if self.mode == "human":
             pg.event.pump()
             pg.display.flip()
