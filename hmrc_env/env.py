@@ -101,7 +101,10 @@ class HMRCParallelEnv(ParallelEnv):
     ``parallel_env(scenario="paper", *, observation="output", render_mode=None, **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
-    raise ``TypeError`` with the list of valid ones.
+    raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
+    horizon must be a whole number of control periods). ``reset(seed=None, options=None)``: the env
+    takes no reset options; any given are reported with a warning (PettingZoo's API test passes a
+    dummy one, so they are not an error).
 
     ## Version history
 
