@@ -17,6 +17,7 @@ import statistics
 import time
 import tracemalloc
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -24,37 +25,34 @@ from hmrc_env import parallel_env
 from hmrc_env.vector import HMRCVectorEnv
 
 
-def parallel_case(n_robots: int, steps: int) -> Callable[[], float]:
-    env = parallel_env("many_robots" if n_robots > 2 else "paper", n_robots=n_robots, horizon=1e6)
-    env.reset(seed=0)
-    acts = [
-        {a: np.float32(np.random.default_rng(k).uniform(-1, 1, 1)) * np.ones(1, np.float32) for a in env.agents}
-        for k in range(64)
-    ]
+def _timer(
+    reset: Callable[[], object], step: Callable[[Any], object], actions: list, steps: int
+) -> Callable[[], float]:
+    """A repeatable timed run: reset, then ``steps`` steps cycling through the prepared ``actions``."""
 
     def run() -> float:
-        env.reset(seed=0)
+        reset()
+        n = len(actions)
         t = time.perf_counter()
         for k in range(steps):
-            env.step(acts[k & 63])
+            step(actions[k % n])
         return time.perf_counter() - t
 
     return run
+
+
+def parallel_case(n_robots: int, steps: int) -> Callable[[], float]:
+    env = parallel_env("many_robots" if n_robots > 2 else "paper", n_robots=n_robots, horizon=1e6)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    acts = [{a: rng.uniform(-1, 1, 1).astype(np.float32) for a in env.agents} for _ in range(64)]
+    return _timer(lambda: env.reset(seed=0), env.step, acts, steps)
 
 
 def vector_case(num_envs: int, steps: int) -> Callable[[], float]:
     venv = HMRCVectorEnv("paper", num_envs)
-    venv.reset(seed=0)
-    u = np.random.default_rng(0).uniform(-1, 1, (4, num_envs, 2))
-
-    def run() -> float:
-        venv.reset(seed=0)
-        t = time.perf_counter()
-        for k in range(steps):
-            venv.step(u[k & 3])
-        return time.perf_counter() - t
-
-    return run
+    u = list(np.random.default_rng(0).uniform(-1, 1, (4, num_envs, 2)))
+    return _timer(lambda: venv.reset(seed=0), venv.step, u, steps)
 
 
 def measure(name: str, run: Callable[[], float], env_steps_per_step: int, steps: int, repeats: int) -> dict:
