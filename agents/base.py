@@ -26,7 +26,7 @@ import numpy as np
 if TYPE_CHECKING:
     import gymnasium
 
-    from hmrc_env.env import HMRCParallelEnv
+    from hmrc_env.parallel import HMRCParallelEnv
 
 __all__ = ["Agent", "EnvConfig", "SB3PredictAdapter", "Transition"]
 

@@ -3,14 +3,21 @@
 ``from hmrc_env import parallel_env`` gives the PettingZoo ``ParallelEnv`` (``hmrc_v0``).
 """
 
+from importlib.metadata import PackageNotFoundError, version
+
 from hmrc_env.hmrc_v0 import env, parallel_env, raw_env
+from hmrc_env.parallel import HMRCParallelEnv
 from hmrc_env.params import HMRCParams, HumanProfile, HumanRandomization
 from hmrc_env.scenarios import SCENARIOS, make_params, scenario_names
 
-__version__ = "0.1.0"
+try:
+    __version__ = version("hmrc")
+except PackageNotFoundError:  # run from a source tree that was never installed
+    __version__ = "0+unknown"
 
 __all__ = [
     "SCENARIOS",
+    "HMRCParallelEnv",
     "HMRCParams",
     "HumanProfile",
     "HumanRandomization",

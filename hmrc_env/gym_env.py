@@ -7,14 +7,14 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from hmrc_env.env import HMRCParallelEnv
+from hmrc_env.parallel import HMRCParallelEnv
 from hmrc_env.params import HMRCParams
 
 __all__ = ["HMRCJointEnv"]
 
 
 class HMRCJointEnv(gymnasium.Env):
-    """The centralised view of :class:`~hmrc_env.env.HMRCParallelEnv` as a ``gymnasium.Env``.
+    """The centralised view of :class:`~hmrc_env.parallel.HMRCParallelEnv` as a ``gymnasium.Env``.
 
     * Observation: the robots' common observation ``[y, previous forces]`` (float32).
     * Action: the joint force ``[f_1, ..., f_N]`` in newtons, ``Box(-force_limit, force_limit,

@@ -28,3 +28,23 @@ def test_how_to_add_an_agent_example_is_a_working_agent():
     res = evaluate(ns["MyAgent"](), "paper", seeds=1, plot=False)
     ratio = res.episodes[0]["J_ratio"]
     assert np.isfinite(ratio) and 1.0 <= ratio < 2.27  # it helps, and cannot beat the optimum
+
+
+def test_documentation_command_shows_the_env_page():
+    import os
+    import subprocess
+    import sys
+
+    (cmd,) = re.findall(r'`python -c "(import hmrc_env; help\(.*?\))"`', README)
+    out = subprocess.run(
+        [sys.executable, "-c", cmd], capture_output=True, text=True, check=True, env={**os.environ, "PAGER": "cat"}
+    ).stdout
+    for section in ("## Action space", "## Observation space", "## Rewards", "## Version history"):
+        assert section in out
+
+
+def test_factories_carry_the_env_page():
+    import hmrc_env
+
+    for factory in (hmrc_env.parallel_env, hmrc_env.env, hmrc_env.raw_env):
+        assert factory.__doc__ == hmrc_env.HMRCParallelEnv.__doc__
