@@ -1,293 +1,32 @@
-"""The exact team optimum of the sampled system, and the oracles that apply it (DESIGN §4).
+"""The oracles that apply the exact team optimum (privileged: they read the true model).
 
-Every period ``k`` of an episode is one linear-quadratic *stage* ``(A, B, Q, R, N)`` of the exact
-zero-order-hold system of :mod:`hmrc_env.model`::
+The solvers and the reference values live in :mod:`hmrc_env.optimum`, the benchmark's ground
+truth; these agents only apply them. :class:`OptimumAgent` plays the finite-horizon optimum with
+the full state; :class:`OutputFeedbackOptimumAgent` plays it on the robots' observation through a
+known-model Kalman filter, which shows what hiding the human's reference costs.
 
-    z_{k+1} = A z_k + B u_k,        cost_k = z_k' Q z_k + u_k' R u_k + 2 z_k' N u_k
-
-with ``A, B = Ad, Bd`` and ``Q, R, N = Qd, Rd, Nd`` from ``SampledSystem.team_cost_matrices``. The
-env's reward is exactly minus ``cost_k``, so an episode's summed cost is a quadratic form in ``z_0``.
-
-``J*`` of an episode is the **finite-horizon** optimum over all policies: the backward Riccati
-difference recursion with cross term and zero terminal cost (:func:`riccati_recursion`), whose
-value is ``z_0' P_0 z_0``. The episode is finite (``params.n_steps`` periods), so this and not the
-stationary (infinite-horizon) solution is the true minimum: ``J / J* >= 1`` for every agent.
-:func:`stationary_lqr` gives the stationary solution too, by Hewer's policy iteration; it is
-*not* computed with ``scipy.linalg.solve_discrete_are``, which returns a wrong P here without
-warning (on ``paper`` its ``z0' P z0`` is 56, the true cost about 0.26: the reference states are
-uncontrollable modes).
-
-Both oracles are privileged: they read the true model from the env they are handed in ``reset``.
-The force limit is ignored by the solution (it is the unconstrained optimum); where saturation
-binds (``noisy``: 3 N) ``J*`` is a lower bound that no agent attains.
+Both read the true model from the env they are handed in ``reset``. The force limit is ignored by
+the solution (it is the unconstrained optimum); where saturation binds (``noisy``: 3 N) ``J*`` is a
+lower bound that no agent attains.
 """
 
 from __future__ import annotations
 
 import numbers
-from collections.abc import Callable, Sequence
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-import scipy.linalg
 
 from agents.base import Agent, EnvConfig
 from hmrc_env import model
 from hmrc_env.model import SampledSystem
+from hmrc_env.optimum import _sym, dlqr, lq_stages, policy_cost, reference_cost, riccati_recursion, zero_force_cost
 from hmrc_env.params import HMRCParams
 
-__all__ = [
-    "OptimumAgent",
-    "OutputFeedbackOptimumAgent",
-    "Stage",
-    "continuous_lqr",
-    "finite_horizon_lqr",
-    "lq_stages",
-    "policy_cost",
-    "reference_cost",
-    "riccati_recursion",
-    "riccati_residual",
-    "spectral_radius",
-    "stationary_lqr",
-    "zero_force_cost",
-]
-
-#: One control period as an LQ problem: ``(A, B, Q, R, N)``, arrays of shapes
-#: ``(n, n), (n, m), (n, n), (m, m), (n, m)``.
-Stage = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+__all__ = ["OptimumAgent", "OutputFeedbackOptimumAgent", "reference_cost", "zero_force_cost"]
 
 Horizon = Literal["finite", "stationary"]
 W_INITS = ("object", "robot_reference", "target")
-
-
-def _sym(M: np.ndarray) -> np.ndarray:
-    return 0.5 * (M + np.swapaxes(M, -1, -2))
-
-
-def _check_episode_params(params: HMRCParams) -> None:
-    if params.randomization is not None:
-        raise ValueError(
-            "params.randomization is set: J* depends on the episode's draw; pass the episode's own "
-            "parameters (env.episode_params, or model.sample_episode(params, rng)[0])"
-        )
-
-
-# ----------------------------------------------------------------------------------- stages
-def lq_stages(systems: Sequence[SampledSystem], params: HMRCParams, robot: int | None = None) -> list[Stage]:
-    """The LQ stages ``(Ad, Bd, Qd, Rd, Nd)`` of ``systems`` (one per period, or one if constant).
-
-    ``robot=None`` gives the team cost (``team_cost_matrices``; under ``cost="individual"`` the sum
-    of the robots' costs), ``robot=i`` robot i's own cost (``robot_cost_matrices``). Periods that
-    share a :class:`SampledSystem` object share one stage, so flat segments cost nothing extra.
-    """
-    cache: dict[int, Stage] = {}
-    out = []
-    for s in systems:
-        if id(s) not in cache:
-            Q, R, N = s.team_cost_matrices(params) if robot is None else s.robot_cost_matrices(params, robot)
-            cache[id(s)] = (s.Ad, s.Bd, Q, R, N)
-        out.append(cache[id(s)])
-    return out
-
-
-# ----------------------------------------------------------------------------------- solvers
-def riccati_recursion(
-    stages: Sequence[Stage], n_steps: int, P_terminal: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Finite-horizon discrete LQR with cross term: the backward Riccati difference equation.
-
-    Stage ``k`` uses ``stages[min(k, len(stages) - 1)]``. From ``P_T = P_terminal`` (default 0),
-    for ``k = T-1, ..., 0``::
-
-        K_k = (R + B' P_{k+1} B)^-1 (B' P_{k+1} A + N')
-        P_k = Q - N K_k - K_k' N' + K_k' R K_k + (A - B K_k)' P_{k+1} (A - B K_k)
-
-    (the second line is the Joseph form of ``P_k = Q + A'P_{k+1}A - (A'P_{k+1}B + N) K_k``, a sum
-    of positive semidefinite terms, so it stays symmetric and PSD at any dt). ``u_k = -K_k z_k`` is
-    optimal over all policies and the optimal cost-to-go from period k is ``z_k' P_k z_k``.
-
-    Returns ``K`` of shape ``(T, m, n)`` and ``P`` of shape ``(T + 1, n, n)``.
-    """
-    if n_steps < 1 or not stages:
-        raise ValueError(f"n_steps={n_steps!r} and {len(stages)} stages: expected n_steps >= 1 and >= 1 stage")
-    n, m = stages[0][1].shape
-    K = np.empty((n_steps, m, n))
-    P = np.empty((n_steps + 1, n, n))
-    P[n_steps] = 0.0 if P_terminal is None else P_terminal
-    last = len(stages) - 1
-    for k in range(n_steps - 1, -1, -1):
-        A, B, Q, R, N = stages[min(k, last)]
-        Pn = P[k + 1]
-        BP = B.T @ Pn
-        K[k] = np.linalg.solve(R + BP @ B, BP @ A + N.T)
-        Acl = A - B @ K[k]
-        NK = N @ K[k]
-        P[k] = _sym(Q - NK - NK.T + K[k].T @ R @ K[k] + Acl.T @ Pn @ Acl)
-    return K, P
-
-
-def finite_horizon_lqr(
-    systems: Sequence[SampledSystem], n_steps: int, params: HMRCParams
-) -> tuple[np.ndarray, np.ndarray]:
-    """The team optimum of an episode: :func:`riccati_recursion` on ``lq_stages(systems, params)``.
-
-    ``systems`` is ``env.sampled_systems()`` or ``model.sampled_systems(params)`` (one per period
-    for a time-varying human, else one). Returns ``K (n_steps, m, n)`` with ``u_k = -K[k] z_k`` and
-    ``P (n_steps + 1, n, n)``; the episode's optimal cost is ``z_0' P[0] z_0``.
-    """
-    return riccati_recursion(lq_stages(systems, params), n_steps)
-
-
-def continuous_lqr(
-    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, *, tol: float = 1e-12, max_iter: int = 100
-) -> tuple[np.ndarray, np.ndarray]:
-    """Continuous-time LQR ``u = -K z`` by Kleinman's iteration from ``K = 0`` (A must be Hurwitz):
-    ``(A - BK)' P + P (A - BK) + Q + K'RK = 0``, ``K = R^-1 B' P``. The reference for continuous-time
-    learners such as the ADP agent; like the sampled solvers it avoids a generic CARE solver, which
-    the uncontrollable reference modes can mislead. Raises if the CARE residual stays above 1e-8."""
-    K = np.zeros((B.shape[1], A.shape[0]))
-    for _ in range(max_iter):
-        Acl = A - B @ K
-        P = scipy.linalg.solve_continuous_lyapunov(Acl.T, -(Q + K.T @ R @ K))
-        P = 0.5 * (P + P.T)
-        K_next = np.linalg.solve(R, B.T @ P)
-        step = np.linalg.norm(K_next - K)
-        K = K_next
-        if step <= tol * max(np.linalg.norm(K), 1.0):
-            break
-    res = A.T @ P + P @ A + Q - P @ B @ np.linalg.solve(R, B.T @ P)
-    if np.linalg.norm(res) > 1e-8 * max(np.linalg.norm(Q), 1.0):
-        raise RuntimeError(f"Kleinman iteration: CARE residual {np.linalg.norm(res):.3g}")
-    return K, P
-
-
-def riccati_residual(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, N: np.ndarray, P: np.ndarray) -> float:
-    """Relative residual ``|P - DARE(P)|_F / |P|_F`` of the discrete algebraic Riccati equation
-    ``P = Q + A'PA - (A'PB + N)(R + B'PB)^-1 (B'PA + N')``."""
-    BP = B.T @ P
-    rhs = Q + A.T @ P @ A - (BP @ A + N.T).T @ np.linalg.solve(R + BP @ B, BP @ A + N.T)
-    return float(np.linalg.norm(P - rhs) / max(np.linalg.norm(P), np.finfo(float).tiny))
-
-
-def spectral_radius(M: np.ndarray) -> float:
-    """``max |eig(M)|``: a discrete closed loop is stable iff it is below 1."""
-    return float(np.max(np.abs(np.linalg.eigvals(M))))
-
-
-def stationary_lqr(
-    A: np.ndarray,
-    B: np.ndarray,
-    Q: np.ndarray,
-    R: np.ndarray,
-    N: np.ndarray | None = None,
-    *,
-    K0: np.ndarray | None = None,
-    tol: float = 1e-13,
-    max_iter: int = 100,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Infinite-horizon discrete LQR with cross term by Hewer's policy iteration (Kleinman's
-    method in discrete time), then verified.
-
-    From a stabilising ``K_0`` (default 0 when ``A`` is Schur stable, as the human-object loop is;
-    otherwise scipy's DARE gain, used only as a starting guess), repeat::
-
-        P_j     solves  P_j = (A - B K_j)' P_j (A - B K_j) + Q - N K_j - K_j' N' + K_j' R K_j
-        K_{j+1} = (R + B' P_j B)^-1 (B' P_j A + N')
-
-    Each ``P_j`` is the exact value of ``u = -K_j z`` (a Lyapunov solve), so the iteration cannot
-    be fooled by the uncontrollable stable reference modes that break generic DARE solvers; it
-    converges quadratically. Returns ``(K, P)``; raises ``RuntimeError`` if it does not converge or
-    the result fails the Riccati residual (1e-9) or closed-loop stability check.
-    """
-    n, m = B.shape
-    N = np.zeros((n, m)) if N is None else N
-    if K0 is None:
-        if spectral_radius(A) < 1.0:
-            K0 = np.zeros((m, n))
-        else:
-            X = scipy.linalg.solve_discrete_are(A, B, Q, R, s=N)
-            K0 = np.linalg.solve(R + B.T @ X @ B, B.T @ X @ A + N.T)
-    K = np.asarray(K0, dtype=float)
-    if spectral_radius(A - B @ K) >= 1.0:
-        raise ValueError(f"K0 is not stabilising: spectral radius of A - B K0 is {spectral_radius(A - B @ K):.6g}")
-    for _ in range(max_iter):
-        Acl = A - B @ K
-        NK = N @ K
-        P = _sym(scipy.linalg.solve_discrete_lyapunov(Acl.T, Q - NK - NK.T + K.T @ R @ K))
-        K_next = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A + N.T)
-        step = np.linalg.norm(K_next - K)
-        K = K_next
-        if step <= tol * max(np.linalg.norm(K), 1.0):
-            break
-    else:
-        raise RuntimeError(f"Hewer iteration did not converge in {max_iter} iterations (last step {step:.3g})")
-    Acl = A - B @ K
-    NK = N @ K
-    P = _sym(scipy.linalg.solve_discrete_lyapunov(Acl.T, Q - NK - NK.T + K.T @ R @ K))
-    res, rho = riccati_residual(A, B, Q, R, N, P), spectral_radius(Acl)
-    if not (res < 1e-9 and rho < 1.0):
-        raise RuntimeError(f"stationary LQR failed verification: Riccati residual {res:.3g}, spectral radius {rho:.6g}")
-    return K, P
-
-
-# ----------------------------------------------------------------------------------- values
-Gain = np.ndarray | Callable[[int], np.ndarray]
-
-
-def policy_cost(stages: Sequence[Stage], gain: Gain, z0: np.ndarray, n_steps: int) -> float | np.ndarray:
-    """The exact summed cost ``sum_k z_k'Q z_k + u_k'R u_k + 2 z_k'N u_k`` of the linear policy
-    ``u_k = -K_k z_k`` from ``z0``, by forward simulation of the stages (no saturation).
-
-    ``gain`` is an array ``(m, n)`` (constant), ``(n_steps, m, n)`` (time-varying), or a callable
-    ``k -> K_k`` returning ``(m, n)`` or a batch ``(b, m, n)`` (with ``z0`` of shape ``(n,)`` or
-    ``(b, n)``) to price b policies in one pass. Returns a float, or ``(b,)`` for a batch.
-    """
-    if callable(gain):
-        gain_at = gain
-    else:
-        G = np.asarray(gain, dtype=float)
-        gain_at = (lambda k: G) if G.ndim == 2 else (lambda k: G[k])
-    z = np.asarray(z0, dtype=float)
-    J = np.zeros(z.shape[:-1])
-    last = len(stages) - 1
-    for k in range(n_steps):
-        A, B, Q, R, N = stages[min(k, last)]
-        Kk = gain_at(k)
-        u = -(Kk @ z[..., None])[..., 0]
-        J = J + ((z @ Q) * z).sum(-1) + ((u @ R) * u).sum(-1) + 2.0 * ((z @ N) * u).sum(-1)
-        z = z @ A.T + u @ B.T
-    return float(J) if J.ndim == 0 else J
-
-
-def reference_cost(params: HMRCParams, systems: Sequence[SampledSystem] | None = None) -> float:
-    """``J*`` of one episode of ``params`` (an episode's own parameters, e.g. ``env.episode_params``)
-    from ``model.initial_state(params)``: exact, from the sampled system, over ``params.n_steps``.
-
-    ``cost="team"``: the team optimum ``z0' P_0 z0`` (:func:`finite_horizon_lqr`).
-    ``cost="individual"``: the sum of the robots' costs at the finite-horizon feedback Nash
-    equilibrium (:func:`agents.nash.nash_costs`); a cooperative policy can beat it.
-    ``systems`` may pass ``model.sampled_systems(params)`` (or ``env.sampled_systems()``) when the
-    caller has them, to skip recomputing the matrix exponentials.
-    """
-    _check_episode_params(params)
-    systems = model.sampled_systems(params) if systems is None else systems
-    if params.cost == "individual":
-        from agents.nash import nash_costs  # nash builds on this module
-
-        return float(np.sum(nash_costs(params, systems)))
-    z0 = model.initial_state(params)
-    _, P = finite_horizon_lqr(systems, params.n_steps, params)
-    return float(z0 @ P[0] @ z0)
-
-
-def zero_force_cost(params: HMRCParams, systems: Sequence[SampledSystem] | None = None) -> float:
-    """``J_zero``: the episode's exact (team, or summed individual) cost with every force zero,
-    from ``model.initial_state(params)``: ``sum_k z_k' Qd z_k`` with ``z_{k+1} = Ad z_k``.
-    ``systems`` as for :func:`reference_cost`."""
-    _check_episode_params(params)
-    stages = lq_stages(model.sampled_systems(params) if systems is None else systems, params)
-    n, m = stages[0][1].shape
-    return policy_cost(stages, np.zeros((m, n)), model.initial_state(params), params.n_steps)
 
 
 # ----------------------------------------------------------------------------------- agents
@@ -318,7 +57,7 @@ class OptimumAgent(Agent):
     ----------
     horizon : ``"finite"`` (default) applies the time-varying finite-horizon gains, the optimum
         of the episode. ``"stationary"`` applies the infinite-horizon gain of the current period's
-        system (:func:`stationary_lqr`; frozen-time for a time-varying human), to show what
+        system (:func:`dlqr`; frozen-time for a time-varying human), to show what
         ignoring the horizon costs.
     """
 
@@ -345,7 +84,7 @@ class OptimumAgent(Agent):
         cache: dict[int, np.ndarray] = {}
         for st in stages:
             if id(st) not in cache:
-                cache[id(st)] = stationary_lqr(*st)[0]
+                cache[id(st)] = dlqr(*st)[0]
         self._P0 = None
         return np.stack([cache[id(stages[min(k, len(stages) - 1)])] for k in range(params.n_steps)])
 

@@ -387,16 +387,16 @@ def test_act_alone_learns_like_act_and_observe():
 def test_paper_defaults_learn_zero_force_and_tuned_beats_zero_force():
     """The documented finding: with k2 = k4 = 10 the observer NN decays and the forces vanish
     (J -> J_zero); the tuned configuration recovers most of the gap to the optimum within 10 episodes."""
-    from agents.optimum import reference_cost, zero_force_cost
+    from hmrc_env.optimum import reference, score
 
     p = parallel_env("paper").params
-    J_star, J_zero = reference_cost(p), zero_force_cost(p)
+    ref = reference(p)
     scores = {}
     for name, kw in (("paper", {}), ("tuned", {"config": "tuned"})):
         env, agent = parallel_env("paper"), ADPAgent(**kw)
         for e in range(10):
             J, forces = run_episode(env, agent, e)
-        scores[name] = (J_zero - J) / (J_zero - J_star)
+        scores[name] = score(J, ref)
         if name == "paper":
             assert np.abs(forces).max() < 1e-3
     assert abs(scores["paper"]) < 1e-3
@@ -427,12 +427,12 @@ def test_implied_gain_is_the_linearisation_of_the_force_law():
 
 
 def test_continuous_lqr_solves_the_care_and_matches_the_fast_sampled_gain():
-    from agents.optimum import continuous_lqr, lq_stages, stationary_lqr
     from hmrc_env import make_params
     from hmrc_env.model import continuous_system, sampled_systems
+    from hmrc_env.optimum import dlqr, lq_stages, lqr
 
     cs = continuous_system(make_params("paper"))
-    K, P = continuous_lqr(cs.A, cs.B, cs.Q_z, cs.R)
+    K, P = lqr(cs.A, cs.B, cs.Q_z, cs.R)
     res = cs.A.T @ P + P @ cs.A + cs.Q_z - P @ cs.B @ np.linalg.solve(cs.R, cs.B.T @ P)
     assert np.linalg.norm(res) < 1e-8 * np.linalg.norm(cs.Q_z)
     assert np.linalg.eigvals(cs.A - cs.B @ K).real.max() < 0
@@ -440,7 +440,7 @@ def test_continuous_lqr_solves_the_care_and_matches_the_fast_sampled_gain():
     for dt in (0.002, 0.001, 0.0005):  # the sampled optimum's gain tends to K at first order in dt
         p = make_params("paper", dt=dt)
         ((A, B, Q, R, N),) = lq_stages(sampled_systems(p), p)
-        K_d, _ = stationary_lqr(A, B, Q, R, N)
+        K_d, _ = dlqr(A, B, Q, R, N)
         errs.append(np.linalg.norm(K_d - K) / np.linalg.norm(K))
     assert errs[-1] < 1e-2
     np.testing.assert_allclose([errs[0] / errs[1], errs[1] / errs[2]], 2.0, rtol=0.05)

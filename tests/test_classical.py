@@ -8,8 +8,8 @@ import pytest
 from agents import make_agent
 from agents.base import EnvConfig
 from agents.classical import Impedance, LoadSharing, ZeroForce
-from agents.optimum import lq_stages, policy_cost, reference_cost, zero_force_cost
 from hmrc_env import make_params, model, parallel_env
+from hmrc_env.optimum import lq_stages, policy_cost, reference_cost, zero_force_cost
 from train.evaluate import run_episode
 
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from agents.base import Agent, EnvConfig, Transition
-from agents.optimum import reference_cost
 from hmrc_env import make_params
+from hmrc_env.optimum import reference_cost
 from train.common import parse_value
 from train.evaluate import evaluate, format_table, main, mean_ci
 

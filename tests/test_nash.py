@@ -5,17 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from agents.nash import (
-    NashAgent,
+from agents.nash import NashAgent
+from hmrc_env import make_params, model, parallel_env
+from hmrc_env.optimum import (
     best_response,
     coupled_riccati_residual,
+    finite_horizon_lqr,
     finite_horizon_nash,
     game_stages,
+    lq_stages,
     nash_costs,
+    policy_cost,
+    reference_cost,
+    spectral_radius,
     stationary_nash,
 )
-from agents.optimum import finite_horizon_lqr, lq_stages, policy_cost, reference_cost, spectral_radius
-from hmrc_env import make_params, model, parallel_env
 from train.evaluate import run_episode
 
 GAMES = {

@@ -12,20 +12,20 @@ import numpy as np
 import pytest
 
 from agents.base import EnvConfig
-from agents.optimum import (
-    OptimumAgent,
-    OutputFeedbackOptimumAgent,
+from agents.optimum import OptimumAgent, OutputFeedbackOptimumAgent
+from hmrc_env import make_params, model, parallel_env
+from hmrc_env.optimum import (
+    ModelError,
+    dare_residual,
+    dlqr,
     finite_horizon_lqr,
     lq_stages,
     policy_cost,
     reference_cost,
     riccati_recursion,
-    riccati_residual,
     spectral_radius,
-    stationary_lqr,
     zero_force_cost,
 )
-from hmrc_env import make_params, model, parallel_env
 from train.evaluate import run_episode
 
 CASES = {
@@ -115,9 +115,9 @@ def test_stationary_solution_verified(case: str) -> None:
     scenario, overrides = CASES[case]
     p = make_params(scenario, **overrides)
     stage = lq_stages(model.sampled_systems(p), p)[0]
-    K, P = stationary_lqr(*stage)
+    K, P = dlqr(*stage)
     A, B = stage[0], stage[1]
-    assert riccati_residual(*stage, P) < 1e-12
+    assert dare_residual(*stage, P) < 1e-12
     assert spectral_radius(A - B @ K) < 1.0
     assert np.allclose(P, P.T) and np.linalg.eigvalsh(P).min() > -1e-12 * np.abs(P).max()
     # A finite horizon costs less from every state: P_stationary - P_0 is positive semidefinite.
@@ -133,7 +133,7 @@ def test_stationary_solution_verified(case: str) -> None:
 def test_stationary_is_the_limit_of_the_recursion_and_the_value_of_its_gain() -> None:
     p = make_params("paper")
     stage = lq_stages(model.sampled_systems(p), p)[0]
-    K, P = stationary_lqr(*stage)
+    K, P = dlqr(*stage)
     Kf, Pf = riccati_recursion([stage], 5000)  # 50 s: the slowest closed-loop mode has died out
     assert np.abs(Pf[0] - P).max() < 1e-10 * np.abs(P).max()
     assert np.abs(Kf[0] - K).max() < 1e-8 * np.abs(K).max()
@@ -169,6 +169,30 @@ def test_reference_cost_requires_episode_params() -> None:
         zero_force_cost(p)
     ep, _ = model.sample_episode(p, np.random.default_rng(0))
     assert 0 < reference_cost(ep) < zero_force_cost(ep)
+
+
+def test_reference_and_score_are_the_definitions() -> None:
+    from hmrc_env.optimum import reference, score
+
+    p = make_params("paper")
+    ref = reference(p)
+    assert ref.J_star == pytest.approx(reference_cost(p), rel=1e-15)
+    assert ref.J_zero == pytest.approx(zero_force_cost(p), rel=1e-15)
+    assert ref.J_star_robot is None and ref.kind == "team optimum"
+    assert score(ref.J_star, ref) == pytest.approx(1.0) and score(ref.J_zero, ref) == pytest.approx(0.0)
+    assert ref.ratio(2 * ref.J_star) == pytest.approx(2.0)
+    ind = reference(make_params("individual_costs"))
+    assert ind.kind == "Nash equilibrium" and ind.J_star == pytest.approx(ind.J_star_robot.sum(), rel=1e-15)
+
+
+def test_an_ill_posed_stage_is_a_model_error_not_a_policy_error() -> None:
+    n, m = 2, 1
+    singular = (np.eye(n), np.zeros((n, m)), np.eye(n), np.zeros((m, m)), np.zeros((n, m)))
+    with pytest.raises(ModelError, match="period 1: R \\+ B'PB is singular"):
+        riccati_recursion([singular], 2)
+    overflowing = (np.eye(n) * 1e200, np.ones((n, m)), np.eye(n) * 1e200, np.eye(m), np.zeros((n, m)))
+    with pytest.raises(ModelError, match="not finite"):
+        riccati_recursion([overflowing], 3)
 
 
 # ------------------------------------------------------------------------------ output feedback

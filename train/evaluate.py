@@ -15,11 +15,11 @@ Per episode, with the episode's own parameters ``p = env.episode_params``:
 
 * ``J``: the episode's summed cost, minus the return (team scenarios: the team cost; individual
   costs: the sum of the robots' costs, with ``J_robot_i`` per robot).
-* ``J_star``: :func:`agents.optimum.reference_cost` ``(p)``, the exact finite-horizon team optimum
+* ``J_star``: :func:`hmrc_env.optimum.reference` ``(p)``, the exact finite-horizon team optimum
   (individual costs: the sum of the robots' Nash costs, ``J_star_robot_i`` per robot; a cooperative
   policy can beat it, so ``J/J*`` may be below 1 there). With saturation binding it is a lower bound.
 * ``J_ratio = J / J*`` (1 is optimal) and ``score = (J_zero - J) / (J_zero - J*)`` (1 optimal, 0 no
-  help, < 0 worse than no help), with ``J_zero`` from :func:`agents.optimum.zero_force_cost`.
+  help, < 0 worse than no help; :func:`hmrc_env.optimum.score`), with ``J_zero`` the zero-force cost.
 * ``peak_force_robot_i``: the largest applied (clipped) ``|f_i|`` [N]; ``clipped_fraction``: the
   fraction of robot-steps that saturated; ``env_steps``, ``total_env_steps`` (cumulative over the
   run, for learning curves), ``wall_time`` [s] (agent resets and acts, env steps; not the oracle's
@@ -49,9 +49,8 @@ import numpy as np
 import scipy.stats
 
 from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
-from agents.nash import nash_costs
-from agents.optimum import reference_cost, zero_force_cost
-from hmrc_env import model, parallel_env, scenario_names
+from hmrc_env import parallel_env, scenario_names
+from hmrc_env.optimum import Reference, reference, score
 from hmrc_env.params import HMRCParams
 from train.common import jsonable, parse_key_value, write_csv
 
@@ -135,18 +134,6 @@ def _agent_factory(agent: AgentSpec, agent_kwargs: dict[str, Any] | None) -> tup
         pending = [first]
         return type(first).name, lambda: pending.pop() if pending else agent(**kwargs)
     raise TypeError(f"agent={agent!r} is invalid: expected a registry name {sorted(AGENTS)}, an Agent or a factory")
-
-
-def _reference_values(p: HMRCParams) -> dict[str, Any]:
-    """``J_star``, ``J_zero`` (and per-robot Nash costs under individual costs) of one episode."""
-    systems = model.sampled_systems(p)
-    out: dict[str, Any] = {"J_zero": zero_force_cost(p, systems)}
-    if p.cost == "individual":
-        out["J_star_robot"] = nash_costs(p, systems)
-        out["J_star"] = float(np.sum(out["J_star_robot"]))
-    else:
-        out["J_star"] = reference_cost(p, systems)
-    return out
 
 
 def run_episode(
@@ -251,7 +238,7 @@ def evaluate(
     p = env.params
     N = p.n_robots
     scen = env.scenario
-    refs: dict[int, tuple[HMRCParams, dict[str, Any]]] = {}  # by id of the episode params
+    refs: dict[int, tuple[HMRCParams, Reference]] = {}  # by id of the episode params
     rows: list[dict[str, Any]] = []
     trajectory = None
     from tqdm.auto import tqdm
@@ -269,20 +256,19 @@ def evaluate(
                 if id(pe) not in refs:  # once per distinct human (every episode when randomised)
                     if len(refs) > 8:
                         refs.clear()
-                    refs[id(pe)] = (pe, _reference_values(pe))
+                    refs[id(pe)] = (pe, reference(pe))
                 ref = refs[id(pe)][1]
                 J = float(ep["costs"][0] if p.cost == "team" else ep["costs"].sum())
                 row: dict[str, Any] = {"agent": label, "scenario": scen, "seed": int(seed), "episode": e}
                 row["J"] = J
-                row["J_star"] = ref["J_star"]
-                row["J_ratio"] = J / ref["J_star"] if ref["J_star"] > 0 else math.nan
-                gap = ref["J_zero"] - ref["J_star"]
-                row["score"] = (ref["J_zero"] - J) / gap if gap > 0 else math.nan
-                row["J_zero"] = ref["J_zero"]
+                row["J_star"] = ref.J_star
+                row["J_ratio"] = ref.ratio(J)
+                row["score"] = score(J, ref)
+                row["J_zero"] = ref.J_zero
                 if p.cost == "individual":
                     for i in range(N):
                         row[f"J_robot_{i}"] = float(ep["costs"][i])
-                        row[f"J_star_robot_{i}"] = float(ref["J_star_robot"][i])
+                        row[f"J_star_robot_{i}"] = float(ref.J_star_robot[i])
                 for i in range(N):
                     row[f"peak_force_robot_{i}"] = float(ep["peak"][i])
                 row["clipped_fraction"] = ep["clipped"] / max(1, ep["steps"] * N)
@@ -294,7 +280,7 @@ def evaluate(
                         row[f"diag_{k}"] = float(v)
                 rows.append(row)
                 if record:
-                    trajectory = {**ep["trajectory"], "J_star": ref["J_star"], "seed": int(seed), "episode": e}
+                    trajectory = {**ep["trajectory"], "J_star": ref.J_star, "seed": int(seed), "episode": e}
                 bar.update()
     finally:
         bar.close()

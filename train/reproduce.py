@@ -41,16 +41,10 @@ import numpy as np
 from agents.adp import CONFIGS, MODES, VARIANTS, ADPAgent
 from agents.base import EnvConfig, Transition
 from hmrc_env import parallel_env, scenario_names
+from hmrc_env.optimum import reference, score
 from train.common import atomic_write, jsonable
 
 DEFAULT_SCENARIOS = ("paper_printed", "paper")
-
-
-def _references(params: Any) -> tuple[float, float]:
-    """``(J*, J_zero)`` of one episode's parameters (lazy import: the optimum is another module)."""
-    from agents.optimum import reference_cost, zero_force_cost
-
-    return float(reference_cost(params)), float(zero_force_cost(params))
 
 
 def _optimal_rollout(scenario: str, seed: int) -> dict[str, np.ndarray]:
@@ -100,11 +94,10 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
         wall += time.perf_counter() - t0
         pe = env.episode_params
         if id(pe) not in refs:
-            refs[id(pe)] = _references(pe)
-        J_star, J_zero = refs[id(pe)]
+            refs[id(pe)] = reference(pe)
         J_ep.append(J)
-        ratio_ep.append(J / J_star)
-        score_ep.append((J_zero - J) / (J_zero - J_star))
+        ratio_ep.append(refs[id(pe)].ratio(J))
+        score_ep.append(score(J, refs[id(pe)]))
         tr = agent.trace()
         stride = max(1, len(tr["t"]) // 200)  # keep ~200 points per episode for Figs 3-4
         traces.append({k: tr[k][::stride] for k in ("t", "W1", "V1", "W2")})
@@ -118,8 +111,8 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
         "scenario": scenario,
         "episodes": episodes,
         "J": J_ep[-1],
-        "J_star": J_star,
-        "J_zero": J_zero,
+        "J_star": refs[id(pe)].J_star,
+        "J_zero": refs[id(pe)].J_zero,
         "J_ratio": ratio_ep[-1],
         "score": score_ep[-1],
         "episode_J": J_ep,
@@ -255,8 +248,8 @@ def _save(fig: Any, path: Path) -> Path:
 def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
     """The optimum's value ``z0' P0 z0`` written in the basis (20): ``W2* = [P_aa or 2 P_ab]``."""
     try:
-        from agents.optimum import finite_horizon_lqr
         from hmrc_env import model
+        from hmrc_env.optimum import finite_horizon_lqr
 
         p = parallel_env(scenario).params
         P0 = finite_horizon_lqr(model.sampled_systems(p), p.n_steps, p)[1][0]
@@ -271,12 +264,12 @@ def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
 # ----------------------------------------------------------------------------------------------- command line
 def _gain_error(agent: ADPAgent, p: Any) -> float:
     """``||K_hat - K*|| / ||K*||``: the gain the final weights imply against the continuous-time
-    optimum of the true model (DESIGN §5)."""
-    from agents.optimum import continuous_lqr
+    optimum of the true model (docs/design.md, "Scores")."""
     from hmrc_env.model import continuous_system
+    from hmrc_env.optimum import lqr
 
     cs = continuous_system(p)
-    K_star, _ = continuous_lqr(cs.A, cs.B, cs.Q_z, cs.R)
+    K_star, _ = lqr(cs.A, cs.B, cs.Q_z, cs.R)
     return float(np.linalg.norm(agent.implied_gain() - K_star) / np.linalg.norm(K_star))
 
 

@@ -41,12 +41,12 @@ from typing import Any
 import numpy as np
 import yaml
 
-from hmrc_env import model as hmrc_model
+from hmrc_env.optimum import Reference, reference, score
 from hmrc_env.params import HMRCParams
 from hmrc_env.scenarios import make_params, scenario_names
 from train.common import atomic_write
 
-__all__ = ["ALGOS", "MODES", "Trainer", "evaluate", "load_config", "main", "reference_costs", "train"]
+__all__ = ["ALGOS", "MODES", "Trainer", "evaluate", "load_config", "main", "train"]
 
 ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
 MODES = ("centralised", "shared", "independent")
@@ -135,63 +135,26 @@ def _parse_env_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
-# ================================================================================================ the optimum
-def _riccati_cost(p: HMRCParams) -> float:
-    """Finite-horizon team optimum from ``initial_state(p)`` (backward Riccati with cross term)."""
-    systems = hmrc_model.sampled_systems(p)
-    n_steps = p.n_steps
-    P = None
-    for k in reversed(range(n_steps)):
-        s = systems[min(k, len(systems) - 1)]
-        Qd, Rd, Nd = s.team_cost_matrices(p)
-        Ad, Bd = s.Ad, s.Bd
-        if P is None:
-            P = np.zeros_like(Qd)
-        K = np.linalg.solve(Rd + Bd.T @ P @ Bd, Bd.T @ P @ Ad + Nd.T)
-        P = Qd + Ad.T @ P @ Ad - (Ad.T @ P @ Bd + Nd) @ K
-    z0 = hmrc_model.initial_state(p)
-    return float(z0 @ P @ z0)
-
-
-def _zero_cost(p: HMRCParams) -> float:
-    systems = hmrc_model.sampled_systems(p)
-    z, J = hmrc_model.initial_state(p), 0.0
-    for k in range(p.n_steps):
-        s = systems[min(k, len(systems) - 1)]
-        Qd, _, _ = s.team_cost_matrices(p)
-        J += float(z @ Qd @ z)
-        z = s.Ad @ z
-    return J
-
-
-def reference_costs(p: HMRCParams) -> tuple[float, float]:
-    """``(J*, J_zero)`` of one episode's parameters, from ``agents.optimum`` when it is installed."""
-    try:
-        from agents.optimum import reference_cost, zero_force_cost
-    except ImportError:
-        return _riccati_cost(p), _zero_cost(p)
-    return float(reference_cost(p)), float(zero_force_cost(p))
-
-
 def evaluate(
     policy: Any,
     scenario: str | HMRCParams,
     n_episodes: int,
     seed: int,
-    refs: list[tuple[float, float]] | None = None,
+    refs: list[Reference] | None = None,
     observation: str = "output",
 ) -> dict[str, float]:
     """Run ``n_episodes`` episodes (batched) of ``policy(raw_obs, episode_start) -> forces (B, N dim)``.
 
     Returns the means of J (the team cost, summed over robots under individual costs), J/J* and the
-    score ``(J_zero - J) / (J_zero - J*)``, each episode against its own J*.
+    score (:func:`hmrc_env.optimum.score`), each episode against its own reference (``refs``, one
+    :class:`~hmrc_env.optimum.Reference` per episode, computed here if not given).
     """
     from hmrc_env.vector import HMRCVectorEnv
 
     venv = HMRCVectorEnv(scenario, n_episodes, observation=observation)
     obs = venv.reset(seed)
     eps = list(venv.sim.episode_params)
-    refs = refs if refs is not None else [reference_costs(p) for p in eps]
+    refs = refs if refs is not None else [reference(p) for p in eps]
     team = venv.params.cost == "team"
     J = np.zeros(n_episodes)
     start = np.ones(n_episodes, bool)
@@ -202,14 +165,12 @@ def evaluate(
         obs, rewards, _, _, _ = venv.step(u)
         J -= rewards[:, 0] if team else rewards.sum(axis=1)
         start[:] = False
-    Js = np.array([r[0] for r in refs])
-    J0 = np.array([r[1] for r in refs])
     return {
         "J": float(J.mean()),
-        "J_ratio": float(np.mean(J / Js)),
-        "score": float(np.mean((J0 - J) / (J0 - Js))),
-        "J_star": float(Js.mean()),
-        "J_zero": float(J0.mean()),
+        "J_ratio": float(np.mean([r.ratio(j) for j, r in zip(J, refs, strict=True)])),
+        "score": float(np.mean([score(j, r) for j, r in zip(J, refs, strict=True)])),
+        "J_star": float(np.mean([r.J_star for r in refs])),
+        "J_zero": float(np.mean([r.J_zero for r in refs])),
     }
 
 
@@ -432,7 +393,7 @@ class Trainer:
 
             v = HMRCVectorEnv(self.run["scenario"], int(self.cfg["eval_episodes"]), **self.run["env"])
             v.reset(int(self.cfg["eval_seed"]))
-            self._eval_refs = [reference_costs(p) for p in v.sim.episode_params]
+            self._eval_refs = [reference(p) for p in v.sim.episode_params]
         pol = self.policy()
         n, seed = int(self.cfg["eval_episodes"]), int(self.cfg["eval_seed"])
         res = evaluate(pol, self.params, n, seed, self._eval_refs, self.run.get("observation", "output"))
