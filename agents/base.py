@@ -28,7 +28,14 @@ if TYPE_CHECKING:
 
     from hmrc_env.parallel import HMRCParallelEnv
 
-__all__ = ["Agent", "EnvConfig", "SB3PredictAdapter", "Transition"]
+__all__ = ["Agent", "EnvConfig", "SB3PredictAdapter", "Transition", "unwrap_parallel"]
+
+
+def unwrap_parallel(env: Any) -> Any:
+    """The ``HMRCParallelEnv`` behind ``env``: itself, a wrapper's ``unwrapped``, or the one the
+    single-agent view ``HMRCJointEnv`` wraps (its ``par``). Anything else is returned as it is."""
+    base = getattr(env, "unwrapped", env)
+    return getattr(base, "par", base)
 
 
 @dataclass(frozen=True)
@@ -67,10 +74,8 @@ class EnvConfig:
 
     @classmethod
     def from_env(cls, env: Any) -> EnvConfig:
-        """Build from any HMRC env or a wrapper around one (reads ``env.unwrapped``; the single-agent
-        view ``HMRCJointEnv`` is looked through to the ``ParallelEnv`` it wraps)."""
-        base = env.unwrapped
-        base = getattr(base, "par", base)
+        """Build from any HMRC env or a wrapper around one (looked through by :func:`unwrap_parallel`)."""
+        base = unwrap_parallel(env)
         p = base.params
         a0 = base.possible_agents[0]
         return cls(
@@ -165,8 +170,7 @@ class SB3PredictAdapter:
             raise ValueError(f"observation has batch size {obs.shape[0]}: this adapter drives one env (batch of 1)")
         row = obs[0] if batched else obs
         if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
-            base = self.env.unwrapped
-            self.agent.reset(self.seed, self.config, getattr(base, "par", base) if self.agent.privileged else None)
+            self.agent.reset(self.seed, self.config, unwrap_parallel(self.env) if self.agent.privileged else None)
         acts = self.agent.act({a: row for a in self.config.agents})
         joint = np.concatenate([np.asarray(acts[a], dtype=np.float32).reshape(-1) for a in self.config.agents])
         return (joint[None] if batched else joint), state

@@ -17,7 +17,7 @@ from typing import Any, ClassVar, Literal
 
 import numpy as np
 
-from agents.base import Agent, EnvConfig
+from agents.base import Agent, EnvConfig, unwrap_parallel
 from hmrc_env import model
 from hmrc_env.model import SampledSystem
 from hmrc_env.optimum import _sym, dlqr, lq_stages, policy_cost, reference_cost, riccati_recursion, zero_force_cost
@@ -31,13 +31,11 @@ W_INITS = ("object", "robot_reference", "target")
 
 # ----------------------------------------------------------------------------------- agents
 def _model_env(env: Any) -> Any:
-    """The ``HMRCParallelEnv`` behind ``env`` (itself, a wrapper's ``unwrapped``, or the joint
-    Gymnasium view's ``par``), which exposes ``episode_params``, ``sampled_systems()``,
-    ``simulator`` and ``step_count``."""
+    """The ``HMRCParallelEnv`` behind ``env`` (:func:`~agents.base.unwrap_parallel`), which exposes
+    ``episode_params``, ``sampled_systems()``, ``simulator`` and ``step_count``."""
     if env is None:
         raise ValueError("this agent is privileged: reset(seed, config, env) needs the env (got env=None)")
-    base = getattr(env, "unwrapped", env)
-    base = getattr(base, "par", base)
+    base = unwrap_parallel(env)
     if not hasattr(base, "sampled_systems"):
         raise TypeError(f"env of type {type(env).__name__} exposes no sampled_systems(): pass an HMRC env")
     return base
@@ -47,7 +45,7 @@ class OptimumAgent(Agent):
     """The exact team optimum with full state: ``u_k = -K_k z_k`` (privileged oracle).
 
     At ``reset`` it reads the episode's true model (``env.episode_params``, ``env.sampled_systems()``)
-    and solves :func:`finite_horizon_lqr`; at each step it reads the true state
+    and solves :func:`hmrc_env.optimum.finite_horizon_lqr`; at each step it reads the true state
     ``env.simulator.z[0]`` and applies the gain of the current period ``env.step_count``. Its
     episode cost equals ``J*`` to rounding (the actions are float32: the error is second order).
     Gains are cached while the episode parameters stay the same object (every scenario without
