@@ -43,7 +43,8 @@ class EnvConfig:
     """What every robot may know about the task: the public configuration of the env.
 
     It holds the cost weights, the robots' own reference generator (they designed it), sizes,
-    spaces and timing, never the human or the object (m, Kp, Kd, U1, V1 stay hidden).
+    spaces and timing, never the human or the object (m, Kp, Kd, U1, V1 stay hidden): see
+    docs/design.md ("Information structure").
     """
 
     scenario: str

@@ -7,7 +7,8 @@ known-model Kalman filter, which shows what hiding the human's reference costs.
 
 Both read the true model from the env they are handed in ``reset``. The force limit is ignored by
 the solution (it is the unconstrained optimum); where saturation binds (``noisy``: 3 N) ``J*`` is a
-lower bound that no agent attains.
+lower bound that no agent attains. Why J* is the finite-horizon optimum and how it is verified:
+docs/design.md ("The optimum").
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ stationary (infinite-horizon) solution is the true minimum: ``J / J* >= 1`` for 
 continuous-time learners.
 
 Under ``cost="individual"`` the reference is the feedback Nash equilibrium of the sampled LQ game
-(see "Nash equilibrium" below and docs/design.md, "The optimum"). The force limit is ignored: where
+(see "Nash equilibrium" below and docs/design.md ("The optimum")). The force limit is ignored: where
 saturation binds (``noisy``: 3 N) ``J*`` is a lower bound that no policy attains.
 
 Names follow python-control (``lqr``, ``dlqr``; ``A, B, Q, R, N``; ``u = -K z``), but the solvers

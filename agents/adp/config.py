@@ -103,7 +103,7 @@ class ADPConfig:
             raise ValueError(f"observer_warmup={self.observer_warmup!r} is invalid: expected an integer >= 0")
 
 
-#: The best configuration found by experiment on ``paper`` (docs/adp.md, "Configurations").
+#: The best configuration found by experiment on ``paper`` (docs/adp.md ("Configurations")).
 TUNED = ADPConfig(nn_rows="velocity", k2=0.1, k4=0.1, k5=100.0)
 #: Named configurations: ``"paper"`` (section 5.1) and ``"tuned"``.
 CONFIGS: dict[str, ADPConfig] = {"paper": ADPConfig(), "tuned": TUNED}

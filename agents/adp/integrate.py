@@ -22,7 +22,7 @@ interpolated linearly towards the next sample (``y_hold``). :meth:`ObserverCriti
   -49.7 /s on ``paper``) and Euler for the network and the weights, whose rates are slow; one
   evaluation of the laws per substep;
 * ``"euler"``: explicit Euler for everything;
-* ``"rk4"``: classical Runge-Kutta (four evaluations), the converged reference (docs/adp.md, "Integration").
+* ``"rk4"``: classical Runge-Kutta (four evaluations), the converged reference (docs/adp.md ("Integration")).
 """
 
 from __future__ import annotations
