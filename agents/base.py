@@ -1,6 +1,7 @@
 """The one small protocol every HMRC agent implements, so one evaluator runs them all.
 
-An episode, as the evaluator drives it::
+An episode calls the protocol in this order (``train.evaluate.run_episode`` is the project's one
+implementation of the loop; write your own only to drive an agent from another framework)::
 
     obs, infos = env.reset(seed=seed)
     agent.reset(seed, EnvConfig.from_env(env), env=env if agent.privileged else None)
