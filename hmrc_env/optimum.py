@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from hmrc_env import model
+from hmrc_env import _aggregate, model
 from hmrc_env.model import SampledSystem
 from hmrc_env.params import HMRCParams
 
@@ -135,15 +135,22 @@ def riccati_recursion(
     P = np.empty((n_steps + 1, n, n))
     P[n_steps] = 0.0 if P_terminal is None else P_terminal
     last = len(stages) - 1
+    # Where the robots enter alike, solve each period in their aggregate input (same P, gains
+    # K_j = L_j K_v; hmrc_env/_aggregate.py): O(n^3 + m n) a period instead of O(m^3).
+    reduced: dict[int, tuple[Stage, np.ndarray | None]] = {}
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, as a ModelError
         for k in range(n_steps - 1, -1, -1):
-            A, B, Q, R, N = stages[min(k, last)]
+            stage = stages[min(k, last)]
+            if id(stage) not in reduced:
+                reduced[id(stage)] = _aggregate.aggregate_stage(stage) or (stage, None)
+            (A, B, Q, R, N), L = reduced[id(stage)]
             Pn = P[k + 1]
             BP = B.T @ Pn
-            K[k] = _solve_gain(R + BP @ B, BP @ A + N.T, k)
-            Acl = A - B @ K[k]
-            NK = N @ K[k]
-            P[k] = _sym(Q - NK - NK.T + K[k].T @ R @ K[k] + Acl.T @ Pn @ Acl)
+            Kk = _solve_gain(R + BP @ B, BP @ A + N.T, k)
+            Acl = A - B @ Kk
+            NK = N @ Kk
+            P[k] = _sym(Q - NK - NK.T + Kk.T @ R @ Kk + Acl.T @ Pn @ Acl)
+            K[k] = Kk if L is None else (L @ Kk).reshape(m, n)
     if not np.isfinite(P[0]).all():
         raise ModelError(
             "Riccati recursion: the value matrix overflowed (P_0 is not finite); the sampled model is ill-posed"
@@ -381,10 +388,16 @@ def finite_horizon_nash(
     P = np.empty((n_steps + 1, params.n_robots, n, n))
     P[n_steps] = 0.0
     last = len(stages) - 1
+    aggregate: dict[int, tuple | None] = {}  # the stages' aggregate form, where it exists
     for k in range(n_steps - 1, -1, -1):
         st = stages[min(k, last)]
-        K[k] = _nash_gain(st, P[k + 1])
-        P[k] = _stage_values(st, K[k], P[k + 1])
+        if id(st) not in aggregate:
+            aggregate[id(st)] = _aggregate.game_structure(st)
+        if aggregate[id(st)] is None:
+            K[k] = _nash_gain(st, P[k + 1])
+            P[k] = _stage_values(st, K[k], P[k + 1])
+        else:  # the same equations in the robots' aggregate input: O(N n^3), not O((N d)^3)
+            K[k], P[k] = _aggregate.nash_period(aggregate[id(st)], P[k + 1])
     return K, P
 
 

@@ -129,3 +129,32 @@ def test_bad_arguments() -> None:
         NashAgent(horizon="eventually")
     with pytest.raises(ValueError, match="episode_params"):
         nash_costs(make_params("randomized_human", cost="individual", q_pos=(1.0, 2.0), q_vel=(1.0, 1.0)))
+
+
+AGGREGATE_GAMES = {
+    **GAMES,
+    "individual N=8": ("individual_costs", {"n_robots": 8}),
+    "individual N=64, 40 periods": ("individual_costs", {"n_robots": 64, "n_steps_override": 40}),
+    "team game N=4 (every robot charged every force)": ("many_robots", {"n_robots": 4}),
+}
+
+
+@pytest.mark.parametrize("game", list(AGGREGATE_GAMES))
+def test_the_aggregate_nash_recursion_equals_the_general_one(game: str, monkeypatch) -> None:
+    """The Nash recursion in the robots' aggregate input gives the stacked solve's gains and values
+    to 1e-12 relative (team games exercise the branch where every robot pays every force)."""
+    from hmrc_env import _aggregate
+
+    scenario, overrides = AGGREGATE_GAMES[game]
+    overrides = dict(overrides)
+    p = make_params(scenario, **{k: v for k, v in overrides.items() if k != "n_steps_override"})
+    steps = overrides.get("n_steps_override", p.n_steps)
+    systems = model.sampled_systems(p)
+    gs = _aggregate.game_structure(game_stages(systems, p)[0])
+    assert gs is not None and (gs[-1] is None) == (p.cost == "individual")  # the fast path is taken
+    K, P = finite_horizon_nash(systems, steps, p)
+    monkeypatch.setattr(_aggregate, "game_structure", lambda stage: None)
+    K_gen, P_gen = finite_horizon_nash(systems, steps, p)
+    assert np.linalg.norm(K - K_gen) < 1e-12 * np.linalg.norm(K_gen)
+    for i in range(p.n_robots):
+        assert np.linalg.norm(P[:, i] - P_gen[:, i]) < 1e-12 * np.linalg.norm(P_gen[:, i])

@@ -263,3 +263,64 @@ def test_output_feedback_agents_reject_the_state_observation_and_bad_numbers():
     assert make_agent("optimum_output", w_prior_std=np.float32(0.2)).w_prior_std == pytest.approx(0.2)
     with pytest.raises(TypeError, match="w_prior_std"):
         make_agent("optimum_output", w_prior_std=True)
+
+
+# ------------------------------------------------------------------------------ aggregate input
+AGGREGATE_CASES = {
+    "paper": ("paper", {}, None),
+    "many_robots N=8": ("many_robots", {"n_robots": 8}, None),
+    "many_robots N=64": ("many_robots", {"n_robots": 64}, None),
+    "many_robots N=256, 60 periods": ("many_robots", {"n_robots": 256}, 60),
+    "many_robots N=8 dt=0.001": ("many_robots", {"n_robots": 8, "dt": 0.001}, None),
+    "spatial N=3": ("spatial", {"n_robots": 3}, None),
+    "adaptive_human N=4": ("adaptive_human", {"n_robots": 4, "R": (0.01, 0.004, 0.002, 0.001)}, None),
+    "individual_costs (team total)": ("individual_costs", {"n_robots": 3}, None),
+}
+
+
+def _rel(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.linalg.norm(a - b) / np.linalg.norm(b))
+
+
+@pytest.mark.parametrize("case", list(AGGREGATE_CASES))
+def test_the_aggregate_input_recursion_equals_the_general_one(case: str, monkeypatch) -> None:
+    """The recursion in the robots' aggregate input (the model's stages have that structure) gives
+    the gains, values and J* of the general m x m recursion, to 1e-12 relative."""
+    from hmrc_env import _aggregate
+
+    scenario, overrides, steps = AGGREGATE_CASES[case]
+    p = make_params(scenario, **overrides)
+    stages = lq_stages(model.sampled_systems(p), p)
+    steps = steps or p.n_steps
+    reduced = _aggregate.aggregate_stage(stages[0])
+    assert reduced is not None and reduced[0][1].shape == (stages[0][0].shape[0], p.dim)  # the fast path is taken
+    K, P = riccati_recursion(stages, steps)
+    monkeypatch.setattr(_aggregate, "aggregate_stage", lambda stage: None)
+    K_gen, P_gen = riccati_recursion(stages, steps)
+    z0 = model.initial_state(p)
+    assert _rel(K, K_gen) < 1e-12 and _rel(P, P_gen) < 1e-12
+    # J* = z0' P_0 z0 cancels up to ~200-fold (z0 is nearly in P_0's null space): at dt = 1e-3 both
+    # recursions are 2-3e-12 from a 30-digit evaluation of J*, so J* is compared to the precision
+    # that P_0 fixes it.
+    assert abs(z0 @ P[0] @ z0 - z0 @ P_gen[0] @ z0) < 1e-12 * (z0 @ z0) * np.linalg.norm(P_gen[0])
+
+
+def test_stages_without_the_aggregate_structure_take_the_general_path() -> None:
+    from hmrc_env import _aggregate
+
+    p = make_params("many_robots", n_robots=4)
+    A, B, Q, R, N = lq_stages(model.sampled_systems(p), p)[0]
+    assert _aggregate.aggregate_stage((A, B, Q, R, N)) is not None
+    B2 = B.copy()
+    B2[0, 2] *= 1 + 1e-12  # robot 2 pushes slightly differently
+    R2 = R.copy()
+    R2[0, 3] = R2[3, 0] = R[0, 3] * (1 + 1e-9)  # the forces meet the cost other than through their sum
+    R3 = R - np.diag(np.diag(R)) + np.diag(np.r_[np.diag(R)[:3], R[0, 1] * 0.5])  # D_4 < 0
+    for stage in [(A, B2, Q, R, N), (A, B, Q, R2, N), (A, B, Q, R3, N), (A, B[:, :1], Q, R[:1, :1], N[:, :1])]:
+        assert _aggregate.aggregate_stage(stage) is None
+    # Each robot entering alike is found whatever the width of its block (spatial: 3 columns).
+    ps = make_params("spatial", n_robots=4)
+    stage = lq_stages(model.sampled_systems(ps), ps)[0]
+    (_, b, _, R_v, _), L = _aggregate.aggregate_stage(stage)
+    assert b.shape == (stage[0].shape[0], 3) and R_v.shape == (3, 3) and L.shape == (4, 3, 3)
+    assert np.allclose(L.sum(axis=0), np.eye(3), rtol=0, atol=1e-14)  # the split sums to the aggregate
