@@ -2,18 +2,32 @@
 
     python benchmarks/bench_env.py            # the issue's cases
     python benchmarks/bench_env.py --repeats 7 --steps 20000
+    python benchmarks/bench_env.py --peers    # HMRC / MPE, multiwalker, VMAS, interleaved, with the ratios
 
 ParallelEnv at N = 2 and N = 64 (one ``step`` per env step, random forces prepared beforehand);
 the vectorised simulator ``HMRCVectorEnv`` at B = 1, 1024 and 16384 with N = 2 (env-steps/s =
 B x steps/s). Peak memory is measured in a separate pass under tracemalloc (which slows code),
 so it does not distort the timings; the process's max RSS is printed at the end.
+
+``--peers`` times HMRC beside the peers that are installed (``pip install hmrc[peers]``): MPE's
+``simple_spread_v4`` (mpe2, or ``simple_spread_v3`` of ``pettingzoo.mpe``) with as many agents
+as HMRC has robots, ``multiwalker_v10`` (pettingzoo[sisl], 3 walkers, reset when it falls) and
+VMAS ``transport`` on the CPU (4 agents) against ``HMRCVectorEnv``. Every timed run lasts about
+``--seconds`` (its step count is calibrated once), and the members of a row run in alternating
+order within each of ``--repeats`` rounds, so they see the same machine load; medians are printed
+with the HMRC / peer ratios, the date, the machine, the BLAS kernel and the library versions.
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import importlib
+import os
+import platform
 import resource
 import statistics
+import sys
 import time
 import tracemalloc
 from collections.abc import Callable
@@ -41,18 +55,30 @@ def _timer(
     return run
 
 
-def parallel_case(n_robots: int, steps: int) -> Callable[[], float]:
+#: ``steps -> run``: a case whose length is chosen later (the peer comparison calibrates it).
+Runner = Callable[[int], Callable[[], float]]
+
+
+def parallel_runner(n_robots: int) -> Runner:
     env = parallel_env("many_robots" if n_robots > 2 else "paper", n_robots=n_robots, horizon=1e6)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = [{a: rng.uniform(-1, 1, 1).astype(np.float32) for a in env.agents} for _ in range(64)]
-    return _timer(lambda: env.reset(seed=0), env.step, acts, steps)
+    return lambda steps: _timer(lambda: env.reset(seed=0), env.step, acts, steps)
+
+
+def vector_runner(num_envs: int) -> Runner:
+    venv = HMRCVectorEnv("paper", num_envs)
+    u = list(np.random.default_rng(0).uniform(-1, 1, (4, num_envs, 2)))
+    return lambda steps: _timer(lambda: venv.reset(seed=0), venv.step, u, steps)
+
+
+def parallel_case(n_robots: int, steps: int) -> Callable[[], float]:
+    return parallel_runner(n_robots)(steps)
 
 
 def vector_case(num_envs: int, steps: int) -> Callable[[], float]:
-    venv = HMRCVectorEnv("paper", num_envs)
-    u = list(np.random.default_rng(0).uniform(-1, 1, (4, num_envs, 2)))
-    return _timer(lambda: venv.reset(seed=0), venv.step, u, steps)
+    return vector_runner(num_envs)(steps)
 
 
 def measure(name: str, run: Callable[[], float], env_steps_per_step: int, steps: int, repeats: int) -> dict:
@@ -68,12 +94,139 @@ def measure(name: str, run: Callable[[], float], env_steps_per_step: int, steps:
     return {"case": name, "env_steps_per_s": rate, "wall_s": med, "peak_mib": peak / 2**20}
 
 
+# ----------------------------------------------------------------------------------- peers
+def _mpe_runner(n_agents: int) -> Runner | None:
+    spread = None
+    for module in ("mpe2.simple_spread_v4", "pettingzoo.mpe.simple_spread_v3"):
+        try:
+            spread = importlib.import_module(module)
+            break
+        except ImportError:
+            continue
+    if spread is None:
+        return None
+    env = spread.parallel_env(N=n_agents, max_cycles=10**9, continuous_actions=True)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    box = {a: env.action_space(a) for a in env.agents}
+    acts = [{a: rng.uniform(b.low, b.high).astype(np.float32) for a, b in box.items()} for _ in range(64)]
+    return lambda steps: _timer(lambda: env.reset(seed=0), env.step, acts, steps)
+
+
+def _multiwalker_runner() -> Runner | None:
+    try:
+        from pettingzoo.sisl import multiwalker_v10
+    except ImportError:
+        return None
+    env = multiwalker_v10.parallel_env()
+    env.reset(seed=0)
+    agents = list(env.agents)
+    rng = np.random.default_rng(0)
+    acts = [{a: rng.uniform(-1, 1, 4).astype(np.float32) for a in agents} for _ in range(64)]
+
+    def step(action: dict) -> None:
+        if not env.agents:  # a walker fell or the package dropped: a new episode (counted in the time)
+            env.reset()
+        env.step(action)
+
+    return lambda steps: _timer(lambda: env.reset(seed=0), step, acts, steps)
+
+
+def _vmas_runner(num_envs: int) -> Runner | None:
+    try:
+        import torch
+        import vmas
+    except ImportError:
+        return None
+    env = vmas.make_env("transport", num_envs=num_envs, device="cpu", continuous_actions=True, seed=0)
+    env.reset()
+    gen = torch.Generator().manual_seed(0)
+    acts = [[torch.rand(num_envs, 2, generator=gen) * 2 - 1 for _ in env.agents] for _ in range(4)]
+    return lambda steps: _timer(env.reset, env.step, acts, steps)
+
+
+def _calibrated(runner: Runner, seconds: float) -> tuple[Callable[[], float], int]:
+    """A run of ``runner`` lasting about ``seconds``, and its step count (grown from 1 step)."""
+    steps = 1
+    while (t := runner(steps)()) < 0.1 * seconds and steps < 10**7:
+        steps *= 4
+    steps = max(1, round(steps * seconds / max(t, 1e-9)))
+    return runner(steps), steps
+
+
+def _machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    try:
+        from threadpoolctl import threadpool_info
+
+        blas = ", ".join(
+            f"{os.path.basename(os.path.dirname(i['filepath']))}: {i['internal_api']} {i['version']} "
+            f"{i.get('architecture', '')} ({i['num_threads']} threads)"
+            for i in threadpool_info()
+            if i["user_api"] == "blas"
+        )
+    except ImportError:
+        blas = "unknown (threadpoolctl not installed)"
+    versions = []
+    for name in ("numpy", "pettingzoo", "mpe2", "vmas", "torch"):
+        try:
+            versions.append(f"{name} {importlib.import_module(name).__version__}")
+        except ImportError:
+            pass
+    if "torch" in sys.modules:
+        versions.append(f"torch threads {sys.modules['torch'].get_num_threads()}")
+    date = datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    return f"{date}; {cpu}, {os.cpu_count()} cores; BLAS {blas}; {', '.join(versions)}"
+
+
+def compare_peers(repeats: int, seconds: float) -> int:
+    rows: list[tuple[str, int, list[tuple[str, Runner | None]]]] = [
+        (f"ParallelEnv N={n}", 1, [("HMRC", parallel_runner(n)), (f"MPE simple_spread N={n}", _mpe_runner(n))])
+        for n in (2, 64, 256)
+    ]
+    rows[0][2].append(("multiwalker_v10 (3 walkers)", _multiwalker_runner()))
+    rows += [
+        (f"HMRCVectorEnv B={b}", b, [("HMRC", vector_runner(b)), ("VMAS transport (CPU)", _vmas_runner(b))])
+        for b in (1024, 16384, 65536)
+    ]
+    print(_machine())
+    print(f"median of {repeats} interleaved rounds, runs of about {seconds:g} s; env-steps/s")
+    print(f"{'case':<22} {'HMRC':>12}  {'peer':<28} {'peer':>12} {'HMRC / peer':>12}")
+    for case, per_step, members in rows:
+        members = [(name, r) for name, r in members if r is not None]
+        runs = {name: _calibrated(r, seconds) for name, r in members}
+        times: dict[str, list[float]] = {name: [] for name in runs}
+        for k in range(repeats):
+            for name in runs if k % 2 == 0 else reversed(runs):
+                times[name].append(runs[name][0]())
+        rate = {name: per_step * runs[name][1] / statistics.median(ts) for name, ts in times.items()}
+        peers = [name for name in rate if name != "HMRC"] or ["(no peer installed)"]
+        for name in peers:
+            ratio = f"{rate['HMRC'] / rate[name]:>11,.1f}x" if name in rate else ""
+            peer = f"{rate[name]:>12,.{0 if rate[name] >= 100 else 2}f}" if name in rate else ""
+            print(f"{case:<22} {rate['HMRC']:>12,.0f}  {name:<28} {peer:>12} {ratio:>12}", flush=True)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5, help="timed repeats per case (median reported)")
     ap.add_argument("--steps", type=int, default=10000, help="ParallelEnv steps per repeat")
     ap.add_argument("--vector-steps", type=int, default=200, help="vectorised steps per repeat at B >= 1024")
+    ap.add_argument(
+        "--peers",
+        action="store_true",
+        help="instead: HMRC beside MPE, multiwalker and VMAS (those installed; the 'peers' extra), interleaved",
+    )
+    ap.add_argument("--seconds", type=float, default=1.0, help="with --peers: the length of each timed run")
     args = ap.parse_args(argv)
+    if args.peers:
+        return compare_peers(args.repeats, args.seconds)
     print(f"median of {args.repeats} repeats")
     measure("ParallelEnv N=2", parallel_case(2, args.steps), 1, args.steps, args.repeats)
     measure("ParallelEnv N=64", parallel_case(64, args.steps // 10), 1, args.steps // 10, args.repeats)
