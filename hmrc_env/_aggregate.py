@@ -27,6 +27,7 @@ solve. The solvers and their equations are in :mod:`hmrc_env.optimum`.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dgesv
 
 #: Equal blocks may differ by this many rounding errors of their size (BLAS may sum in any order).
 _ULPS = 8.0
@@ -78,7 +79,7 @@ def _is_pd(D: np.ndarray) -> bool:
 
 
 def aggregate_stage(stage: tuple) -> tuple[tuple, np.ndarray] | None:
-    """The stage in the aggregate input and the split ``L (g, d, d)`` (``K_j = L_j K_v``), or None.
+    """The stage in the aggregate input and the split ``L (g d, d)`` (``K = L K_v``: ``K_j = L_j K_v``), or None.
 
     ``stage = (A, B, Q, R, N)`` with ``m`` inputs; tries every group width ``d`` dividing ``m``
     with at least two groups, narrowest first. Returns ``((A, b, Q, S^-1 + W, c), L)``.
@@ -98,7 +99,7 @@ def aggregate_stage(stage: tuple) -> tuple[tuple, np.ndarray] | None:
         Dinv = np.linalg.inv(D)
         S_inv = np.linalg.inv(Dinv.sum(axis=0))
         R_v = S_inv + W
-        return (A, b, Q, 0.5 * (R_v + R_v.T), c), Dinv @ S_inv
+        return (A, b, Q, 0.5 * (R_v + R_v.T), c), (Dinv @ S_inv).reshape(m, d)
     return None
 
 
@@ -148,7 +149,9 @@ def nash_period(gs: tuple, P_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     bP = b.T @ P_next  # (g, d, n)
     EC = E_inv @ (W + bP @ b)
     EG = E_inv @ (bP @ A + _swap(c))
-    V = np.linalg.solve(np.eye(d) + EC.sum(axis=0), EG.sum(axis=0))  # the aggregate gain (d, n)
+    _, _, V, info = dgesv(np.eye(d) + EC.sum(axis=0), EG.sum(axis=0))  # the aggregate gain (d, n)
+    if info != 0:  # as np.linalg.solve in the general path
+        raise np.linalg.LinAlgError(f"the aggregate Nash conditions are singular (LAPACK gesv info {info})")
     Kb = EG - EC @ V  # robot i's gain (g, d, n)
     if D is None:  # each robot pays only its own force: K' R_i K = V'W_i V + K_i' E_i K_i
         KRK = _swap(Kb) @ E @ Kb

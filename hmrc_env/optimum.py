@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 
 from hmrc_env import _aggregate, model
 from hmrc_env.model import SampledSystem
@@ -150,7 +151,7 @@ def riccati_recursion(
             Acl = A - B @ Kk
             NK = N @ Kk
             P[k] = _sym(Q - NK - NK.T + Kk.T @ R @ Kk + Acl.T @ Pn @ Acl)
-            K[k] = Kk if L is None else (L @ Kk).reshape(m, n)
+            K[k] = Kk if L is None else L @ Kk
     if not np.isfinite(P[0]).all():
         raise ModelError(
             "Riccati recursion: the value matrix overflowed (P_0 is not finite); the sampled model is ill-posed"
@@ -160,13 +161,14 @@ def riccati_recursion(
 
 def _solve_gain(H: np.ndarray, G: np.ndarray, k: int) -> np.ndarray:
     """``H^-1 G`` for the gain of period k, or :class:`ModelError` if that is not a finite number."""
-    try:
-        K = np.linalg.solve(H, G)
-    except np.linalg.LinAlgError as e:
+    # LAPACK's gesv directly: np.linalg.solve's checks cost several times the solve at these sizes.
+    _, _, K, info = scipy.linalg.lapack.dgesv(H, G)
+    if info > 0:
         raise ModelError(
-            f"Riccati recursion at period {k}: R + B'PB is singular ({e}); the sampled model is ill-posed"
-        ) from e
-    if not np.isfinite(K).all():
+            f"Riccati recursion at period {k}: R + B'PB is singular (pivot {info} of its LU factors is zero); "
+            "the sampled model is ill-posed"
+        )
+    if info < 0 or not np.isfinite(K).all():
         raise ModelError(f"Riccati recursion at period {k}: the gain is not finite; the sampled model is ill-posed")
     return K
 

@@ -322,5 +322,5 @@ def test_stages_without_the_aggregate_structure_take_the_general_path() -> None:
     ps = make_params("spatial", n_robots=4)
     stage = lq_stages(model.sampled_systems(ps), ps)[0]
     (_, b, _, R_v, _), L = _aggregate.aggregate_stage(stage)
-    assert b.shape == (stage[0].shape[0], 3) and R_v.shape == (3, 3) and L.shape == (4, 3, 3)
-    assert np.allclose(L.sum(axis=0), np.eye(3), rtol=0, atol=1e-14)  # the split sums to the aggregate
+    assert b.shape == (stage[0].shape[0], 3) and R_v.shape == (3, 3) and L.shape == (12, 3)
+    assert np.allclose(L.reshape(4, 3, 3).sum(axis=0), np.eye(3), rtol=0, atol=1e-14)  # the split sums to v
