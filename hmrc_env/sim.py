@@ -7,16 +7,35 @@ vectorised simulator and the SB3 ``VecEnv`` adapters with any B; the matrices al
 
 from __future__ import annotations
 
+import math
+import numbers
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from hmrc_env import model
+from hmrc_env import limits, model
 from hmrc_env.params import HMRCParams
 
-__all__ = ["Simulator", "StepResult"]
+__all__ = ["SimulationError", "Simulator", "StepResult", "check_seed"]
 
 OBSERVATIONS = ("output", "state")
+BUILD_CHUNK = 16384  # systems discretised per batch (bounds the temporaries of a large reset)
+
+
+class SimulationError(FloatingPointError):
+    """The state left the float64 range during a step (the construction-time bound was exceeded)."""
+
+
+def check_seed(seed: object, name: str = "seed") -> int | None:
+    """``seed`` as a Python int (or None): Python and NumPy integers >= 0; else TypeError/ValueError."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral):
+        raise TypeError(f"{name}={seed!r} is invalid: expected None or an integer >= 0")
+    if seed < 0:
+        raise ValueError(f"{name}={seed!r} is invalid: expected an integer >= 0")
+    return int(seed)
 
 
 @dataclass
@@ -35,24 +54,90 @@ def _sum0(a: np.ndarray) -> np.ndarray:
     return np.add.reduce(a, axis=0)  # the ufunc itself: no wrapper overhead on the hot path
 
 
-def step_table(s: model.SampledSystem, p: HMRCParams, cost_terms: bool) -> np.ndarray:
-    """The rows ``WT`` with ``WT @ [z; u] = [z+; M_1 X; ...]``, each cost integral being ``X' M_j X``.
+def psd_factor(M: np.ndarray, what: str) -> np.ndarray:
+    """``F (S, k, k)`` with ``F' F = M`` for PSD ``M (S, k, k)`` (eigh; rounding-level negative
+    eigenvalues set to 0), so that a cost ``X' M X = |F X|^2`` is never negative."""
+    if not np.isfinite(M).all():
+        raise ValueError(f"{what}: the exact cost integrals are not finite")
+    ev, V = np.linalg.eigh(M)
+    top = np.maximum(np.abs(ev).max(axis=1), np.finfo(float).tiny)
+    bad = ev[:, 0] < -model.PSD_TOL * top
+    if bad.any():
+        b = int(np.flatnonzero(bad)[0])
+        raise ValueError(f"{what}: the exact cost integrals are not positive semidefinite (eigenvalue {ev[b, 0]:.3g})")
+    return np.sqrt(np.maximum(ev, 0.0))[:, :, None] * np.swapaxes(V, 1, 2)
 
-    ``cost_terms``: ``M_pos`` and ``M_vel``, the unweighted position and velocity integrals
-    (for infos and individual costs; force terms are added exactly outside). Otherwise one
-    ``M = [[Qd, Nd], [Nd', Rd]]``, the whole team cost, which saves a third of the arithmetic.
-    """
-    n, m = s.Bd.shape
-    blocks = [np.hstack([s.Ad, s.Bd])]
-    if cost_terms:
-        T = np.zeros((2 * n, n + m))  # [z; v] = T [z; u], v = B u
-        T[:n, :n] = np.eye(n)
-        T[n:, n:] = s.B
-        blocks += [T.T @ s.G_pos @ T, T.T @ s.G_vel @ T]
-    else:
-        Qd, Rd, Nd = s.team_cost_matrices(p)
-        blocks.append(np.block([[Qd, Nd], [Nd.T, Rd]]))
-    return np.vstack(blocks)
+
+class Tables:
+    """How costs are computed: ``"terms"`` (factored position and velocity integrals, forces added
+    exactly outside), ``"full"`` (one factor of the team's ``[[Qd, Nd], [Nd', Rd]]``, few robots) or
+    ``"split"`` (one factor of the team's state integral, forces outside, many robots)."""
+
+    def __init__(self, p: HMRCParams, terms: bool) -> None:
+        lay = model.layout(p)
+        n, m = lay.n, lay.n_u
+        self.mode = "terms" if terms else ("full" if m <= 2 * n else "split")
+        self.rows = n + {"terms": 4 * n, "full": n + m, "split": 2 * n}[self.mode]
+        self.p, self.n, self.m = p, n, m
+        Q_pos, Q_vel = model.cost_blocks(p)
+        self.Qs = [Q_pos, Q_vel] if terms else [p.q_pos * Q_pos + p.q_vel * Q_vel]
+
+    def build(self, A: np.ndarray, B: np.ndarray, what: str) -> np.ndarray:
+        """The step tables ``WT (S, rows, n + m)`` of S systems: ``WT @ [z; u] = [z+; F_1 X; ...]``, each
+        cost integral being ``|F_j X|^2`` (see :class:`Tables`)."""
+        n, m, p = self.n, self.m, self.p
+        if not np.isfinite(A).all():
+            raise ValueError(f"{what}: A is not finite (m too small or Kp, Kd, U1, U2 too large for float64)")
+        E, Gam, Ws, norm_dt = model.flow_and_grams(A, self.Qs, p.dt)
+        S = A.shape[0]
+        T = np.zeros((S, 2 * n, n + m))  # [z; v] = T [z; u], v = B u
+        T[:, :n, :n] = np.eye(n)
+        T[:, n:, n:] = B
+        blocks = [E, Gam @ B]
+        if not (np.isfinite(E).all() and np.isfinite(blocks[1]).all()):
+            raise ValueError(f"{what}: e^(A dt) overflows (||A||_1 dt = {norm_dt.max():.3g}); use a smaller dt")
+        for W11, W12, W22 in Ws:
+            G = np.concatenate([np.concatenate([W11, W12], 2), np.concatenate([np.swapaxes(W12, 1, 2), W22], 2)], 1)
+            if self.mode == "full":
+                M = np.swapaxes(T, 1, 2) @ G @ T
+                M[:, n:, n:] += np.kron(np.diag(p.dt * p.R_resolved), np.eye(p.dim))
+                blocks.append(psd_factor(model._sym(M), f"{what} (||A||_1 dt = {norm_dt.max():.3g})"))
+            else:
+                blocks.append(psd_factor(G, f"{what} (||A||_1 dt = {norm_dt.max():.3g})") @ T)
+        return np.concatenate([np.concatenate(blocks[:2], 2), *blocks[2:]], 1)
+
+
+def _describe(p: HMRCParams, what: str = "") -> str:
+    return f"{what}m={p.m:g}, Kp={p.Kp.tolist()}, Kd={p.Kd.tolist()}, U1={p.U1.tolist()}, dt={p.dt:g}"
+
+
+class _EpisodeParams(Sequence):
+    """``episode_params[b]``: env b's parameters, built on first access from its draws."""
+
+    def __init__(self, sim: Simulator) -> None:
+        self._sim = sim
+        self._cache: dict[int, HMRCParams] = {}
+
+    def __len__(self) -> int:
+        return self._sim.num_envs
+
+    def __getitem__(self, b):  # type: ignore[override]
+        if isinstance(b, slice):
+            return [self[i] for i in range(*b.indices(len(self)))]
+        b = range(len(self))[b]
+        sim = self._sim
+        if sim._shared:
+            return sim.params
+        if b not in self._cache:
+            self._cache[b] = model.episode_params(sim.params, sim._scales[b])
+        return self._cache[b]
+
+    def __iter__(self) -> Iterator[HMRCParams]:
+        return (self[b] for b in range(len(self)))
+
+    def forget(self, envs: np.ndarray) -> None:
+        for b in envs.tolist():
+            self._cache.pop(b, None)
 
 
 class Simulator:
@@ -60,6 +145,10 @@ class Simulator:
     scenario says so, plus every robot's previous force) or ``"state"`` (z, privileged, plus forces).
 
     ``cost_terms=False`` computes only each robot's total cost (faster; team scenarios).
+    ``obs_copies``: observation vectors the caller keeps per env (for the memory estimate).
+    ``memory_budget_gib``: the estimated allocation above which construction raises ``ValueError``
+    (see :mod:`hmrc_env.limits`). Construction also rejects motion that would leave the float32
+    range of the observations (:func:`hmrc_env.limits.check_representable`).
 
     Each distinct sampled system is stored once as a step table; ``_sys[e, t]`` names the table of
     env e at step t, with ``E = 1`` row when every env shares one human (else B, one per drawn
@@ -67,33 +156,51 @@ class Simulator:
     """
 
     def __init__(
-        self, params: HMRCParams, num_envs: int = 1, observation: str = "output", cost_terms: bool = True
+        self,
+        params: HMRCParams,
+        num_envs: int = 1,
+        observation: str = "output",
+        cost_terms: bool = True,
+        *,
+        obs_copies: int = 3,
+        memory_budget_gib: float = limits.DEFAULT_MEMORY_BUDGET_GIB,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
             raise ValueError(f"num_envs={num_envs!r} is invalid: expected an integer >= 1")
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
+        if isinstance(memory_budget_gib, bool) or not isinstance(memory_budget_gib, numbers.Real):
+            raise TypeError(f"memory_budget_gib={memory_budget_gib!r} is invalid: expected a number of GiB")
+        if not memory_budget_gib > 0:
+            raise ValueError(f"memory_budget_gib={memory_budget_gib!r} is invalid: expected a number of GiB > 0")
         self.params = params
         self.num_envs = B = int(num_envs)
         self.observation = observation
-        self.layout = L = model.layout(params)
-        self.n_obs = (L.n if observation == "state" else L.n_y) + L.n_u
-        self.n_steps = params.n_steps
+        self.layout = lay = model.layout(params)
         self._team = params.cost == "team"
-        self._terms = cost_terms or not self._team  # individual costs need the separate terms
+        self._tables = Tables(params, cost_terms or not self._team)  # individual costs need the terms
+        self._mode = self._tables.mode
+        limits.check_memory(params, B, self._tables.rows, obs_copies, float(memory_budget_gib))
+        limits.check_representable(params)
+        self.n_obs = (lay.n if observation == "state" else lay.n_y) + lay.n_u
+        self.n_steps = params.n_steps
         self._shared = params.randomization is None
         self._noisy = bool(np.any(params.obs_noise_std > 0))
-        n, m = L.n, L.n_u
+        n, m = lay.n, lay.n_u
         # One system table per distinct sampled system; _sys[e, t] picks env e's system at step t.
-        E, T = (1 if self._shared else B), (self.n_steps if params.time_varying else 1)
-        self._sys = np.zeros((E, T), dtype=np.int64)
-        self._WT = np.zeros((0, n + (2 if self._terms else 1) * (n + m), n + m))
-        self._INFO = np.zeros((0, 3 * L.dim, n))  # rows: human force, x_d, x_d1 (from the target)
+        E = 1 if self._shared else B
+        self._profile = self._profile_keys(params)
+        S, T = self._profile[0].shape[0], (self.n_steps if params.time_varying else 1)
+        self._S = S
+        self._sys = np.zeros((E, T), dtype=np.int64) + np.arange(E)[:, None] * S + self._profile[1][None, :T]
+        self._WT = np.zeros((E * S, self._tables.rows, n + m))
+        self._INFO = np.zeros((E * S, 3 * lay.dim, n))  # rows: human force, x_d, x_d1 (from the target)
         self._z0 = np.zeros((E, n))
-        self.episode_params: list[HMRCParams] = [params] * B
-        self._systems: list[list[model.SampledSystem]] = [[] for _ in range(E)]
+        self._scales = np.ones((E, len(model.SCALE_FIELDS)))
+        self.episode_params = _EpisodeParams(self)
+        self._systems: list[model.SampledSystem] | None = None
         if self._shared:
-            self._load(0, params)
+            self._load(np.zeros(1, np.int64), self._scales[:1])
         self._dtR = params.dt * params.R_resolved  # (N,)
         self._qp = params.q_pos_per_robot.astype(float)
         self._qv = params.q_vel_per_robot.astype(float)
@@ -103,7 +210,13 @@ class Simulator:
         self.XT = np.zeros((n + m, B))
         self._dtR_col = self._dtR[:, None]
         self.k = np.zeros(B, dtype=np.int64)
-        self._noise = np.zeros((B, self.n_steps + 1, L.n_y)) if self._noisy else None
+        # Sensor noise, drawn NOISE_CHUNK rows at a time from each env's generator (the same stream
+        # as one row per observation); row k - _chunk0[b] of _noise[b] is observation k's.
+        C = min(limits.NOISE_CHUNK, self.n_steps + 1)
+        self._noise = np.zeros((B, C, lay.n_y)) if self._noisy else None
+        self._chunk0 = np.zeros(B, dtype=np.int64)
+        self._drawn = np.zeros(B, dtype=np.int64)  # noise rows drawn in env b's episode so far
+        self._noise_rng: list[np.random.Generator | None] = [None] * B
         self.rngs: list[np.random.Generator | None] = [None] * B
         self._all = np.arange(B)
 
@@ -118,75 +231,113 @@ class Simulator:
         return self.XT[self.layout.n :].T
 
     # ------------------------------------------------------------------------------- tables
-    def _load(self, e: int, p: HMRCParams) -> None:
-        """Install env e's sampled systems (every env's, when shared) as step tables (``step_table``).
+    @staticmethod
+    def _profile_keys(p: HMRCParams) -> tuple[np.ndarray, np.ndarray]:
+        """The distinct ``(kp_scale, kd_scale)`` of an episode ``(S, 2)`` and each step's index ``(T,)``."""
+        if p.human_profile is None:
+            return np.ones((1, 2)), np.zeros(1, dtype=np.int64)
+        kp, kd = p.human_profile.scales(np.arange(p.n_steps) * p.dt)
+        keys, index = np.unique(np.stack([kp, kd], axis=1), axis=0, return_inverse=True)
+        return keys, np.ravel(index)
 
-        One matrix product with a table gives the next state and the cost integrals. Env e owns the
-        slots ``e S ... e S + S - 1``, S being the number of distinct systems in an episode.
-        """
-        systems = model.sampled_systems(p)
-        self._systems[e] = systems
-        distinct = list({id(s): s for s in systems}.values())
-        S = len(distinct)
-        if self._WT.shape[0] != self._sys.shape[0] * S:
-            self._WT = np.zeros((self._sys.shape[0] * S, *self._WT.shape[1:]))
-            self._INFO = np.zeros((self._sys.shape[0] * S, *self._INFO.shape[1:]))
-        slot = {}
-        for j, s in enumerate(distinct):
-            slot[id(s)] = e * S + j
-            self._WT[e * S + j] = step_table(s, p, self._terms)
-            self._INFO[e * S + j] = self._info_rows(s, p)
-        self._sys[e] = [slot[id(s)] for s in systems] if self._sys.shape[1] > 1 else slot[id(systems[0])]
-        self._z0[e] = model.initial_state(p)
-
-    def _info_rows(self, s: model.SampledSystem, p: HMRCParams) -> np.ndarray:
-        """``[m A_vel; V1 on w; V2 on w1]``: z -> (human force, x_d, x_d1), for infos and rendering."""
-        L = self.layout
-        M = np.zeros((3 * L.dim, L.n))
-        M[: L.dim] = p.m * s.A[L.vel]  # m xdd - sum f = l1
-        M[L.dim : 2 * L.dim, L.w] = p.V1
-        M[2 * L.dim :, L.w1] = p.V2
-        return M
+    def _load(self, envs: np.ndarray, scales: np.ndarray) -> None:
+        """Install the step tables (:class:`Tables`) of ``envs`` whose humans have the draws ``scales``
+        ``(len(envs), 5)``, in one batch per BUILD_CHUNK systems. Env e owns the slots ``e S ... e S + S - 1``,
+        S being the number of distinct systems in an episode."""
+        p, lay, keys = self.params, self.layout, self._profile[0]
+        S = keys.shape[0]
+        self._scales[envs] = scales
+        per = max(1, BUILD_CHUNK // S)
+        for c in range(0, len(envs), per):
+            e, sc = envs[c : c + per], scales[c : c + per]
+            m = np.repeat(p.m * sc[:, 0], S)
+            kp = (sc[:, 1, None] * keys[None, :, 0]).ravel()[:, None, None]
+            kd = (sc[:, 2, None] * keys[None, :, 1]).ravel()[:, None, None]
+            U1 = p.U1 * np.repeat(sc[:, 3], S)[:, None, None]
+            A, Bm = model.state_matrices(p, m, p.Kp * kp, p.Kd * kd, U1)
+            what = _describe(p) if self._shared else _describe(model.episode_params(p, sc[0]), "a drawn human: ")
+            slots = (e[:, None] * S + np.arange(S)).ravel()
+            self._WT[slots] = self._tables.build(A, Bm, what)
+            self._INFO[slots, : lay.dim] = m[:, None, None] * A[:, lay.vel]  # m xdd - sum f = l1
+            self._INFO[slots, lay.dim : 2 * lay.dim, lay.w] = p.V1
+            self._INFO[slots, 2 * lay.dim :, lay.w1] = p.V2
+            if self._shared:
+                self._z0[e] = model.initial_state(p)
+                continue
+            # model.initial_state of each drawn episode (its x_start computed as episode_params does)
+            dx = (p.x_target + (p.x_start - p.x_target) * sc[:, 4, None]) - p.x_target
+            z0 = np.zeros((len(e), lay.n))
+            z0[:, lay.pos] = dx
+            z0[:, lay.w] = dx @ np.linalg.pinv(p.V1).T if p.w0 is None else p.w0
+            z0[:, lay.w1] = dx @ np.linalg.pinv(p.V2).T if p.w1_0 is None else p.w1_0
+            self._z0[e] = z0
 
     def systems_for(self, b: int) -> list[model.SampledSystem]:
         """Env b's sampled systems, one per control period (or one), for oracles and tests."""
-        return self._systems[0 if self._shared else b]
+        if self._shared:
+            if self._systems is None:
+                self._systems = model.sampled_systems(self.params)
+            return self._systems
+        return model.sampled_systems(self.episode_params[b])
 
     # ------------------------------------------------------------------------------- episode
     def reset(self, envs: np.ndarray | None = None) -> None:
-        """Start new episodes in ``envs`` (default all), drawing from ``self.rngs[b]``."""
-        envs = self._all if envs is None else np.asarray(envs)
-        if self._shared and not self._noisy:
-            self.z[envs] = self._z0[0]
-        else:
+        """Start new episodes in ``envs`` (default all), drawing from ``self.rngs[b]``: first the
+        human (randomisation, in field order), then the noise, step by step."""
+        envs = self._all if envs is None else np.asarray(envs, dtype=np.int64)
+        if not self._shared or self._noisy:
             for b in envs.tolist():
-                rng = self.rngs[b]
-                if rng is None:
-                    rng = self.rngs[b] = np.random.default_rng()
-                ep, noise = model.sample_episode(self.params, rng)
-                self.episode_params[b] = ep
-                if not self._shared:
-                    self._load(b, ep)
-                if noise is not None:
-                    self._noise[b] = noise
-                self.z[b] = self._z0[0 if self._shared else b]
+                if self.rngs[b] is None:
+                    self.rngs[b] = np.random.default_rng()
+                self._skip_noise(b)
+        if not self._shared:
+            scales = np.stack([model.draw_scales(self.params, self.rngs[b]) for b in envs.tolist()])
+            self.episode_params.forget(envs)
+            self._load(envs, scales)
+        self.z[envs] = self._z0[0 if self._shared else envs]
         self.u_prev[envs] = 0.0
         self.k[envs] = 0
+        if self._noisy:
+            self._drawn[envs] = 0
+            for b in envs.tolist():
+                self._noise_rng[b] = self.rngs[b]
+            self._draw_noise(envs)
+
+    def _skip_noise(self, b: int) -> None:
+        """Before a new episode from the same generator, draw what the unfinished one would have (the
+        stream of an episode does not depend on when the previous one was reset)."""
+        if not self._noisy or self._noise_rng[b] is not self.rngs[b]:
+            return
+        left, C, n_y = self.n_steps + 1 - int(self._drawn[b]), self._noise.shape[1], self.layout.n_y
+        for j in range(0, left, C):
+            self.rngs[b].standard_normal((min(C, left - j), n_y))
+        self._drawn[b] = self.n_steps + 1
+
+    def _draw_noise(self, envs: np.ndarray) -> None:
+        """Refill the noise chunks of ``envs`` from their current step."""
+        C, std = self._noise.shape[1], self.params.obs_noise_std
+        for b in envs.tolist():
+            k = int(self.k[b])
+            rows = min(C, self.n_steps + 1 - k)
+            if rows > 0:
+                self._noise[b, :rows] = self.rngs[b].standard_normal((rows, std.size)) * std
+                self._drawn[b] = k + rows
+            self._chunk0[b] = k
 
     def observe(self, out: np.ndarray | None = None) -> np.ndarray:
         """Observations ``(B, n_obs)``: ``[y (+ noise), u_prev]`` or ``[z, u_prev]``; written into
         ``out`` (any float dtype) when given, else float64."""
-        L = self.layout
+        lay = self.layout
         out = np.empty((self.num_envs, self.n_obs)) if out is None else out
         if self.observation == "state":
             out[:] = self.XT.T
             return out
-        d2, n_y, XT = 2 * L.dim, L.n_y, self.XT
+        d2, n_y, XT = 2 * lay.dim, lay.n_y, self.XT
         out[:, :d2] = XT[:d2].T
-        out[:, d2:n_y] = XT[L.w1].T
+        out[:, d2:n_y] = XT[lay.w1].T
         if self._noisy:
-            out[:, :n_y] += self._noise[self._all, self.k]
-        out[:, n_y:] = XT[L.n :].T
+            out[:, :n_y] += self._noise[self._all, self.k - self._chunk0]
+        out[:, n_y:] = XT[lay.n :].T
         return out
 
     def _select(self, table: np.ndarray) -> np.ndarray:
@@ -201,7 +352,9 @@ class Simulator:
         """Advance every env one control period under forces ``u`` of shape ``(B, n_u)`` [N].
 
         Finite forces beyond ``force_limit`` are clipped (actuator saturation); the caller rejects
-        non-finite ones. Envs that reached the horizon must be reset before they step again.
+        non-finite ones. Envs that reached the horizon must be reset before they step again. Every
+        cost is a sum of squares (``|F X|^2``, see :class:`Tables`), so no reward is positive.
+        Raises :class:`SimulationError` if a state stops being finite.
         """
         p, n, XT = self.params, self.layout.n, self.XT
         uT = u.T
@@ -211,29 +364,54 @@ class Simulator:
         if p.dim > 1:
             clipped = clipped.reshape(p.n_robots, p.dim, -1).any(axis=1)
         WT = self._select(self._WT)
-        # YT = [z+; M_1 X; ...] (see step_table); each cost integral is X' M_j X.
+        # YT = [z+; F_1 X; ...] (see Tables); each cost integral is |F_j X|^2.
         YT = WT @ XT if WT.ndim == 2 else np.einsum("bji,ib->jb", WT, XT)
-        nx = XT.shape[0]
         c_pos = c_vel = c_force = None
-        if not self._terms:
-            total = _sum0(YT[n:] * XT)
+        FX = YT[n:]
+        if self._mode == "full":
+            total = _sum0(FX * FX)
             costs = np.repeat(total[:, None], p.n_robots, axis=1)
         else:
-            c_pos = _sum0(YT[n : n + nx] * XT)
-            c_vel = _sum0(YT[n + nx :] * XT)
             sq = ucT * ucT
             if p.dim > 1:
                 sq = sq.reshape(p.n_robots, p.dim, -1).sum(axis=1)
             c_force = sq * self._dtR_col  # (N, B)
-            if self._team:
-                total = p.q_pos * c_pos + p.q_vel * c_vel + _sum0(c_force)
+            if self._mode == "split":
+                total = _sum0(FX * FX) + _sum0(c_force)
                 costs = np.repeat(total[:, None], p.n_robots, axis=1)
+                c_force = None
             else:
-                costs = (self._qp[:, None] * c_pos + self._qv[:, None] * c_vel + c_force).T
-            c_force = c_force.T
+                k2 = 2 * n
+                c_pos = _sum0(FX[:k2] * FX[:k2])
+                c_vel = _sum0(FX[k2:] * FX[k2:])
+                if self._team:
+                    total = p.q_pos * c_pos + p.q_vel * c_vel + _sum0(c_force)
+                    costs = np.repeat(total[:, None], p.n_robots, axis=1)
+                else:
+                    total = c_pos + c_vel
+                    costs = (self._qp[:, None] * c_pos + self._qv[:, None] * c_vel + c_force).T
+                c_force = c_force.T
+        # One cheap test of the (B,) cost vector: a non-finite state makes its cost non-finite.
+        if not math.isfinite(total[0] if total.shape[0] == 1 else total.sum()):
+            self._diverged(total)
         XT[:n] = YT[:n]
         self.k += 1
+        if self._noisy:
+            refill = np.flatnonzero(self.k - self._chunk0 >= self._noise.shape[1])
+            if refill.size:
+                self._draw_noise(refill)
         return StepResult(costs, c_pos, c_vel, c_force, clipped.T, self.k >= self.n_steps)
+
+    def _diverged(self, total: np.ndarray) -> None:
+        bad = np.flatnonzero(~np.isfinite(total))
+        if bad.size == 0:  # the sum overflowed, not a cost: costs above 1e308 / B are still an error
+            bad = np.array([int(np.argmax(total))])
+        b = int(bad[0])
+        raise SimulationError(
+            f"step {int(self.k[b])} of env {b}: the state is no longer finite (cost {total[b]!r}). Likely cause: "
+            f"{_describe(self.episode_params[b])}, force_limit={self.params.force_limit:g} give motion beyond "
+            "float64 that the construction-time bound (hmrc_env.limits) did not foresee"
+        )
 
     def info_quantities(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(human_force, x_d, x_d1)`` at the current sample, each ``(B, dim)``: the human's force

@@ -26,7 +26,10 @@ def test_vector_matches_parallel_env_across_auto_resets(scenario):
         obs_v, rew_v, term, trunc, final = venv.step(u)
         for b, e in enumerate(envs):
             obs, rew, _, tr, _ = e.step({f"robot_{i}": u[b, i].astype(np.float64) for i in range(N)})
-            np.testing.assert_allclose(rew_v[b], [rew[f"robot_{i}"] for i in range(N)], rtol=1e-12, atol=0)
+            # The two compute the cost from different factorisations of the same PSD table (the vector
+            # env's one team factor, the ParallelEnv's separate position/velocity factors): equal to
+            # rounding of ||M|| |X|^2, which is 1e-12 of a small step cost.
+            np.testing.assert_allclose(rew_v[b], [rew[f"robot_{i}"] for i in range(N)], rtol=1e-9, atol=0)
             assert trunc[b] == tr["robot_0"] and not term[b]
             if tr["robot_0"]:
                 np.testing.assert_array_equal(final[b], obs["robot_0"])

@@ -1,0 +1,192 @@
+"""Limits checked before a simulator is built: representable motion and a memory budget.
+
+* :func:`check_representable`: every observation must stay within ``OBS_BOUND`` (float32's range
+  is 3.4e38) over the horizon for every admissible force sequence. A start state, a reference
+  generator (``U1``, ``U2``), a human–object loop (``m``, ``Kp``, ``Kd``) or a noise level that
+  would break it raises ``ValueError`` naming the fields and the bound. A reference or loop that
+  grows but stays representable is allowed, with a warning.
+* :func:`check_memory`: an estimate of what the simulator and the exact optimum ``J*`` would
+  allocate, from ``n_robots``, ``horizon / dt`` and the batch size, against a budget
+  (``memory_budget_gib``, default ``DEFAULT_MEMORY_BUDGET_GIB``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+
+import numpy as np
+
+from hmrc_env import model
+from hmrc_env.params import HMRCParams
+
+__all__ = ["DEFAULT_MEMORY_BUDGET_GIB", "NOISE_SIGMAS", "OBS_BOUND", "check_memory", "check_representable"]
+
+OBS_BOUND = 1e30  # |observation| must stay below this (float32's max is 3.4e38: a margin for the estimate)
+NOISE_SIGMAS = 9.0  # a Gaussian sample beyond 9 sigma has probability 2e-19
+DEFAULT_MEMORY_BUDGET_GIB = 8.0
+NOISE_CHUNK = 64  # noise rows drawn at a time per env (the stream is the same as one row per step)
+
+
+def _variants(p: HMRCParams) -> tuple[np.ndarray, ...]:
+    """``(m, Kp, Kd, U1, x_scale)`` at the corners of the randomisation and of the human profile:
+    the extreme humans an episode may draw (the bound is checked at these corners)."""
+    r, prof = p.randomization, p.human_profile
+    rng = (lambda f: (1.0, 1.0)) if r is None else (lambda f: getattr(r, f))
+    kp_t = (1.0, 1.0) if prof is None else (min(prof.kp_scale), max(prof.kp_scale))
+    kd_t = (1.0, 1.0) if prof is None else (min(prof.kd_scale), max(prof.kd_scale))
+    rows = sorted(
+        set(
+            itertools.product(
+                rng("m_scale"),
+                [a * b for a in rng("Kp_scale") for b in kp_t],
+                [a * b for a in rng("Kd_scale") for b in kd_t],
+                rng("U1_scale"),
+            )
+        )
+    )
+    s = np.array(rows)
+    x_scale = max(abs(v) for v in rng("x_start_scale"))
+    return (
+        p.m * s[:, 0],
+        p.Kp * s[:, 1, None, None],
+        p.Kd * s[:, 2, None, None],
+        p.U1 * s[:, 3, None, None],
+        np.full(len(s), x_scale),
+    )
+
+
+def _grid(dt: float, T: float) -> np.ndarray:
+    """Times in ``(0, T]``: geometric from dt (fast transients), then 64 even steps."""
+    geo = dt * 2.0 ** np.arange(int(np.log2(max(T / dt, 1.0))) + 1)
+    return np.unique(np.concatenate([geo[geo <= T], T * np.arange(1, 65) / 64]))
+
+
+def _growth(U: np.ndarray) -> float:
+    return float(np.linalg.eigvals(U).real.max()) if U.size else -np.inf
+
+
+def check_representable(p: HMRCParams) -> None:
+    """Raise ``ValueError`` if an observation could leave ``|obs| < OBS_BOUND`` within the horizon.
+
+    The state is ``z(t) = e^{A t} z0 + int_0^t e^{A s} v(t - s) ds`` with ``|v| <= N force_limit / m``
+    (the forces' acceleration). The check bounds ``|e^{A t} z0|`` and the forced part with the exact
+    flow at a grid of times (geometric from dt, then even), at the extreme humans of the
+    randomisation and profile; the noise at ``NOISE_SIGMAS`` standard deviations.
+    """
+    lay = model.layout(p)
+    T, B_ = p.horizon, OBS_BOUND
+    std = float(np.max(p.obs_noise_std, initial=0.0))
+    if NOISE_SIGMAS * std > B_:
+        raise ValueError(
+            f"obs_noise_std={p.obs_noise_std.tolist()} is invalid: expected noise that stays within the "
+            f"observation bound {B_:g} ({NOISE_SIGMAS:g} std = {NOISE_SIGMAS * std:.3g})"
+        )
+    m, Kp, Kd, U1, x_scale = _variants(p)
+    z0 = model.initial_state(p)
+    dx = p.x_start - p.x_target
+    for name, sl, fields in (
+        ("position", lay.pos, "x_start, x_target"),
+        ("the human's reference w0", lay.w, "w0 (or x_start and V1)"),
+        ("the robots' reference w1_0", lay.w1, "w1_0 (or x_start and V2)"),
+    ):
+        peak = float(np.abs(z0[sl]).max(initial=0.0)) * float(x_scale.max())
+        if peak > B_:
+            raise ValueError(
+                f"{fields}: the start of {name} is {peak:.3g}, beyond the observation bound {B_:g} "
+                f"(x_start={p.x_start.tolist()}, x_target={p.x_target.tolist()})"
+            )
+    A, _ = model.state_matrices(p, m, Kp, Kd, U1)
+    S = A.shape[0]
+    z0s = np.tile(z0, (S, 1))
+    z0s[:, lay.pos] = dx * x_scale[:, None]
+    if p.w0 is None:
+        z0s[:, lay.w] = (np.linalg.pinv(p.V1) @ dx) * x_scale[:, None]
+    if p.w1_0 is None:
+        z0s[:, lay.w1] = (np.linalg.pinv(p.V2) @ dx) * x_scale[:, None]
+    v_max = p.n_robots * p.force_limit / m  # (S,) |acceleration| the forces can give
+    free, gain = np.abs(z0s).max(axis=1), np.ones(S)  # peak of |e^{At} z0|, of |e^{At}[:, vel]|
+    forced, t_prev, g_prev = np.zeros(S), 0.0, np.ones(S)
+    ref = {"U1": (lay.w, np.abs(z0s[:, lay.w]).max(axis=1, initial=0.0)), "U2": (lay.w1, None)}
+    ref_peak = {
+        k: v[1] if v[1] is not None else np.abs(z0s[:, lay.w1]).max(axis=1, initial=0.0) for k, v in ref.items()
+    }
+    with np.errstate(over="ignore", invalid="ignore"):
+        for t in _grid(p.dt, T).tolist():
+            E, _, _, _ = model.flow_and_grams(A, [], t)
+            zt = np.abs(np.einsum("bij,bj->bi", E, z0s))
+            free = np.maximum(free, np.nan_to_num(zt.max(axis=1), nan=np.inf))
+            for k, (sl, _) in ref.items():
+                ref_peak[k] = np.maximum(ref_peak[k], np.nan_to_num(zt[:, sl].max(axis=1, initial=0.0), nan=np.inf))
+            g = np.nan_to_num(np.abs(E[:, :, lay.vel]).sum(axis=2).max(axis=1), nan=np.inf)
+            forced += (t - t_prev) * np.maximum(g, g_prev)  # int_0^t |e^{As}[:, vel]| ds, from above
+            gain = np.maximum(gain, g)
+            t_prev, g_prev = t, g
+    for U, k in (("U1", "human's"), ("U2", "robots'")):
+        peak, alpha = float(ref_peak[U].max()), _growth(getattr(p, U))
+        if U == "U1" and p.randomization is not None:
+            alpha *= max(p.randomization.U1_scale) if alpha > 0 else min(p.randomization.U1_scale)
+        if not peak <= B_:
+            raise ValueError(
+                f"{U}={getattr(p, U).tolist()} is invalid: the {k} reference grows like e^({alpha:.3g} t) and "
+                f"reaches {peak:.3g} within horizon={T:g}, beyond the observation bound {B_:g}"
+            )
+        if alpha > 1e-12:
+            warnings.warn(
+                f"{U}={getattr(p, U).tolist()}: the {k} reference grows like e^({alpha:.3g} t), to {peak:.3g} "
+                f"over horizon={T:g} (representable; bound {B_:g})",
+                stacklevel=3,
+            )
+    total = free + v_max * forced
+    worst = int(np.argmax(np.nan_to_num(total, nan=np.inf)))
+    if not total[worst] <= B_:
+        H = A[worst][: 2 * lay.dim, : 2 * lay.dim]
+        raise ValueError(
+            f"m={p.m:g}, Kp={p.Kp.tolist()}, Kd={p.Kd.tolist()}, force_limit={p.force_limit:g}: the state may "
+            f"reach {total[worst]:.3g} within horizon={T:g}, beyond the observation bound {B_:g} (the "
+            f"human–object loop's fastest growth rate is {_growth(H):.3g} 1/s; forces up to force_limit "
+            f"accelerate the object by up to {v_max[worst]:.3g} m/s^2)"
+        )
+    alpha_h = max(_growth(a[: 2 * lay.dim, : 2 * lay.dim]) for a in A)
+    if alpha_h > 1e-12:
+        warnings.warn(
+            f"m={p.m:g}, Kp={p.Kp.tolist()}, Kd={p.Kd.tolist()}: the human–object loop is unstable (growth rate "
+            f"{alpha_h:.3g} 1/s); the state stays representable over horizon={T:g} (bound {total.max():.3g})",
+            stacklevel=3,
+        )
+
+
+def memory_estimate(p: HMRCParams, num_envs: int, rows: int, obs_copies: int) -> dict[str, float]:
+    """Bytes the simulator (and the exact optimum over one episode) would allocate, by item.
+
+    ``rows`` is the step table's row count, ``obs_copies`` the observation vectors kept per env.
+    """
+    lay = model.layout(p)
+    n, nu, B = lay.n, lay.n_u, num_envs
+    n_obs = max(lay.n, lay.n_y) + nu
+    E = B if p.randomization is not None else 1
+    T = p.n_steps if p.time_varying else 1
+    S = min(T, 4096) if p.time_varying else 1  # distinct systems per episode (a profile's values)
+    f = 8.0
+    return {
+        "state and forces": f * (n + nu) * B,
+        "step tables": f * E * S * (rows + 3 * lay.dim) * (n + nu),
+        "step temporaries": 3 * f * (n + rows) * B,
+        "observations": 4.0 * B * n_obs * obs_copies,
+        "sensor noise": f * B * NOISE_CHUNK * lay.n_y if np.any(p.obs_noise_std > 0) else 0.0,
+        "system index": 8.0 * E * T + (4 * f * p.n_steps if p.time_varying else 0.0),
+        "sampled systems": f * S * (3 * n * n + 2 * n * nu + 8 * n * n),
+        "exact optimum J* (one gain per step)": f * p.n_steps * (nu * n + n * n),
+    }
+
+
+def check_memory(p: HMRCParams, num_envs: int, rows: int, obs_copies: int, budget_gib: float) -> None:
+    """Raise ``ValueError`` with the estimate if :func:`memory_estimate` exceeds ``budget_gib``."""
+    est = memory_estimate(p, num_envs, rows, obs_copies)
+    total = sum(est.values()) / 2**30
+    if total > budget_gib:
+        top = ", ".join(f"{k} {v / 2**30:.3g}" for k, v in sorted(est.items(), key=lambda kv: -kv[1])[:3])
+        raise ValueError(
+            f"n_robots={p.n_robots}, horizon/dt={p.n_steps}, num_envs={num_envs}: would need about {total:.3g} GiB "
+            f"({top} GiB), above memory_budget_gib={budget_gib:g}; pass a larger memory_budget_gib to allow it"
+        )
