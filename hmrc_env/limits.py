@@ -147,6 +147,15 @@ def check_representable(p: HMRCParams) -> None:
             f"human–object loop's fastest growth rate is {_growth(H):.3g} 1/s; forces up to force_limit "
             f"accelerate the object by up to {v_max[worst]:.3g} m/s^2)"
         )
+    # The step cost must stay a float64 too: q (|x - xd1|^2 + |xdot|^2) + sum R |f|^2 over dt.
+    q = float(np.sum(p.q_pos) + np.sum(p.q_vel))
+    rate = q * 4.0 * float(total.max()) ** 2 + float(np.sum(p.R_resolved)) * p.dim * p.force_limit**2
+    if not rate * p.dt < 1e300:
+        raise ValueError(
+            f"q_pos={np.asarray(p.q_pos).tolist()}, q_vel={np.asarray(p.q_vel).tolist()}, "
+            f"R={p.R_resolved.tolist()}, force_limit={p.force_limit:g}: a step's cost may reach "
+            f"{rate * p.dt:.3g}, beyond float64's range (bound 1e300)"
+        )
     alpha_h = max(_growth(a[: 2 * lay.dim, : 2 * lay.dim]) for a in A)
     if alpha_h > 1e-12:
         warnings.warn(

@@ -269,7 +269,7 @@ def flow_and_grams(
     -------
     E, Gam : (S, n, n) each; Ws : one ``(W11, W12, W22)`` per Q; norm_dt : (S,) ``||A||_1 dt``.
     """
-    S, n, _ = A.shape
+    n = A.shape[1]
     norm_dt = np.abs(A).sum(axis=1).max(axis=1) * dt  # ||A||_1 dt (||F||_1 = max(that, dt) / dt)
     with np.errstate(divide="ignore"):
         s_b = np.maximum(0, np.ceil(np.log2(np.maximum(norm_dt, dt) / THETA))).astype(np.int64)
@@ -297,14 +297,19 @@ def flow_and_grams(
         Ws.append([W11, W12, W22])
     for level in range(int(s_b.max(initial=0))):
         go = (level < s_b)[:, None, None]
+        every = bool(go.all())
+
+        def pick(new: np.ndarray, old: np.ndarray, go: np.ndarray = go, every: bool = every) -> np.ndarray:
+            return new if every else np.where(go, new, old)
+
         E = I + X
         for W in Ws:
             W11, W12, W22 = W
             P1 = W11 @ Gam + W12
-            W[0] = np.where(go, W11 + _T(E) @ (W11 @ E), W11)
-            W[1] = np.where(go, W12 + _T(E) @ P1, W12)
-            W[2] = np.where(go, 2.0 * W22 + _T(Gam) @ P1 + _T(W12) @ Gam, W22)
-        X, Gam = np.where(go, 2.0 * X + X @ X, X), np.where(go, 2.0 * Gam + X @ Gam, Gam)
+            W[0] = pick(W11 + _T(E) @ (W11 @ E), W11)
+            W[1] = pick(W12 + _T(E) @ P1, W12)
+            W[2] = pick(2.0 * W22 + _T(Gam) @ P1 + _T(W12) @ Gam, W22)
+        X, Gam = pick(2.0 * X + X @ X, X), pick(2.0 * Gam + X @ Gam, Gam)
     return I + X, Gam, [(_sym(W11), W12, _sym(W22)) for W11, W12, W22 in Ws], norm_dt
 
 
@@ -350,7 +355,6 @@ def discretize_batch(
     what: str = "discretize",
 ) -> list[SampledSystem]:
     """:func:`discretize` of S systems ``A (S, n, n)``, ``B (S, n, n_u)`` at once."""
-    n = A.shape[1]
     if not np.isfinite(A).all():
         raise ValueError(f"{what}: A is not finite (m too small or Kp, Kd, U1, U2 too large for float64)")
     E, Gam, Ws, norm_dt = flow_and_grams(A, [Q_pos, Q_vel], dt)
@@ -410,8 +414,14 @@ SCALE_FIELDS = ("m_scale", "Kp_scale", "Kd_scale", "U1_scale", "x_start_scale")
 
 def draw_scales(p: HMRCParams, rng: np.random.Generator) -> np.ndarray:
     """One episode's randomisation draws ``(5,)``, in :class:`HumanRandomization` field order."""
-    r = p.randomization
-    return np.array([rng.uniform(*getattr(r, f)) for f in SCALE_FIELDS])
+    return scales_from_uniform(p, rng.random(len(SCALE_FIELDS)))
+
+
+def scales_from_uniform(p: HMRCParams, u: np.ndarray) -> np.ndarray:
+    """``low + (high - low) u`` per field for uniforms ``u (..., 5)`` in [0, 1): bit for bit what
+    ``rng.uniform(low, high)`` gives, field by field (so a batch of envs is drawn at once)."""
+    lo, hi = np.array([getattr(p.randomization, f) for f in SCALE_FIELDS]).T
+    return lo + (hi - lo) * u
 
 
 def episode_params(p: HMRCParams, scales: np.ndarray) -> HMRCParams:

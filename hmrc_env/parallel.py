@@ -11,9 +11,10 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from hmrc_env import model
+from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.params import HMRCParams
 from hmrc_env.scenarios import make_params
-from hmrc_env.sim import OBSERVATIONS, Simulator
+from hmrc_env.sim import OBSERVATIONS, Simulator, check_seed
 
 __all__ = ["HMRCParallelEnv"]
 
@@ -98,13 +99,20 @@ class HMRCParallelEnv(ParallelEnv):
 
     ## Arguments
 
-    ``parallel_env(scenario="paper", *, observation="output", render_mode=None, **overrides)``:
+    ``parallel_env(scenario="paper", *, observation="output", render_mode=None, memory_budget_gib=8.0,
+    **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
     raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
-    horizon must be a whole number of control periods). ``reset(seed=None, options=None)``: the env
-    takes no reset options; any given are reported with a warning (PettingZoo's API test passes a
-    dummy one, so they are not an error).
+    horizon must be a whole number of control periods), and so do parameters whose motion would
+    leave the float32 range of the observations within the horizon (``hmrc_env.limits``).
+    ``memory_budget_gib``: the estimated memory (the simulator, the observations and the exact
+    optimum over one episode) above which construction raises ``ValueError`` with the estimate.
+    ``reset(seed=None, options=None)``: ``seed`` is None or a Python or NumPy integer >= 0 (else
+    ``TypeError``/``ValueError`` naming ``seed``). The env takes no reset options; any given are
+    reported with a warning (PettingZoo's API test passes a dummy one, so they are not an error).
+    A state that stops being finite during a step raises ``hmrc_env.sim.SimulationError``
+    naming the step.
 
     ## Version history
 
@@ -119,6 +127,7 @@ class HMRCParallelEnv(ParallelEnv):
         *,
         observation: str = "output",
         render_mode: str | None = None,
+        memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -131,7 +140,8 @@ class HMRCParallelEnv(ParallelEnv):
         self.scenario = scenario if isinstance(scenario, str) else "custom"
         self.observation = observation
         self.render_mode = render_mode
-        self.simulator = Simulator(p, 1, observation)
+        # One observation copy per agent, plus the buffer.
+        self.simulator = Simulator(p, 1, observation, obs_copies=p.n_robots + 1, memory_budget_gib=memory_budget_gib)
         self.possible_agents = [f"robot_{i}" for i in range(p.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -175,6 +185,7 @@ class HMRCParallelEnv(ParallelEnv):
         if options:
             # Not an error: PettingZoo's parallel_api_test passes a dummy option. Never silent, though.
             warnings.warn(f"hmrc_v0 takes no reset options; ignoring {sorted(options)}", stacklevel=2)
+        seed = check_seed(seed)
         if seed is not None or self._np_random is None:
             self._np_random, _ = seeding.np_random(seed)
         sim = self.simulator

@@ -27,7 +27,30 @@ def _fail(name: str, value: Any, expected: str, exc: type[Exception] = ValueErro
     raise exc(f"{name}={value!r} is invalid: expected {expected}")
 
 
+def _scalar(value: Any) -> Any:
+    """A 0-d NumPy array as its Python value (so ``np.array(2.0)`` counts as a number)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "biuf":
+        return value.item()
+    return value
+
+
+def _low_precision(value: Any) -> bool:
+    """A NumPy float of at most 32 bits (``np.float32(0.01)`` is not 0.01)."""
+    return isinstance(value, np.floating | np.ndarray) and value.dtype.kind == "f" and value.dtype.itemsize <= 4
+
+
+def integer(name: str, value: Any, low: int = 1) -> int:
+    """``value`` as an int ``>= low``: Python and NumPy integers; else TypeError/ValueError naming ``name``."""
+    value = _scalar(value)
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        _fail(name, value, "an integer", TypeError)
+    if value < low:
+        _fail(name, value, f"an integer >= {low}")
+    return int(value)
+
+
 def _real(name: str, value: Any) -> float:
+    value = _scalar(value)
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         _fail(name, value, "a real number", TypeError)
     v = float(value)
@@ -36,14 +59,23 @@ def _real(name: str, value: Any) -> float:
     return v
 
 
+def _asarray(name: str, value: Any, expected: str) -> np.ndarray:
+    """``value`` as a float64 array, or TypeError naming ``name`` (strings, ragged or non-real input)."""
+    if isinstance(value, bool | str | bytes) or value is None:
+        _fail(name, value, expected, TypeError)
+    try:
+        arr = np.array(value)
+        if arr.dtype.kind not in "iuf" or arr.ndim > 2:
+            raise TypeError
+        return arr.astype(np.float64)
+    except (TypeError, ValueError, OverflowError):
+        _fail(name, value, expected + " (real numbers, not ragged)", TypeError)
+    raise AssertionError  # unreachable: _fail raises
+
+
 def _array(name: str, value: Any, shape: tuple[int, ...], *, scalar_eye: bool = False) -> np.ndarray:
     """Convert to a read-only float64 array of ``shape``; a scalar becomes ``s * I`` or a fill."""
-    if isinstance(value, bool | str) or value is None:
-        _fail(name, value, f"a number or an array of shape {shape}", TypeError)
-    try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        _fail(name, value, f"a number or an array of shape {shape}", TypeError)
+    arr = _asarray(name, value, f"a number or an array of shape {shape}")
     if arr.ndim == 0:
         arr = arr * np.eye(shape[0]) if scalar_eye and len(shape) == 2 else np.full(shape, float(arr))
     if arr.shape != shape:
@@ -82,8 +114,8 @@ class HumanProfile:
 
     def __post_init__(self) -> None:
         for name in ("times", "kp_scale", "kd_scale"):
-            raw = getattr(self, name)
-            vals = tuple(_real(f"HumanProfile.{name}[{j}]", v) for j, v in enumerate(np.atleast_1d(raw)))
+            raw = _asarray(f"HumanProfile.{name}", getattr(self, name), "a sequence of numbers")
+            vals = tuple(_real(f"HumanProfile.{name}[{j}]", v) for j, v in enumerate(np.atleast_1d(raw).tolist()))
             object.__setattr__(self, name, vals)
         n = len(self.times)
         if n == 0 or len(self.kp_scale) != n or len(self.kd_scale) != n:
@@ -146,8 +178,11 @@ class HMRCParams:
     R : force weight per robot [1/(N^2 s)], each > 0. ``None``: ``geomspace(0.01, 0.001, n_robots)``,
         which is the paper's ``(0.01, 0.001)`` for two robots.
     n_robots : number of robots N >= 1.
-    dt : control period [s] (zero-order hold), > 0.  horizon : episode length [s], >= dt.
-    force_limit : actuator saturation per force component [N], > 0.
+    dt : control period [s] (zero-order hold), > 0.  horizon : episode length [s], >= dt, a whole
+        number of periods (to 1e-9; to float32 precision when dt or horizon is a NumPy float32,
+        and dt is then taken as ``horizon / n_steps``).
+    force_limit : actuator saturation per force component [N], > 0 and representable in float32
+        (1.2e-38 to 3.4e38; the action spaces are float32).
     dim : spatial dimension of the object (1 for the paper, 3 for ``spatial``).
     coupling : ``"physical"`` builds A from (2)-(3); ``"printed"`` keeps the paper's printed
         ``A = m^-1 [..., Kp V2 + Kd V2 U2, ...]`` (errata E2, E3) to reproduce its figures.
@@ -157,6 +192,10 @@ class HMRCParams:
         one per entry of y.
     human_profile : a :class:`HumanProfile` (time-varying Kp, Kd) or ``None``.
     randomization : a :class:`HumanRandomization` (drawn per episode) or ``None``.
+
+    Integers and reals may be Python or NumPy scalars (or 0-d arrays); arrays must be real and
+    rectangular. Limits that depend on the whole model (motion that must stay within float32's range
+    over the horizon, a memory budget) are checked when a simulator is built (``hmrc_env.limits``).
     """
 
     m: float = 1.0
@@ -190,23 +229,33 @@ class HMRCParams:
     def __post_init__(self) -> None:
         s = object.__setattr__
         for name in ("n_robots", "dim"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, numbers.Integral):
-                _fail(name, v, "an integer", TypeError)
-            if v < 1:
-                _fail(name, v, "an integer >= 1")
-            s(self, name, int(v))
+            s(self, name, integer(name, getattr(self, name)))
         d, n = self.dim, self.n_robots
+        low32 = any(_low_precision(getattr(self, f)) for f in ("dt", "horizon"))
         for name in ("m", "dt", "horizon", "force_limit"):
             v = _real(name, getattr(self, name))
             if not (v > 0 and math.isfinite(v)):
                 _fail(name, v, "a finite value > 0")
             s(self, name, v)
+        f32 = np.finfo(np.float32)
+        if not (f32.tiny <= self.force_limit <= f32.max):
+            _fail(
+                "force_limit", self.force_limit, f"a value that fits float32 (between {f32.tiny:.3g} and {f32.max:.3g})"
+            )
         if self.horizon < self.dt:
             _fail("horizon", self.horizon, f"at least one control period dt={self.dt}")
         ratio = self.horizon / self.dt
-        if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
-            _fail("horizon", self.horizon, f"a whole number of control periods dt={self.dt} (horizon/dt = {ratio:.6g})")
+        # A dt or horizon given in float32 (np.float32(0.01)) is whole to float32 precision only; it is
+        # then taken as what it rounds: dt = horizon / n_steps.
+        tol = 4.0 * float(f32.eps) if low32 else 1e-9
+        if abs(ratio - round(ratio)) > tol * max(1.0, ratio):
+            _fail(
+                "horizon",
+                self.horizon,
+                f"a whole number of control periods dt={self.dt!r} (horizon/dt = {ratio:.10g}, to within {tol:.2g})",
+            )
+        if low32:
+            s(self, "dt", self.horizon / round(ratio))
         for name in ("Kp", "Kd"):
             K = _array(name, getattr(self, name), (d, d), scalar_eye=True)
             # A human's stiffness and damping are passive: their symmetric parts are PSD.
@@ -214,7 +263,7 @@ class HMRCParams:
                 _fail(name, getattr(self, name), "a stiffness/damping whose symmetric part is positive semidefinite")
             s(self, name, K)
         for U, V, w0 in (("U1", "V1", "w0"), ("U2", "V2", "w1_0")):
-            u = np.asarray(getattr(self, U))
+            u = _asarray(U, getattr(self, U), "a scalar or a square matrix")
             k = d if u.ndim == 0 else (u.shape[0] if u.ndim == 2 else -1)
             if k < 1 or (u.ndim == 2 and u.shape[1] != k):
                 _fail(U, getattr(self, U), "a scalar or a square matrix")
@@ -225,22 +274,22 @@ class HMRCParams:
             s(self, "k1" if U == "U1" else "k2", k)
         s(self, "x_start", _array("x_start", self.x_start, (d,)))
         s(self, "x_target", _array("x_target", self.x_target, (d,)))
-        if self.coupling not in ("physical", "printed"):
+        if not isinstance(self.coupling, str) or self.coupling not in ("physical", "printed"):
             _fail("coupling", self.coupling, "'physical' or 'printed'")
         if self.coupling == "printed" and self.k1 != self.k2:
             _fail("coupling", self.coupling, "'physical' when the two references differ in dimension")
-        if self.cost not in ("team", "individual"):
+        if not isinstance(self.cost, str) or self.cost not in ("team", "individual"):
             _fail("cost", self.cost, "'team' or 'individual'")
         for name in ("q_pos", "q_vel"):
             raw = getattr(self, name)
-            if self.cost == "team" and np.ndim(raw) != 0:
+            if self.cost == "team" and np.ndim(_asarray(name, raw, "a scalar weight >= 0")) != 0:
                 _fail(name, raw, "a scalar (per-robot weights need cost='individual')")
             arr = _array(name, raw, (n,))
             if np.any(arr < 0):
                 _fail(name, raw, "weights >= 0")
             s(self, name, float(arr[0]) if self.cost == "team" else arr)
         if self.R is not None:
-            if np.ndim(self.R) == 1 and np.size(self.R) != n:
+            if np.ndim(_asarray("R", self.R, f"{n} weights, one per robot")) == 1 and np.size(self.R) != n:
                 _fail("R", self.R, f"{n} weights, one per robot (n_robots={n})")
             R = _array("R", self.R, (n,))
             if np.any(R <= 0):

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from hmrc_env.params import HMRCParams, HumanProfile, HumanRandomization, check_field_names
+from hmrc_env.params import HMRCParams, HumanProfile, HumanRandomization, check_field_names, integer
 
 __all__ = ["SCENARIOS", "Scenario", "make_params", "scenario_names"]
 
@@ -27,7 +27,7 @@ class Scenario:
 
 
 def _individual_defaults(kw: dict[str, Any]) -> dict[str, Any]:
-    n = int(kw.get("n_robots", 2))
+    n = integer("n_robots", kw.get("n_robots", 2))
     out: dict[str, Any] = {}
     if "q_pos" not in kw:
         out["q_pos"] = tuple(np.geomspace(1000.0, 500.0, n)) if n > 1 else (1000.0,)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hmrc_env import limits, model
-from hmrc_env.params import HMRCParams
+from hmrc_env.params import HMRCParams, integer
 
 __all__ = ["SimulationError", "Simulator", "StepResult", "check_seed"]
 
@@ -165,8 +165,7 @@ class Simulator:
         obs_copies: int = 3,
         memory_budget_gib: float = limits.DEFAULT_MEMORY_BUDGET_GIB,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral) or num_envs < 1:
-            raise ValueError(f"num_envs={num_envs!r} is invalid: expected an integer >= 1")
+        num_envs = integer("num_envs", num_envs)
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
         if isinstance(memory_budget_gib, bool) or not isinstance(memory_budget_gib, numbers.Real):
@@ -174,7 +173,7 @@ class Simulator:
         if not memory_budget_gib > 0:
             raise ValueError(f"memory_budget_gib={memory_budget_gib!r} is invalid: expected a number of GiB > 0")
         self.params = params
-        self.num_envs = B = int(num_envs)
+        self.num_envs = B = num_envs
         self.observation = observation
         self.layout = lay = model.layout(params)
         self._team = params.cost == "team"
@@ -291,7 +290,8 @@ class Simulator:
                     self.rngs[b] = np.random.default_rng()
                 self._skip_noise(b)
         if not self._shared:
-            scales = np.stack([model.draw_scales(self.params, self.rngs[b]) for b in envs.tolist()])
+            k = len(model.SCALE_FIELDS)
+            scales = model.scales_from_uniform(self.params, np.stack([self.rngs[b].random(k) for b in envs.tolist()]))
             self.episode_params.forget(envs)
             self._load(envs, scales)
         self.z[envs] = self._z0[0 if self._shared else envs]

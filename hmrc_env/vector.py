@@ -10,6 +10,7 @@ action, or one sub-env per robot with its id in the observation).
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 from typing import Any
 
@@ -17,9 +18,10 @@ import gymnasium
 import numpy as np
 from gymnasium.utils import seeding
 
+from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.params import HMRCParams
 from hmrc_env.scenarios import make_params
-from hmrc_env.sim import Simulator
+from hmrc_env.sim import Simulator, check_seed
 
 __all__ = ["HMRCVectorEnv"]
 
@@ -35,12 +37,18 @@ class HMRCVectorEnv:
     """
 
     def __init__(
-        self, scenario: str | HMRCParams = "paper", num_envs: int = 1, *, observation: str = "output", **overrides: Any
+        self,
+        scenario: str | HMRCParams = "paper",
+        num_envs: int = 1,
+        *,
+        observation: str = "output",
+        memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
+        **overrides: Any,
     ) -> None:
         self.params = p = make_params(scenario, **overrides)
         self.scenario = scenario if isinstance(scenario, str) else "custom"
-        self.sim = Simulator(p, num_envs, observation, cost_terms=False)
-        self.num_envs = num_envs
+        self.sim = Simulator(p, num_envs, observation, cost_terms=False, memory_budget_gib=memory_budget_gib)
+        self.num_envs = num_envs = self.sim.num_envs
         self.n_robots, self.dim = p.n_robots, p.dim
         self.n_obs = self.sim.n_obs
         self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.n_obs,), np.float32)
@@ -50,17 +58,19 @@ class HMRCVectorEnv:
         self._obs = np.empty((num_envs, self.n_obs), np.float32)
         self._started = False
 
-    def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
-        """Reset every env; ``seed`` an int (env b gets ``seed + b``), one seed per env, or None."""
+    def reset(self, seed: int | Sequence[int] | np.ndarray | None = None) -> np.ndarray:
+        """Reset every env; ``seed`` a Python or NumPy int >= 0 (env b gets ``seed + b``), one seed
+        per env (a sequence or 1-D array of ints >= 0, or None entries), or None."""
         B = self.num_envs
         if seed is None:
             seeds: list[int | None] = [None] * B
-        elif isinstance(seed, int | np.integer):
-            seeds = [int(seed) + b for b in range(B)]
+        elif isinstance(seed, numbers.Integral) and not isinstance(seed, bool):
+            base = check_seed(seed)
+            seeds = [base + b for b in range(B)]
         else:
-            if isinstance(seed, str) or not hasattr(seed, "__len__"):
+            if isinstance(seed, str | bytes) or not hasattr(seed, "__len__") or np.ndim(seed) != 1:
                 raise TypeError(f"seed={seed!r} is invalid: expected None, an int or a sequence of ints")
-            seeds = list(seed)
+            seeds = [check_seed(s, f"seed[{b}]") for b, s in enumerate(seed)]
             if len(seeds) != B:
                 raise ValueError(f"seed has {len(seeds)} entries: expected one per env ({B})")
         for b, s in enumerate(seeds):
