@@ -5,8 +5,8 @@
   generator (``U1``, ``U2``), a human–object loop (``m``, ``Kp``, ``Kd``) or a noise level that
   would break it raises ``ValueError`` naming the fields and the bound. A reference or loop that
   grows but stays representable is allowed, with a warning.
-* :func:`check_memory`: an estimate of what the simulator and the exact optimum ``J*`` would
-  allocate, from ``n_robots``, ``horizon / dt`` and the batch size, against a budget
+* :func:`check_memory`: an estimate of what the simulator would allocate, from ``n_robots``,
+  ``horizon / dt`` and the batch size (the observations kept per env included), against a budget
   (``memory_budget_gib``, default ``DEFAULT_MEMORY_BUDGET_GIB``).
 """
 
@@ -166,7 +166,8 @@ def check_representable(p: HMRCParams) -> None:
 
 
 def memory_estimate(p: HMRCParams, num_envs: int, rows: int, obs_copies: int) -> dict[str, float]:
-    """Bytes the simulator (and the exact optimum over one episode) would allocate, by item.
+    """Bytes the simulator would allocate, by item (what grows with ``horizon / dt`` is the time-varying
+    human's per-step index and systems; sensor noise is drawn NOISE_CHUNK steps at a time).
 
     ``rows`` is the step table's row count, ``obs_copies`` the observation vectors kept per env.
     """
@@ -185,7 +186,6 @@ def memory_estimate(p: HMRCParams, num_envs: int, rows: int, obs_copies: int) ->
         "sensor noise": f * B * NOISE_CHUNK * lay.n_y if np.any(p.obs_noise_std > 0) else 0.0,
         "system index": 8.0 * E * T + (4 * f * p.n_steps if p.time_varying else 0.0),
         "sampled systems": f * S * (3 * n * n + 2 * n * nu + 8 * n * n),
-        "exact optimum J* (one gain per step)": f * p.n_steps * (nu * n + n * n),
     }
 
 

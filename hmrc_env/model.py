@@ -357,7 +357,8 @@ def discretize_batch(
     """:func:`discretize` of S systems ``A (S, n, n)``, ``B (S, n, n_u)`` at once."""
     if not np.isfinite(A).all():
         raise ValueError(f"{what}: A is not finite (m too small or Kp, Kd, U1, U2 too large for float64)")
-    E, Gam, Ws, norm_dt = flow_and_grams(A, [Q_pos, Q_vel], dt)
+    with np.errstate(over="ignore", invalid="ignore"):  # checked just below
+        E, Gam, Ws, norm_dt = flow_and_grams(A, [Q_pos, Q_vel], dt)
     Gs = [np.block([[W11, W12], [_T(W12), W22]]) for W11, W12, W22 in Ws]
     for G in Gs:
         check_gram(G, what, norm_dt)

@@ -106,8 +106,8 @@ class HMRCParallelEnv(ParallelEnv):
     raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
     horizon must be a whole number of control periods), and so do parameters whose motion would
     leave the float32 range of the observations within the horizon (``hmrc_env.limits``).
-    ``memory_budget_gib``: the estimated memory (the simulator, the observations and the exact
-    optimum over one episode) above which construction raises ``ValueError`` with the estimate.
+    ``memory_budget_gib``: the estimated memory of the simulator and the observations (from
+    ``n_robots``, ``horizon / dt``) above which construction raises ``ValueError`` with the estimate.
     ``reset(seed=None, options=None)``: ``seed`` is None or a Python or NumPy integer >= 0 (else
     ``TypeError``/``ValueError`` naming ``seed``). The env takes no reset options; any given are
     reported with a warning (PettingZoo's API test passes a dummy one, so they are not an error).

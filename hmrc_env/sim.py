@@ -88,7 +88,8 @@ class Tables:
         n, m, p = self.n, self.m, self.p
         if not np.isfinite(A).all():
             raise ValueError(f"{what}: A is not finite (m too small or Kp, Kd, U1, U2 too large for float64)")
-        E, Gam, Ws, norm_dt = model.flow_and_grams(A, self.Qs, p.dt)
+        with np.errstate(over="ignore", invalid="ignore"):  # checked below
+            E, Gam, Ws, norm_dt = model.flow_and_grams(A, self.Qs, p.dt)
         S = A.shape[0]
         T = np.zeros((S, 2 * n, n + m))  # [z; v] = T [z; u], v = B u
         T[:, :n, :n] = np.eye(n)

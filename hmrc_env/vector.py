@@ -34,6 +34,9 @@ class HMRCVectorEnv:
     reset where an episode ended, ``rewards`` ``(B, N)`` per robot, ``terminated``/``truncated``
     ``(B,)`` and ``final_obs`` ``(B, n_obs)``, the last observation of each ended episode (rows of
     envs still running are stale). There is no termination; truncation is at the horizon.
+
+    ``memory_budget_gib`` (default 8): the estimated allocation, from ``num_envs``, ``n_robots``
+    and ``horizon / dt``, above which construction raises ``ValueError`` with the estimate.
     """
 
     def __init__(
