@@ -274,11 +274,15 @@ class HMRCParams:
             s(self, "k1" if U == "U1" else "k2", k)
         s(self, "x_start", _array("x_start", self.x_start, (d,)))
         s(self, "x_target", _array("x_target", self.x_target, (d,)))
-        if not isinstance(self.coupling, str) or self.coupling not in ("physical", "printed"):
+        if not isinstance(self.coupling, str):
+            _fail("coupling", self.coupling, "a string", TypeError)
+        if self.coupling not in ("physical", "printed"):
             _fail("coupling", self.coupling, "'physical' or 'printed'")
         if self.coupling == "printed" and self.k1 != self.k2:
             _fail("coupling", self.coupling, "'physical' when the two references differ in dimension")
-        if not isinstance(self.cost, str) or self.cost not in ("team", "individual"):
+        if not isinstance(self.cost, str):
+            _fail("cost", self.cost, "a string", TypeError)
+        if self.cost not in ("team", "individual"):
             _fail("cost", self.cost, "'team' or 'individual'")
         for name in ("q_pos", "q_vel"):
             raw = getattr(self, name)

@@ -225,3 +225,34 @@ def test_bad_constructor_and_reset_arguments():
         parallel_env("paper").reset(seed=0, options={"x_start": 1.0})
     with pytest.raises(ValueError, match="scenario"):
         parallel_env("nope")
+
+
+def test_noise_is_the_episode_generators_stream_drawn_step_by_step():
+    """The noisy env draws its sensor noise in chunks, yet every observation gets exactly the row of
+    ``model.sample_episode``'s whole-episode draw (the seed contract), also after a mid-episode reset."""
+    from gymnasium.utils import seeding
+
+    from hmrc_env.model import sample_episode
+
+    e = parallel_env("noisy", horizon=1.5)  # 150 steps: more than two 64-row chunks
+    p, lay = e.params, e.simulator.layout
+    rng = seeding.np_random(4)[0]
+    blocks = [sample_episode(p, rng)[1] for _ in range(2)]
+    for episode, steps in ((0, 20), (1, p.n_steps)):  # the first is cut short by reset()
+        obs, _ = e.reset(seed=4) if episode == 0 else e.reset()
+        for k in range(steps + 1):
+            y = e.simulator.z[0, lay.y_index].astype(np.float32).astype(np.float64)
+            np.testing.assert_array_equal(obs["robot_0"][: lay.n_y], (y + blocks[episode][k]).astype(np.float32))
+            if k < steps:
+                obs = e.step({a: np.full(1, 2.0, np.float32) for a in e.agents})[0]
+
+
+def test_reset_seeds_accept_numpy_integers_and_reject_negative_or_non_integers():
+    e = parallel_env("randomized_human")
+    a = e.reset(seed=np.int64(3))[0]["robot_0"]
+    np.testing.assert_array_equal(a, e.reset(seed=3)[0]["robot_0"])
+    with pytest.raises(ValueError, match=r"seed=-1 is invalid"):
+        e.reset(seed=-1)
+    for bad in (1.5, "3", np.array([3]), True):
+        with pytest.raises(TypeError, match="seed="):
+            e.reset(seed=bad)

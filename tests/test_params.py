@@ -53,6 +53,55 @@ def test_wrong_types_raise_type_error(kwargs, field):
         HMRCParams(**kwargs)
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"U1": [[0.0, 1.0], [1.0]]}, "U1="),
+        ({"Kp": [[900.0], [1.0, 2.0]]}, "Kp="),
+        ({"x_start": "0.2"}, "x_start="),
+        ({"U2": "fast"}, "U2="),
+        ({"n_robots": ""}, "n_robots="),
+        ({"n_robots": np.array([-9.1])}, "n_robots="),
+        ({"n_robots": np.array([2])}, "n_robots="),
+        ({"dt": np.array([0.01])}, "dt="),
+        ({"R": [0.01, "a"]}, "R="),
+        ({"q_pos": [[1.0], [2.0, 3.0]]}, "q_pos="),
+        ({"coupling": ["physical"]}, "coupling="),
+        ({"m": 1 + 1j}, "m="),
+    ],
+)
+def test_odd_inputs_raise_type_error_naming_the_field(kwargs, field):
+    with pytest.raises(TypeError, match=field):
+        HMRCParams(**kwargs)
+
+
+def test_numpy_scalars_and_zero_d_arrays_are_numbers():
+    p = HMRCParams(
+        m=np.float32(2.0), n_robots=np.int64(3), dim=np.array(1), Kp=np.array(800.0), horizon=np.float64(2.0)
+    )
+    assert (p.m, p.n_robots, p.dim, p.horizon) == (2.0, 3, 1, 2.0) and type(p.n_robots) is int
+    with pytest.raises(ValueError, match=r"n_robots=np.int64\(-2\) is invalid"):
+        make_params("individual_costs", n_robots=np.int64(-2))
+    with pytest.raises(TypeError, match="n_robots=''"):
+        make_params("individual_costs", n_robots="")
+
+
+def test_float32_dt_is_accepted_when_the_horizon_is_whole_to_float32_precision():
+    p = HMRCParams(dt=np.float32(0.01))
+    assert p.n_steps == 800 and p.dt == 0.01  # taken as horizon / n_steps
+    assert HMRCParams(dt=np.float32(0.001), horizon=np.float32(2.0)).n_steps == 2000
+    with pytest.raises(ValueError, match=r"horizon=8\.0 .*dt=0\.01049"):
+        HMRCParams(dt=np.float32(0.0105))
+    with pytest.raises(ValueError, match="horizon="):
+        HMRCParams(dt=0.01 * (1 + 1e-7))  # a float64 dt must be whole to 1e-9
+
+
+@pytest.mark.parametrize("limit", [1e300, 1e39, 1e-40])
+def test_force_limit_must_fit_float32(limit):
+    with pytest.raises(ValueError, match=r"force_limit=.*float32"):
+        HMRCParams(force_limit=limit)
+
+
 def test_unknown_scenario_and_parameter_list_the_valid_names():
     with pytest.raises(ValueError, match=r"valid names.*paper"):
         make_params("papr")

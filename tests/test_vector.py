@@ -97,3 +97,34 @@ def test_sb3_vec_envs_seed_simulated_env_b_with_seed_plus_b():
         env.seed(5)
         x0 = env.reset()[:, 1]
         np.testing.assert_array_equal(x0[:: len(x0) // 3], starts)
+
+
+def test_vector_seeds_accept_numpy_integers_and_arrays():
+    v = HMRCVectorEnv("randomized_human", 3)
+    a = v.reset(seed=np.int64(5))
+    np.testing.assert_array_equal(a, v.reset(seed=5))
+    np.testing.assert_array_equal(a, v.reset(seed=np.array([5, 6, 7])))
+    np.testing.assert_array_equal(a, v.reset(seed=[np.int32(5), 6, np.uint8(7)]))
+    with pytest.raises(ValueError, match=r"seed=-2 is invalid"):
+        v.reset(seed=-2)
+    with pytest.raises(ValueError, match=r"seed\[1\]=-1 is invalid"):
+        v.reset(seed=[1, -1, 2])
+    with pytest.raises(TypeError, match=r"seed\[0\]=1\.5"):
+        v.reset(seed=[1.5, 2, 3])
+    with pytest.raises(TypeError, match="seed="):
+        v.reset(seed=np.zeros((1, 3), int))
+
+
+def test_randomized_reset_draws_every_env_as_its_parallel_env_would():
+    """The batched per-episode systems equal each drawn human's own discretisation."""
+    from hmrc_env.model import sampled_systems
+
+    v = HMRCVectorEnv("randomized_human", 5)
+    v.reset(seed=11)
+    for b in range(5):
+        e = parallel_env("randomized_human")
+        e.reset(seed=11 + b)
+        assert e.episode_params.to_dict() == v.sim.episode_params[b].to_dict()
+        (s,) = sampled_systems(v.sim.episode_params[b])
+        np.testing.assert_allclose(v.sim._WT[b, :4, :4], s.Ad, rtol=1e-13, atol=1e-16)
+        np.testing.assert_allclose(v.sim._WT[b, :4, 4:], s.Bd, rtol=1e-13, atol=1e-16)
