@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import warnings
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -56,10 +57,18 @@ def _variants(p: HMRCParams) -> tuple[np.ndarray, ...]:
     )
 
 
-def _grid(dt: float, T: float) -> np.ndarray:
-    """Times in ``(0, T]``: geometric from dt (fast transients), then 64 even steps."""
-    geo = dt * 2.0 ** np.arange(int(np.log2(max(T / dt, 1.0))) + 1)
-    return np.unique(np.concatenate([geo[geo <= T], T * np.arange(1, 65) / 64]))
+def _flows(A: np.ndarray, dt: float, T: float) -> Iterator[tuple[float, np.ndarray]]:
+    """``(t, e^{A t})`` at times in ``(0, T]``: geometric from dt (fast transients: ``e^{A dt}``
+    squared), then 32 even steps (powers of ``e^{A T/32}``); two exact flows, the rest products."""
+    E, t = model.flow_and_grams(A, [], dt)[0], dt
+    while t < T / 32:
+        yield t, E
+        E, t = E @ E, 2 * t
+    step = model.flow_and_grams(A, [], T / 32)[0]
+    E = step
+    for j in range(1, 33):
+        yield T * j / 32, E
+        E = E @ step
 
 
 def _growth(U: np.ndarray) -> float:
@@ -71,7 +80,7 @@ def check_representable(p: HMRCParams) -> None:
 
     The state is ``z(t) = e^{A t} z0 + int_0^t e^{A s} v(t - s) ds`` with ``|v| <= N force_limit / m``
     (the forces' acceleration). The check bounds ``|e^{A t} z0|`` and the forced part with the exact
-    flow at a grid of times (geometric from dt, then even), at the extreme humans of the
+    flow at times geometric from dt, then 32 even ones (see ``_flows``), at the extreme humans of the
     randomisation and profile; the noise at ``NOISE_SIGMAS`` standard deviations.
     """
     lay = model.layout(p)
@@ -112,8 +121,7 @@ def check_representable(p: HMRCParams) -> None:
         k: v[1] if v[1] is not None else np.abs(z0s[:, lay.w1]).max(axis=1, initial=0.0) for k, v in ref.items()
     }
     with np.errstate(over="ignore", invalid="ignore"):
-        for t in _grid(p.dt, T).tolist():
-            E, _, _, _ = model.flow_and_grams(A, [], t)
+        for t, E in _flows(A, p.dt, T):
             zt = np.abs(np.einsum("bij,bj->bi", E, z0s))
             free = np.maximum(free, np.nan_to_num(zt.max(axis=1), nan=np.inf))
             for k, (sl, _) in ref.items():

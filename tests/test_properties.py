@@ -27,7 +27,8 @@ from hmrc_env.vector import HMRCVectorEnv  # noqa: E402
 
 LARGE = os.environ.get("HMRC_HYPOTHESIS") == "large"
 settings.register_profile("ci", max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
-settings.register_profile("large", max_examples=10_000, deadline=None, suppress_health_check=list(HealthCheck))
+LARGE_N = int(os.environ.get("HMRC_HYPOTHESIS_EXAMPLES", "10000"))  # to split a large run into shards
+settings.register_profile("large", max_examples=LARGE_N, deadline=None, suppress_health_check=list(HealthCheck))
 PROFILE = "large" if LARGE else "ci"
 SMALL = settings(max_examples=1000 if LARGE else 12, deadline=None, suppress_health_check=list(HealthCheck))
 
