@@ -1,4 +1,4 @@
-"""The model, pure and stateless: parameters in, matrices out (DESIGN §2–§3).
+"""The model, pure and stateless: parameters in, matrices out (docs/design.md, "The model" and "Exact discretisation").
 
 One model serves the ParallelEnv, the vectorised simulator, the oracles and the tests; nothing
 else writes the physics again. Names follow python-control: ``A, B, C, Q, R, dt``.
@@ -11,7 +11,8 @@ Continuous cost (6)/(7), with the errata E4/E5 applied::
     c = q_pos |x - V2 w1|^2 + q_vel |xdot|^2 + sum_i R_i |f_i|^2 = z' Q_z z + u' R u,  Q_z = C' Q_y C
 
 Sampled-data system (zero-order hold on u, exact): ``z+ = Ad z + Bd u`` and the exact integral of
-c over one period ``= z' Qd z + 2 z' Nd u + u' Rd u`` (Van Loan). Because u enters the flow only
+c over one period ``= z' Qd z + 2 z' Nd u + u' Rd u`` (Van Loan's integrals, by scaling and squaring
+so that they stay exact for stiff systems: :func:`flow_and_grams`). Because u enters the flow only
 through ``v = B u``, the state-cost integrals are computed once in ``[z; v]`` coordinates, whose size
 does not grow with N, for the position and velocity terms separately; any weights, team or
 individual, then combine them linearly (see :class:`SampledSystem`).

@@ -161,7 +161,7 @@ CostStructure = Literal["team", "individual"]
 class HMRCParams:
     """All parameters of one collaboration task (units SI; positions in metres).
 
-    Model (DESIGN §2): ``m xdd = l1 + sum_i f_i``, ``l1 = Kp (xd - x) + Kd (xd_dot - xdot)``,
+    Model (docs/design.md, "The model"): ``m xdd = l1 + sum_i f_i``, ``l1 = Kp (xd - x) + Kd (xd_dot - xdot)``,
     human reference ``w_dot = U1 w, xd = V1 w``, robots' reference ``w1_dot = U2 w1, xd1 = V2 w1``.
     The state is ``z = [xdot, x, w, w1]`` with positions measured from ``x_target``.
 
