@@ -59,13 +59,18 @@ def psd_factor(M: np.ndarray, what: str) -> np.ndarray:
     eigenvalues set to 0), so that a cost ``X' M X = |F X|^2`` is never negative."""
     if not np.isfinite(M).all():
         raise ValueError(f"{what}: the exact cost integrals are not finite")
+    # Jacobi scaling M = D Ms D, D = diag(sqrt(M_ii)), F = sqrt(L) V' D: the factor of Ms is accurate
+    # componentwise, so a large state entry with a small weight (V1 = 1e-6 gives w0 = 2e5) costs no digits.
+    dg = np.sqrt(np.maximum(np.diagonal(M, axis1=1, axis2=2), 0.0))
+    dg = np.where(dg > 0, dg, 1.0)
+    M = M / dg[:, :, None] / dg[:, None, :]
     ev, V = np.linalg.eigh(M)
     top = np.maximum(np.abs(ev).max(axis=1), np.finfo(float).tiny)
     bad = ev[:, 0] < -model.PSD_TOL * top
     if bad.any():
         b = int(np.flatnonzero(bad)[0])
         raise ValueError(f"{what}: the exact cost integrals are not positive semidefinite (eigenvalue {ev[b, 0]:.3g})")
-    return np.sqrt(np.maximum(ev, 0.0))[:, :, None] * np.swapaxes(V, 1, 2)
+    return np.sqrt(np.maximum(ev, 0.0))[:, :, None] * np.swapaxes(V, 1, 2) * dg[:, None, :]
 
 
 class Tables:

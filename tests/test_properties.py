@@ -116,16 +116,22 @@ def run_or_refuse(scenario, over):
     p = env.episode_params
     rewards = []
     assert all(np.isfinite(o).all() for o in obs.values())
+    z_max = np.abs(env.simulator.z[0]).copy()
     while env.agents:
         obs, rew, _, _, _ = env.step({a: np.zeros(p.dim, np.float32) for a in env.agents})
         assert all(np.isfinite(o).all() for o in obs.values()), "observation left float32"
         rewards.append([rew[a] for a in rew])
+        z_max = np.maximum(z_max, np.abs(env.simulator.z[0]))
     r = np.array(rewards)
     assert np.all(r <= 0.0), f"positive reward {r.max()}"
     team = r[:, 0].sum() if p.cost == "team" else None
     if team is not None:
         J = -team
-        assert J == pytest.approx(exact_zero_force_cost(p), rel=1e-9, abs=1e-300)
+        # Rounding of a quadratic form: eps (sum_i sqrt(Q_ii) |z_i|)^2 per unit time (a cost that is
+        # small by cancellation, e.g. x - w1 = 0 at the start, is only that exact).
+        Qz = continuous_system(p).Q_z
+        floor = 16 * np.finfo(float).eps * p.horizon * float(np.sqrt(np.diag(Qz)) @ z_max) ** 2
+        assert J == pytest.approx(exact_zero_force_cost(p), rel=1e-9, abs=floor)
         ref = lyapunov_or_none(p)
         if ref is not None and ref > 1e-280:
             assert J == pytest.approx(ref, rel=1e-8)
