@@ -124,7 +124,8 @@ def run_or_refuse(scenario, over):
         z_max = np.maximum(z_max, np.abs(env.simulator.z[0]))
     r = np.array(rewards)
     assert np.all(r <= 0.0), f"positive reward {r.max()}"
-    team = r[:, 0].sum() if p.cost == "team" else None
+    # The closed forms hold for a constant human (a time-varying one is checked in test_model/test_env).
+    team = r[:, 0].sum() if p.cost == "team" and not p.time_varying else None
     if team is not None:
         J = -team
         # Rounding of a quadratic form: eps (sum_i sqrt(Q_ii) |z_i|)^2 per unit time (a cost that is
