@@ -18,10 +18,11 @@ class HMRCJointEnv(gymnasium.Env):
 
     * Observation: the robots' common observation ``[y, previous forces]`` (float32).
     * Action: the joint force ``[f_1, ..., f_N]`` in newtons, ``Box(-force_limit, force_limit,
-      (N dim,), float32)``.
+      (N dim,), float32)`` (``normalize=True``: in units of ``force_scale``, ``Box(-1, 1)``).
     * Reward: the team reward; with ``cost="individual"`` the sum of the robots' rewards.
     * ``truncated`` at the horizon, never ``terminated``. ``info`` holds the team ``cost``, the
-      human's force, both references, the cost terms and ``force_clipped`` (any robot).
+      human's force, both references, the cost terms, ``force_clipped`` (any robot) and the
+      episode's ``J`` so far, ``J_star`` and ``J_ratio`` (see the ``ParallelEnv``).
 
     Same arguments as the ``ParallelEnv``; registered with Gymnasium as ``hmrc/HMRC-v0``.
     """
@@ -33,7 +34,8 @@ class HMRCJointEnv(gymnasium.Env):
         self.render_mode = render_mode
         p = self.par.params
         self.observation_space = self.par.observation_space(self.par.possible_agents[0])
-        self.action_space = gymnasium.spaces.Box(-p.force_limit, p.force_limit, (p.n_robots * p.dim,), np.float32)
+        bound = float(self.par.action_space(self.par.possible_agents[0]).high[0])  # force_limit, or 1 normalised
+        self.action_space = gymnasium.spaces.Box(-bound, bound, (p.n_robots * p.dim,), np.float32)
         self._d = p.dim
 
     @property

@@ -12,10 +12,26 @@ from pettingzoo import ParallelEnv
 
 from hmrc_env import model
 from hmrc_env.params import HMRCParams
+from hmrc_env.scaling import FORCE_SCALE, Scaling, episode_reference
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, Simulator
 
-__all__ = ["HMRCParallelEnv"]
+__all__ = ["HMRCParallelEnv", "env_params"]
+
+
+def env_params(scenario: str | HMRCParams, max_cycles: int | None = None, **overrides: Any) -> HMRCParams:
+    """``make_params(scenario, **overrides)``, with ``max_cycles`` (steps) setting ``horizon = max_cycles dt``."""
+    if max_cycles is None:
+        return make_params(scenario, **overrides)
+    if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or max_cycles < 1:
+        raise ValueError(f"max_cycles={max_cycles!r} is invalid: expected an integer >= 1 (steps per episode)")
+    if "horizon" in overrides:
+        raise ValueError(
+            f"max_cycles={max_cycles!r} and horizon={overrides['horizon']!r} both given: "
+            "expected one of them (max_cycles is the horizon in steps)"
+        )
+    p = make_params(scenario, **overrides)
+    return p.replace(horizon=int(max_cycles) * p.dt)
 
 
 class HMRCParallelEnv(ParallelEnv):
@@ -32,12 +48,12 @@ class HMRCParallelEnv(ParallelEnv):
     (zero-order hold); in between the linear dynamics are integrated exactly.
 
     The dynamics are linear and the cost quadratic, so the optimum of every scenario is
-    computable (``agents.optimum``): scores are ratios to it.
+    computable (``hmrc_env.optimum``): scores are ratios to it.
 
     | | |
     |---|---|
     | Agents | ``robot_0 ... robot_{N-1}`` |
-    | Action space | ``Box(-force_limit, force_limit, (dim,), float32)`` per robot |
+    | Action space | ``Box(-force_limit, force_limit, (dim,), float32)`` per robot (``normalize``: ``Box(-1, 1)``) |
     | Observation space | ``Box(-inf, inf, (n_y + N dim,), float32)`` per robot |
     | State space | ``Box(-inf, inf, (n + N dim,), float32)`` |
     | Import | ``from hmrc_env import parallel_env`` |
@@ -47,7 +63,7 @@ class HMRCParallelEnv(ParallelEnv):
     Robot i's force ``f_i`` in newtons (a ``dim``-vector). A finite value beyond ``force_limit``
     is clipped per component (actuator saturation) and ``infos[agent]["force_clipped"]`` is
     True. NaN or inf, a wrong shape, or a missing or unknown agent raise ``ValueError`` naming
-    the agent.
+    the agent. With ``normalize=True`` (below) the action is ``a = f / force_scale`` instead.
 
     ## Observation space
 
@@ -64,6 +80,22 @@ class HMRCParallelEnv(ParallelEnv):
     reference ``w`` is hidden. In ``noisy``, Gaussian noise is added to y. With
     ``observation="state"`` the first block is the full state ``z = [xdot, x, w, w1]``
     (privileged, meant for oracles; no noise).
+
+    ## Learner-friendly units (``normalize=True``)
+
+    The same physics in O(1) numbers, for off-the-shelf learners (``hmrc_env.scaling``):
+
+    * action ``a`` in ``[-1, 1]^dim`` is the force ``force_scale * a`` (``force_scale`` = 10 N by
+      default, above the optimum's 7.8 N peak on ``paper``); ``|a| > 1`` is clipped to 1 and
+      reported as ``force_clipped``; ``force_limit`` still applies;
+    * observations are divided entrywise by ``env.scaling.obs``: velocities by ``x_scale`` per
+      second, positions and reference states by ``x_scale = max |x_start - x_target|`` (0.2 m on
+      ``paper``), forces by ``force_scale``;
+    * rewards are the exact negative cost in units of ``env.scaling.cost_unit = J* / n_steps``
+      (the nominal episode's optimum's mean cost per step), so on a fixed-system scenario an
+      episode's mean reward per step is exactly ``-J/J*``.
+
+    Infos stay in SI units.
 
     ## Rewards
 
@@ -85,7 +117,7 @@ class HMRCParallelEnv(ParallelEnv):
 
     No termination: the task has no failure state. Truncation after ``horizon`` seconds
     (``n_steps = round(horizon / dt)`` steps); ``agents`` is then empty and ``step`` raises
-    until ``reset``.
+    until ``reset``. ``max_cycles`` gives the horizon in steps instead (``horizon = max_cycles dt``).
 
     ## Info
 
@@ -93,16 +125,27 @@ class HMRCParallelEnv(ParallelEnv):
     the step just taken, N), ``x_d`` and ``x_d1`` (the human's and the robots' desired positions at
     that sample, m, absolute), the
     unweighted integrals ``cost_position`` and ``cost_velocity``, this robot's ``cost_force``
-    (``dt R_i |f_i|^2``), its total ``cost`` (= -reward), ``force_clipped`` and the applied
-    ``force``.
+    (``dt R_i |f_i|^2``), its total ``cost`` (= -reward in SI units), ``force_clipped`` and the
+    applied ``force`` (N). ``J`` is the episode's cost so far (the team cost, or the sum of the
+    robots' costs under ``cost="individual"``), and with ``optimum_info`` (default) ``J_star``, the
+    episode's exact optimum (``hmrc_env.optimum.reference``, the evaluator's J*), and
+    ``J_ratio = J / J_star``: at truncation they are the episode's J, J* and J/J*, so any library's
+    info logger reports the distance to the optimum. J* is solved once per distinct episode system
+    (once per env on a fixed-system scenario, about 0.1 s; at every reset in ``randomized_human``);
+    ``optimum_info=False`` skips it.
+
+    ``reset`` returns infos with the same keys, types and shapes (zero costs, zero forces), as
+    TorchRL builds its info spec from them. Every agent's info holds its own arrays.
 
     ## Arguments
 
-    ``parallel_env(scenario="paper", *, observation="output", render_mode=None, **overrides)``:
+    ``parallel_env(scenario="paper", *, observation="output", render_mode=None, max_cycles=None,
+    normalize=False, force_scale=None, optimum_info=True, **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
     raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
-    horizon must be a whole number of control periods). ``reset(seed=None, options=None)``: the env
+    horizon must be a whole number of control periods). ``max_cycles`` (steps) and ``horizon``
+    together are an error; ``force_scale`` (N) needs ``normalize=True``. ``reset(seed=None, options=None)``: the env
     takes no reset options; any given are reported with a warning (PettingZoo's API test passes a
     dummy one, so they are not an error).
 
@@ -119,6 +162,10 @@ class HMRCParallelEnv(ParallelEnv):
         *,
         observation: str = "output",
         render_mode: str | None = None,
+        max_cycles: int | None = None,
+        normalize: bool = False,
+        force_scale: float | None = None,
+        optimum_info: bool = True,
         **overrides: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -127,7 +174,17 @@ class HMRCParallelEnv(ParallelEnv):
             )
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
-        self.params = p = make_params(scenario, **overrides)
+        for name, flag in (("normalize", normalize), ("optimum_info", optimum_info)):
+            if not isinstance(flag, bool):
+                raise TypeError(f"{name}={flag!r} is invalid: expected True or False")
+        self.params = p = env_params(scenario, max_cycles, **overrides)
+        self.max_cycles = p.n_steps
+        self.optimum_info = optimum_info
+        # The learner-friendly units (hmrc_env.scaling); None in SI units.
+        if force_scale is not None and not normalize:
+            raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
+        scale = FORCE_SCALE if force_scale is None else force_scale
+        self.scaling = Scaling.of(p, observation, scale) if normalize else None
         self.scenario = scenario if isinstance(scenario, str) else "custom"
         self.observation = observation
         self.render_mode = render_mode
@@ -139,14 +196,14 @@ class HMRCParallelEnv(ParallelEnv):
         self.observation_spaces = {
             a: gymnasium.spaces.Box(-np.inf, np.inf, (self.simulator.n_obs,), np.float32) for a in self.possible_agents
         }
-        self.action_spaces = {
-            a: gymnasium.spaces.Box(-p.force_limit, p.force_limit, (d,), np.float32) for a in self.possible_agents
-        }
+        bound = 1.0 if normalize else p.force_limit
+        self.action_spaces = {a: gymnasium.spaces.Box(-bound, bound, (d,), np.float32) for a in self.possible_agents}
         L = self.simulator.layout
         self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (L.n + L.n_u,), np.float32)
         self._np_random: np.random.Generator | None = None
         self._renderer = None
-        self._last_infos: dict[str, dict[str, Any]] = {}
+        self._J = 0.0  # the episode's cost so far (team, or summed individual costs)
+        self._ref = None  # this episode's hmrc_env.optimum.Reference, with optimum_info
         self._obs_buf = np.empty((1, self.simulator.n_obs), np.float32)
 
     # ------------------------------------------------------------------------------ spaces
@@ -182,40 +239,34 @@ class HMRCParallelEnv(ParallelEnv):
         sim.reset()
         self.agents = list(self.possible_agents)
         obs = self._observations()
-        base = self._common_info()
-        zero = np.zeros(self.params.dim, dtype=np.float32)
-        self._last_infos = {a: {**base, "force": zero.copy()} for a in self.agents}
+        self._J = 0.0
+        self._ref = episode_reference(self.episode_params, self.sampled_systems()) if self.optimum_info else None
+        N = self.params.n_robots
+        infos = self._infos(np.zeros(N), 0.0, 0.0, np.zeros(N), np.zeros(N, bool))
         if self.render_mode == "human":
             self.render()
-        return obs, {a: dict(v) for a, v in self._last_infos.items()}
+        return obs, infos
 
     def step(self, actions: dict[str, Any]):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended (or before reset): call reset() first")
         u = self._joint_action(actions)
+        clipped = np.zeros(self.params.n_robots, bool)
+        if self.scaling is not None:  # action units -> newtons (hmrc_env.scaling)
+            u, beyond = self.scaling.forces(u)
+            clipped = beyond.reshape(self.params.n_robots, -1).any(axis=1)
         res = self.simulator.step(u[None])
         obs = self._observations()
         truncated = bool(res.truncated[0])
         costs = res.costs[0]
-        base = self._common_info()
-        base["cost_position"] = float(res.cost_position[0])
-        base["cost_velocity"] = float(res.cost_velocity[0])
-        d = self.params.dim
-        applied = self.simulator.u_prev[0].astype(np.float32)
-        rewards, infos = {}, {}
-        for i, a in enumerate(self.agents):
-            c = float(costs[i])
-            rewards[a] = -c
-            infos[a] = {
-                **base,
-                "cost_force": float(res.cost_force[0, i]),
-                "cost": c,
-                "force_clipped": bool(res.clipped[0, i]),
-                "force": applied[i * d : (i + 1) * d],
-            }
+        self._J += float(costs[0] if self.params.cost == "team" else costs.sum())
+        infos = self._infos(
+            costs, float(res.cost_position[0]), float(res.cost_velocity[0]), res.cost_force[0], clipped | res.clipped[0]
+        )
+        unit = 1.0 if self.scaling is None else self.scaling.cost_unit
+        rewards = {a: -float(costs[i]) / unit for i, a in enumerate(self.agents)}
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, truncated)
-        self._last_infos = infos
         if truncated:
             self.agents = []
         if self.render_mode == "human":
@@ -254,11 +305,36 @@ class HMRCParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------------------ helpers
     def _observations(self) -> dict[str, np.ndarray]:
         o = self.simulator.observe(self._obs_buf)[0]
+        if self.scaling is not None:
+            o = o / self.scaling.obs
         return {a: o.copy() for a in self.agents}
 
-    def _common_info(self) -> dict[str, Any]:
+    def _infos(
+        self, costs: np.ndarray, c_pos: float, c_vel: float, c_force: np.ndarray, clipped: np.ndarray
+    ) -> dict[str, dict[str, Any]]:
+        """Every agent's info, with its own arrays; reset passes zero costs (same keys and types)."""
         l1, xd, xd1 = self.simulator.info_quantities()
-        return {"human_force": l1[0], "x_d": xd[0], "x_d1": xd1[0]}
+        d = self.params.dim
+        applied = self.simulator.u_prev[0].astype(np.float32)
+        optimum = {}
+        if self._ref is not None:
+            optimum = {"J_star": self._ref.J_star, "J_ratio": self._ref.ratio(self._J)}
+        return {
+            a: {
+                "human_force": l1[0].copy(),
+                "x_d": xd[0].copy(),
+                "x_d1": xd1[0].copy(),
+                "cost_position": c_pos,
+                "cost_velocity": c_vel,
+                "cost_force": float(c_force[i]),
+                "cost": float(costs[i]),
+                "force_clipped": bool(clipped[i]),
+                "force": applied[i * d : (i + 1) * d].copy(),
+                "J": self._J,
+                **optimum,
+            }
+            for i, a in enumerate(self.agents)
+        }
 
     def _joint_action(self, actions: dict[str, Any]) -> np.ndarray:
         if not isinstance(actions, dict):
