@@ -31,7 +31,13 @@ __all__ = [
 
 
 def register_envs() -> None:
-    """Register ``hmrc/hmrc-v0`` with PettingZoo (aec and parallel) and ``hmrc/HMRC-v0`` with Gymnasium."""
+    """Register ``hmrc/hmrc-v0`` with PettingZoo (aec and parallel) and ``hmrc/HMRC-v0`` with Gymnasium
+    (``make_vec`` builds :class:`~hmrc_env.gym_vector.HMRCGymVectorEnv`).
+
+    Neither registry loads package entry points (Gymnasium 1.x dropped its plugin loader; PettingZoo
+    has none), so ``import hmrc_env`` first, or name the module in the id:
+    ``gymnasium.make("hmrc_env:hmrc/HMRC-v0")``.
+    """
     import gymnasium
     from pettingzoo.env_registry import registration
 
@@ -39,7 +45,11 @@ def register_envs() -> None:
         registration.register("parallel", "hmrc/hmrc-v0", entry_point="hmrc_env.hmrc_v0:parallel_env")
         registration.register("aec", "hmrc/hmrc-v0", entry_point="hmrc_env.hmrc_v0:env")
     if "hmrc/HMRC-v0" not in gymnasium.registry:
-        gymnasium.register("hmrc/HMRC-v0", entry_point="hmrc_env.gym_env:HMRCJointEnv")
+        gymnasium.register(
+            "hmrc/HMRC-v0",
+            entry_point="hmrc_env.gym_env:HMRCJointEnv",
+            vector_entry_point="hmrc_env.gym_vector:HMRCGymVectorEnv",
+        )
 
 
 register_envs()
