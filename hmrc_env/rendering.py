@@ -28,19 +28,22 @@ BLUE, ORANGE, GREY, GREEN, BLACK, WHITE = (
 
 class Renderer:
     def __init__(self, params: HMRCParams, mode: str, fps: int) -> None:
+        os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
+        if mode == "rgb_array":  # headless: no display, no audio, so SDL has nothing to warn about
+            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+            os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
         try:
             import pygame
         except ImportError as e:  # pragma: no cover - depends on the install
             raise ImportError('rendering needs pygame: pip install "hmrc[render]"') from e
         self.pg = pygame
         self.mode, self.fps, self.p = mode, fps, params
-        if mode == "rgb_array":
-            os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-        pygame.init()
         if mode == "human":
+            pygame.init()
             self.screen = pygame.display.set_mode((WIDTH, HEIGHT))
             pygame.display.set_caption("hmrc_v0")
-        else:
+        else:  # drawing on a Surface needs only the font module
+            pygame.font.init()
             self.screen = pygame.Surface((WIDTH, HEIGHT))
         self.clock = pygame.time.Clock()
         self.font = pygame.font.Font(None, 20)
