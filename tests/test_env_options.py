@@ -1,0 +1,127 @@
+"""The env's library-facing options: reset infos, max_cycles, per-agent infos, J/J* and normalize."""
+
+import numpy as np
+import pytest
+from pettingzoo.test import max_cycles_test, parallel_api_test
+
+from hmrc_env import hmrc_v0, parallel_env, scenario_names
+from hmrc_env.gym_env import HMRCJointEnv
+from hmrc_env.model import initial_state
+from hmrc_env.optimum import reference
+
+
+def _zero(env):
+    return {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
+
+
+@pytest.mark.parametrize("scenario", scenario_names())
+def test_reset_infos_have_the_keys_types_and_shapes_of_step_infos(scenario):
+    e = parallel_env(scenario, max_cycles=3)
+    _, reset_infos = e.reset(seed=0)
+    _, _, _, _, step_infos = e.step(_zero(e))
+    assert reset_infos.keys() == step_infos.keys() == set(e.possible_agents)
+    for a in e.possible_agents:
+        r, s = reset_infos[a], step_infos[a]
+        assert r.keys() == s.keys()
+        for k in r:
+            assert type(r[k]) is type(s[k]), k
+            assert np.shape(r[k]) == np.shape(s[k]), k
+            assert np.asarray(r[k]).dtype == np.asarray(s[k]).dtype, k
+
+
+def test_each_agent_info_holds_its_own_arrays():
+    e = parallel_env("spatial", n_robots=3)
+    for infos in (e.reset(seed=0)[1], e.step(_zero(e))[4]):
+        arrays = [v for info in infos.values() for v in info.values() if isinstance(v, np.ndarray)]
+        assert len({id(v) for v in arrays}) == len(arrays)
+        assert not any(np.shares_memory(u, v) for i, u in enumerate(arrays) for v in arrays[i + 1 :])
+
+
+def test_max_cycles():
+    max_cycles_test(hmrc_v0)
+    e = parallel_env("paper", max_cycles=7, dt=0.02)
+    assert e.params.n_steps == e.max_cycles == 7 and e.params.horizon == pytest.approx(0.14)
+    with pytest.raises(ValueError, match=r"max_cycles=5 and horizon=1\.0 both given"):
+        parallel_env("paper", max_cycles=5, horizon=1.0)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ValueError, match=f"max_cycles={bad!r}"):
+            hmrc_v0.env(max_cycles=bad)
+
+
+@pytest.mark.parametrize("scenario", ["paper", "individual_costs", "randomized_human"])
+def test_final_info_is_the_episode_cost_and_its_optimum(scenario):
+    e = parallel_env(scenario, max_cycles=50)
+    e.reset(seed=3)
+    ref = reference(e.episode_params)
+    total = 0.0
+    while e.agents:
+        _, rew, _, trunc, infos = e.step({a: np.full(e.action_space(a).shape, 1.5, np.float32) for a in e.agents})
+        total -= rew["robot_0"] if e.params.cost == "team" else sum(rew.values())
+    for info in infos.values():
+        assert info["J"] == pytest.approx(total, rel=1e-12)
+        assert info["J_star"] == pytest.approx(ref.J_star, rel=1e-12)
+        assert info["J_ratio"] == pytest.approx(total / ref.J_star, rel=1e-12)
+    assert all(trunc.values())
+
+
+def test_optimum_info_is_optional_and_solved_once_per_system(monkeypatch):
+    calls = []
+    import hmrc_env.optimum
+
+    real = hmrc_env.optimum.reference
+    monkeypatch.setattr(hmrc_env.optimum, "reference", lambda *a, **k: calls.append(1) or real(*a, **k))
+    e = parallel_env("paper", max_cycles=2)
+    for seed in range(3):
+        e.reset(seed=seed)
+    assert len(calls) == 1  # a fixed system: one solve for every episode
+    r = parallel_env("randomized_human", max_cycles=2)
+    r.reset(seed=0), r.reset(seed=1)
+    assert len(calls) == 3  # one per drawn human
+    off = parallel_env("randomized_human", max_cycles=2, optimum_info=False)
+    _, infos = off.reset(seed=0)
+    assert "J" in infos["robot_0"] and "J_star" not in infos["robot_0"] and len(calls) == 3
+
+
+def test_normalize_keeps_the_physics_in_other_units():
+    si, nz = parallel_env("paper", max_cycles=40), parallel_env("paper", max_cycles=40, normalize=True)
+    s = nz.scaling
+    assert nz.action_space("robot_0").high[0] == 1.0 and s.force == 10.0
+    o_si, _ = si.reset(seed=0)
+    o_nz, _ = nz.reset(seed=0)
+    np.testing.assert_allclose(o_nz["robot_0"], o_si["robot_0"] / s.obs, rtol=1e-6)
+    assert np.abs(o_nz["robot_0"]).max() == pytest.approx(1.0)  # the start distance is the unit
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        a = {ag: rng.uniform(-1.2, 1.2, 1).astype(np.float32) for ag in nz.agents}
+        o_nz, r_nz, _, _, i_nz = nz.step(a)
+        o_si, r_si, _, _, i_si = si.step({ag: s.force * np.clip(v.astype(float), -1, 1) for ag, v in a.items()})
+        np.testing.assert_allclose(o_nz["robot_0"], o_si["robot_0"] / s.obs, rtol=1e-5, atol=1e-7)
+        assert r_nz["robot_0"] == pytest.approx(r_si["robot_0"] / s.cost_unit, rel=1e-9)
+        for ag, v in a.items():
+            assert i_nz[ag]["force_clipped"] == bool(abs(v[0]) > 1)
+            assert i_nz[ag]["cost"] == pytest.approx(i_si[ag]["cost"], rel=1e-9)  # infos stay in SI units
+    # mean reward per step = -J/J* on a fixed system
+    ret = 0.0
+    nz.reset(seed=0)
+    while nz.agents:
+        _, r, _, _, infos = nz.step(_zero(nz))
+        ret += r["robot_0"]
+    assert -ret / nz.params.n_steps == pytest.approx(infos["robot_0"]["J_ratio"], rel=1e-9)
+    parallel_api_test(parallel_env("spatial", max_cycles=30, normalize=True), num_cycles=40)
+
+
+def test_normalize_units_are_documented_constants():
+    e = parallel_env("spatial", normalize=True, force_scale=5.0, observation="state")
+    p = e.params
+    x_scale = np.abs(p.x_start - p.x_target).max()
+    n = initial_state(p).size
+    np.testing.assert_allclose(e.scaling.obs[:n], x_scale)
+    np.testing.assert_allclose(e.scaling.obs[n:], 5.0)
+    assert e.scaling.cost_unit == pytest.approx(reference(p).J_star / p.n_steps)
+    assert HMRCJointEnv("paper", normalize=True).action_space.high.tolist() == [1.0, 1.0]
+    with pytest.raises(ValueError, match=r"force_scale=5\.0 is only meaningful with normalize=True"):
+        parallel_env("paper", force_scale=5.0)
+    with pytest.raises(ValueError, match="force_scale=-1"):
+        parallel_env("paper", normalize=True, force_scale=-1)
+    with pytest.raises(TypeError, match="normalize=1"):
+        parallel_env("paper", normalize=1)
