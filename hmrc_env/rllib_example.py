@@ -1,0 +1,117 @@
+"""RLlib PPO on HMRC, shared or independent policies (``pip install "hmrc[rllib]"``).
+
+RLlib's own ``ParallelPettingZooEnv`` wraps the env; no other glue::
+
+    from hmrc_env.rllib_example import ppo_config
+    algo = ppo_config("paper", shared=True, normalize=True).build_algo()
+    for _ in range(10):
+        result = algo.train()
+    print(result["env_runners"]["J_ratio"])  # J/J* of the episodes that ended, from the final info
+
+``python -m hmrc_env.rllib_example --scenario paper --iterations 10 [--independent] [--normalize]``
+trains with RLlib's PPO defaults (one local env runner) and prints the deterministic policy's J/J*.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Any
+
+import numpy as np
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.callbacks.callbacks import RLlibCallback
+from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
+from ray.rllib.core.rl_module.rl_module import RLModuleSpec
+from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
+from ray.tune.registry import register_env
+
+from hmrc_env.parallel import HMRCParallelEnv
+from hmrc_env.scenarios import scenario_names
+
+__all__ = ["JRatioCallback", "make_env", "ppo_config"]
+
+ENV_NAME = "hmrc_v0"
+
+
+def make_env(env_config: dict[str, Any]) -> ParallelPettingZooEnv:
+    """RLlib's env creator: ``env_config`` holds the ``parallel_env`` arguments (``scenario`` and keywords)."""
+    return ParallelPettingZooEnv(HMRCParallelEnv(**dict(env_config)))
+
+
+class JRatioCallback(RLlibCallback):
+    """Logs ``J_ratio`` (the final info's ``J/J*``) of each ended episode as an env-runner metric."""
+
+    def on_episode_end(self, *, episode, metrics_logger=None, **kwargs) -> None:
+        infos = episode.get_infos(-1)
+        ratios = [i["J_ratio"] for i in infos.values() if isinstance(i, dict) and "J_ratio" in i]
+        if ratios and metrics_logger is not None:
+            metrics_logger.log_value("J_ratio", float(np.mean(ratios)))
+
+
+def ppo_config(scenario: str = "paper", *, shared: bool = True, **env_kwargs: Any) -> PPOConfig:
+    """RLlib's default PPO on ``scenario``: one policy for every robot (``shared``) or one per robot."""
+    register_env(ENV_NAME, make_env)
+    agents = HMRCParallelEnv(scenario, optimum_info=False, **env_kwargs).possible_agents
+    policies = {"shared"} if shared else set(agents)
+    return (
+        PPOConfig()
+        .environment(ENV_NAME, env_config={"scenario": scenario, **env_kwargs})
+        .env_runners(num_env_runners=0)
+        .multi_agent(
+            policies=policies,
+            policy_mapping_fn=(lambda aid, *a, **k: "shared") if shared else (lambda aid, *a, **k: aid),
+        )
+        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={p: RLModuleSpec() for p in policies}))
+        .callbacks(JRatioCallback)
+    )
+
+
+def evaluate(algo: Any, config: PPOConfig, seed: int = 0) -> float:
+    """``J/J*`` of one episode of the deterministic (mean-action) policies of ``algo``."""
+    import torch
+
+    env = make_env(config.env_config)
+    obs, _ = env.reset(seed=seed)
+    mapping = config.policy_mapping_fn
+    infos: dict[str, Any] = {}
+    done = False
+    while not done:
+        actions = {}
+        for aid, o in obs.items():
+            m = algo.get_module(mapping(aid, None))
+            out = m.forward_inference({"obs": torch.as_tensor(o[None])})
+            dist = m.get_inference_action_dist_cls().from_logits(out["action_dist_inputs"])
+            a = dist.to_deterministic().sample()[0].numpy()
+            space = env.action_space[aid]
+            actions[aid] = np.clip(space.low + (a + 1.0) * (space.high - space.low) / 2.0, space.low, space.high)
+        obs, _, terms, truncs, infos = env.step(actions)
+        done = terms["__all__"] or truncs["__all__"]
+    return float(np.mean([i["J_ratio"] for i in infos.values()]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Train RLlib PPO (defaults) on one HMRC scenario and print the deterministic policy's J/J*."""
+    ap = argparse.ArgumentParser(prog="python -m hmrc_env.rllib_example", description=main.__doc__)
+    ap.add_argument("--scenario", default="paper", choices=scenario_names())
+    ap.add_argument("--iterations", type=int, default=10, help="algo.train() calls (4000 env steps each)")
+    ap.add_argument("--independent", action="store_true", help="one policy per robot (default: shared)")
+    ap.add_argument("--normalize", action="store_true", help="the env's learner-friendly units")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.iterations < 1:
+        ap.error(f"--iterations {args.iterations} is invalid: expected a positive integer")
+    config = ppo_config(args.scenario, shared=not args.independent, normalize=args.normalize).debugging(seed=args.seed)
+    algo = config.build_algo()
+    for _ in range(args.iterations):
+        result = algo.train()
+    steps = result["num_env_steps_sampled_lifetime"]
+    ratio = evaluate(algo, config, seed=args.seed)
+    algo.stop()
+    kind = "independent" if args.independent else "shared"
+    print(f"rllib ppo ({kind}) on {args.scenario} (normalize={args.normalize}), {steps} env steps: J/J* = {ratio:.4f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
