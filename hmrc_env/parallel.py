@@ -130,9 +130,9 @@ class HMRCParallelEnv(ParallelEnv):
     robots' costs under ``cost="individual"``), and with ``optimum_info`` (default) ``J_star``, the
     episode's exact optimum (``hmrc_env.optimum.reference``, the evaluator's J*), and
     ``J_ratio = J / J_star``: at truncation they are the episode's J, J* and J/J*, so any library's
-    info logger reports the distance to the optimum. J* is solved once per distinct episode system
-    (once per env on a fixed-system scenario, about 0.1 s; at every reset in ``randomized_human``);
-    ``optimum_info=False`` skips it.
+    info logger reports the distance to the optimum. J* is solved once per distinct episode system:
+    once per env on a fixed-system scenario, but at every reset in ``randomized_human``, where the
+    solve costs about as much as the 800-step episode itself; ``optimum_info=False`` skips it.
 
     ``reset`` returns infos with the same keys, types and shapes (zero costs, zero forces), as
     TorchRL builds its info spec from them. Every agent's info holds its own arrays.
