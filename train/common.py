@@ -1,4 +1,5 @@
-"""Small I/O helpers shared by the ``hmrc`` subcommands: atomic writes, JSON/CSV, ``KEY=VALUE``."""
+"""Small helpers shared by the ``hmrc`` subcommands: atomic writes (files and directories),
+JSON/CSV, ``KEY=VALUE`` options and the package versions a result records."""
 
 from __future__ import annotations
 
@@ -9,13 +10,42 @@ import csv
 import io
 import math
 import os
+import platform
+import shutil
 import tempfile
+from collections.abc import Iterable, Iterator
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["atomic_write", "jsonable", "parse_key_value", "parse_value", "write_csv"]
+__all__ = [
+    "PACKAGES",
+    "add_env_overrides",
+    "atomic_dir",
+    "atomic_write",
+    "jsonable",
+    "parse_key_value",
+    "parse_value",
+    "versions",
+    "write_csv",
+]
+
+#: Packages whose versions a result records (:func:`versions`).
+PACKAGES = (
+    "hmrc",
+    "numpy",
+    "scipy",
+    "gymnasium",
+    "pettingzoo",
+    "matplotlib",
+    "tqdm",
+    "pyyaml",
+    "torch",
+    "stable-baselines3",
+    "ray",
+)
 
 
 def atomic_write(path: str | Path, data: bytes | str) -> None:
@@ -33,23 +63,65 @@ def atomic_write(path: str | Path, data: bytes | str) -> None:
         raise
 
 
-def jsonable(x: Any) -> Any:
-    """Plain JSON/YAML data: numpy to Python, tuples to lists, non-finite floats to None (strict
-    JSON has no NaN), unknown objects to their repr."""
+@contextlib.contextmanager
+def atomic_dir(target: str | Path) -> Iterator[Path]:
+    """Yield a temporary sibling directory to fill; on success it replaces ``target``
+    (``os.replace``), so a reader sees the old directory or the new one, never a partial one."""
+    target = Path(target)
+    tmp = target.with_name(f".{target.name}.tmp{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = target.with_name(f".{target.name}.old{os.getpid()}")
+    if target.exists():
+        os.replace(target, old)
+    os.replace(tmp, target)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def versions(packages: Iterable[str] = PACKAGES) -> dict[str, Any]:
+    """The installed version of each package (None if absent, from ``importlib.metadata``),
+    Python, the platform and the CPU count: what a result records of the machine that made it."""
+    pkgs: dict[str, str | None] = {}
+    for name in packages:
+        try:
+            pkgs[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            pkgs[name] = None
+    return {
+        "packages": pkgs,
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "processor": platform.processor(),
+        "cpu_count": os.cpu_count(),
+    }
+
+
+def jsonable(x: Any, *, allow_nan: bool = False) -> Any:
+    """Plain JSON/YAML data: numpy to Python, tuples to lists, paths to strings, non-finite floats
+    to None (strict JSON has no NaN; ``allow_nan`` keeps them, for Python's ``json``), unknown
+    objects to their repr."""
     if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
+        return {str(k): jsonable(v, allow_nan=allow_nan) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [jsonable(v) for v in x]
+        return [jsonable(v, allow_nan=allow_nan) for v in x]
     if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
+        return jsonable(x.tolist(), allow_nan=allow_nan)
     if isinstance(x, bool | np.bool_):
         return bool(x)
     if isinstance(x, int | np.integer):
         return int(x)
     if isinstance(x, float | np.floating):
-        return float(x) if math.isfinite(x) else None
+        return float(x) if allow_nan or math.isfinite(x) else None
     if isinstance(x, str) or x is None:
         return x
+    if isinstance(x, os.PathLike):
+        return os.fspath(x)
     return repr(x)
 
 
@@ -78,3 +150,17 @@ def parse_key_value(text: str) -> tuple[str, Any]:
     if not sep or not key.strip():
         raise argparse.ArgumentTypeError(f"{text!r} is not of the form KEY=VALUE")
     return key.strip(), parse_value(value.strip())
+
+
+def add_env_overrides(ap: argparse.ArgumentParser, scope: str = "", example: str = "--set n_robots=4") -> None:
+    """The env-override option of every subcommand, ``--set KEY=VALUE`` (repeatable; into
+    ``args.set``, a list of ``(key, value)``): an ``HMRCParams`` field, the value a Python literal."""
+    ap.add_argument(
+        "--set",
+        type=parse_key_value,
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"env override{scope}: any HMRCParams field, the value parsed as a Python literal (e.g. {example}); "
+        "repeatable",
+    )
