@@ -6,7 +6,8 @@
 Agent alone: one episode of observations is recorded beforehand, then replayed through
 ``act`` + ``observe`` (each env step: the integration of (11), (13), (17) over the step with its
 substeps, the forces (14), the divergence check and the per-step trace), so the env's time is not
-counted. Closed loop: the same agent driving ``parallel_env`` through the agents/base.py protocol.
+counted. Closed loop: the same agent driving ``parallel_env`` through the project's episode runner
+(``train.evaluate.run_episode``, which also does the evaluator's per-step bookkeeping).
 Reports the median over repeats of env-steps/s and wall time per simulated second.
 """
 
@@ -20,26 +21,35 @@ from collections.abc import Callable
 import numpy as np
 
 from agents.adp import ADPAgent
-from agents.base import EnvConfig, Transition
+from agents.base import Agent, EnvConfig, Transition
 from hmrc_env import parallel_env
+from train.evaluate import run_episode
+
+
+class _Recording(Agent):
+    """An agent that keeps every transition it observes, acting through ``inner``."""
+
+    def __init__(self, inner: Agent) -> None:
+        self.inner = inner
+        self.transitions: list[Transition] = []
+
+    def reset(self, seed: int | None, config: EnvConfig, env=None) -> None:
+        self.inner.reset(seed, config, env)
+
+    def act(self, observations):
+        return self.inner.act(observations)
+
+    def observe(self, transition: Transition) -> None:
+        self.transitions.append(transition)
+        self.inner.observe(transition)
 
 
 def _record(scenario: str, dt: float, **agent_kwargs) -> tuple[EnvConfig, list[Transition]]:
     """One episode of transitions, driven by an ADP agent (so the observations are realistic)."""
     env = parallel_env(scenario, dt=dt)
-    agent = ADPAgent(**agent_kwargs)
-    obs, _ = env.reset(seed=0)
-    config = EnvConfig.from_env(env)
-    agent.reset(0, config)
-    out = []
-    while env.agents:
-        act = agent.act(obs)
-        nxt, rew, term, trunc, info = env.step(act)
-        tr = Transition(obs, act, rew, nxt, term, trunc, info)
-        agent.observe(tr)
-        out.append(tr)
-        obs = nxt
-    return config, out
+    agent = _Recording(ADPAgent(**agent_kwargs))
+    run_episode(env, agent, 0)
+    return EnvConfig.from_env(env), agent.transitions
 
 
 def agent_case(
@@ -68,13 +78,7 @@ def loop_case(scenario: str, dt: float, episodes: int, **agent_kwargs) -> tuple[
     def run() -> tuple[float, float]:
         t, c = time.perf_counter(), time.process_time()
         for e in range(episodes):
-            obs, _ = env.reset(seed=e)
-            agent.reset(e, config)
-            while env.agents:
-                act = agent.act(obs)
-                nxt, rew, term, trunc, info = env.step(act)
-                agent.observe(Transition(obs, act, rew, nxt, term, trunc, info))
-                obs = nxt
+            run_episode(env, agent, e, config=config)
         return time.perf_counter() - t, time.process_time() - c
 
     return run, episodes * config.n_steps

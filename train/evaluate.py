@@ -1,4 +1,4 @@
-"""Score any agent on any scenario against the exact optimum: ``hmrc evaluate`` (DESIGN §5).
+"""Score any agent on any scenario against the exact optimum: ``hmrc evaluate`` (docs/design.md, "Scores").
 
 Python API::
 
@@ -52,9 +52,10 @@ from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
 from hmrc_env import parallel_env, scenario_names
 from hmrc_env.optimum import Reference, reference, score
 from hmrc_env.params import HMRCParams
-from train.common import jsonable, parse_key_value, write_csv
+from train.common import add_env_overrides, atomic_write, jsonable, parse_key_value, write_csv
+from train.plots import plot_trajectory
 
-__all__ = ["EvalResult", "evaluate", "format_table", "main", "mean_ci", "plot_trajectory", "run_episode"]
+__all__ = ["EvalResult", "episode_reference", "evaluate", "format_table", "main", "mean_ci", "run_batch", "run_episode"]
 
 AgentSpec = str | Agent | Callable[[], Agent]
 
@@ -106,9 +107,8 @@ class EvalResult:
         out.mkdir(parents=True, exist_ok=True)
         files = {"episodes": out / "episodes.csv", "summary": out / "summary.json"}
         write_csv(files["episodes"], self.episodes)
-        files["summary"].write_text(
-            json.dumps(jsonable({"summary": self.summary, "episodes": self.episodes}), indent=2) + "\n"
-        )
+        data = jsonable({"summary": self.summary, "episodes": self.episodes})
+        atomic_write(files["summary"], json.dumps(data, indent=2) + "\n")
         if plot and self.trajectory is not None:
             files["trajectory"] = out / "trajectory.png"
             plot_trajectory(self.trajectory, files["trajectory"], title=f"{self.agent} on {self.scenario}")
@@ -141,11 +141,14 @@ def run_episode(
 ) -> dict[str, Any]:
     """Run one episode of ``env`` (an ``HMRCParallelEnv``) with ``agent``, the protocol of
     :mod:`agents.base`: ``env.reset(seed=seed)``, ``agent.reset(seed, config, env if privileged)``,
-    then act / step / observe to the horizon.
+    then act / step / observe to the horizon. The one episode loop of the project: the evaluator,
+    ``hmrc reproduce`` and the benchmark scripts all run episodes through it.
 
-    Returns ``costs`` (each robot's summed cost, minus its return, ``(N,)``), ``peak`` (largest
+    Returns ``J`` (the episode's cost: the team cost, or under individual costs the sum of the
+    robots'), ``costs`` (each robot's summed cost, minus its return, ``(N,)``), ``peak`` (largest
     applied ``|f_i|``, ``(N,)``), ``clipped`` (saturated robot-steps), ``steps``, ``wall`` [s] and,
-    with ``record``, ``trajectory`` (arrays as in :class:`EvalResult`).
+    with ``record``, ``trajectory``: the arrays of :class:`EvalResult` plus ``z`` ``(T+1, n)``, the
+    model state (privileged; for figures).
     """
     config = EnvConfig.from_env(env) if config is None else config
     p = env.params
@@ -159,12 +162,14 @@ def run_episode(
     clipped = 0
     steps = 0
     traj: dict[str, list[Any]] = {"x": [], "x_d": [], "x_d1": [], "human_force": [], "forces": [], "cost": [0.0]}
+    traj["z"] = []
 
     def snap(info: dict[str, Any]) -> None:
         traj["x"].append(sim.z[0, sim.layout.pos] + p.x_target)
         traj["x_d"].append(np.asarray(info["x_d"], dtype=float))
         traj["x_d1"].append(np.asarray(info["x_d1"], dtype=float))
         traj["human_force"].append(np.asarray(info["human_force"], dtype=float))
+        traj["z"].append(np.array(sim.z[0, : sim.layout.n], dtype=float))
 
     if record:
         snap(infos[env.possible_agents[0]])
@@ -184,13 +189,71 @@ def run_episode(
             traj["forces"].append(f.reshape(N, d))
             traj["cost"].append(traj["cost"][-1] + (step_cost[0] if p.cost == "team" else step_cost.sum()))
     wall = time.perf_counter() - t0
-    out = {"costs": costs, "peak": peak, "clipped": clipped, "steps": steps, "wall": wall}
+    J = float(costs[0] if p.cost == "team" else costs.sum())
+    out = {"J": J, "costs": costs, "peak": peak, "clipped": clipped, "steps": steps, "wall": wall}
     if record:
         arrays = {k: np.asarray(v, dtype=float) for k, v in traj.items()}
         arrays["running_cost"] = arrays.pop("cost")
         arrays["t"] = np.arange(steps + 1) * p.dt
         out["trajectory"] = arrays
     return out
+
+
+def episode_reference(env: Any, cache: dict[int, tuple[HMRCParams, Reference]]) -> Reference:
+    """:func:`hmrc_env.optimum.reference` of the episode ``env`` last ran (``env.episode_params``),
+    computed once per distinct parameters (every episode when the human is randomised): ``cache``
+    holds the last few, with their parameters (so that an id is never reused while cached)."""
+    pe = env.episode_params
+    if id(pe) not in cache:
+        if len(cache) > 8:
+            cache.clear()
+        cache[id(pe)] = (pe, reference(pe))
+    return cache[id(pe)][1]
+
+
+def run_batch(
+    policy: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    scenario: str | HMRCParams,
+    n_episodes: int,
+    seed: int,
+    refs: list[Reference] | None = None,
+    observation: str = "output",
+) -> dict[str, float]:
+    """Score ``n_episodes`` episodes of ``policy(raw_obs (B, n_obs), episode_start (B,)) -> forces
+    (B, N dim)``, run together in one :class:`~hmrc_env.vector.HMRCVectorEnv` reset with ``seed``.
+
+    The batched form of :func:`run_episode`, for a policy that acts on a batch (an SB3 model through
+    :class:`agents.sb3_common.Controller`: ``hmrc train``'s evaluation): one NumPy step for all B
+    episodes instead of B ParallelEnv loops, which is what makes evaluating every few thousand
+    training steps affordable. It has no agent protocol (no reset/observe, no trajectory), but the
+    cost ``J`` is the same (the team cost; the sum of the robots' under individual costs) and it is
+    scored the same way, through :func:`hmrc_env.optimum.reference` and :func:`hmrc_env.optimum.score`,
+    each episode against its own reference (``refs``, one per episode, computed here if not given).
+
+    Returns the means over episodes of ``J``, ``J_ratio``, ``score``, ``J_star`` and ``J_zero``.
+    """
+    from hmrc_env.vector import HMRCVectorEnv
+
+    venv = HMRCVectorEnv(scenario, n_episodes, observation=observation)
+    obs = venv.reset(seed)
+    refs = refs if refs is not None else [reference(p) for p in venv.sim.episode_params]
+    team = venv.params.cost == "team"
+    J = np.zeros(n_episodes)
+    start = np.ones(n_episodes, bool)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    for _ in range(venv.params.n_steps):
+        u = policy(obs, start)
+        obs, rewards, _, _, _ = venv.step(u)
+        J -= rewards[:, 0] if team else rewards.sum(axis=1)
+        start[:] = False
+    return {
+        "J": float(J.mean()),
+        "J_ratio": float(np.mean([r.ratio(j) for j, r in zip(J, refs, strict=True)])),
+        "score": float(np.mean([score(j, r) for j, r in zip(J, refs, strict=True)])),
+        "J_star": float(np.mean([r.J_star for r in refs])),
+        "J_zero": float(np.mean([r.J_zero for r in refs])),
+    }
 
 
 def evaluate(
@@ -236,7 +299,6 @@ def evaluate(
     label, build = _agent_factory(agent, agent_kwargs)
     config = EnvConfig.from_env(env)
     p = env.params
-    N = p.n_robots
     scen = env.scenario
     refs: dict[int, tuple[HMRCParams, Reference]] = {}  # by id of the episode params
     rows: list[dict[str, Any]] = []
@@ -252,27 +314,8 @@ def evaluate(
                 record = plot and run == 0 and e == episodes - 1
                 ep = run_episode(env, ag, int(seed) if e == 0 else None, config=config, record=record)
                 total_steps += ep["steps"]
-                pe = env.episode_params
-                if id(pe) not in refs:  # once per distinct human (every episode when randomised)
-                    if len(refs) > 8:
-                        refs.clear()
-                    refs[id(pe)] = (pe, reference(pe))
-                ref = refs[id(pe)][1]
-                J = float(ep["costs"][0] if p.cost == "team" else ep["costs"].sum())
-                row: dict[str, Any] = {"agent": label, "scenario": scen, "seed": int(seed), "episode": e}
-                row["J"] = J
-                row["J_star"] = ref.J_star
-                row["J_ratio"] = ref.ratio(J)
-                row["score"] = score(J, ref)
-                row["J_zero"] = ref.J_zero
-                if p.cost == "individual":
-                    for i in range(N):
-                        row[f"J_robot_{i}"] = float(ep["costs"][i])
-                        row[f"J_star_robot_{i}"] = float(ref.J_star_robot[i])
-                for i in range(N):
-                    row[f"peak_force_robot_{i}"] = float(ep["peak"][i])
-                row["clipped_fraction"] = ep["clipped"] / max(1, ep["steps"] * N)
-                row["env_steps"] = ep["steps"]
+                ref = episode_reference(env, refs)
+                row = {"agent": label, "scenario": scen, "seed": int(seed), "episode": e, **_measures(ep, ref, p)}
                 row["total_env_steps"] = total_steps
                 row["wall_time"] = ep["wall"]
                 for k, v in ag.diagnostics().items():
@@ -290,6 +333,22 @@ def evaluate(
     if out_dir is not None:
         result.save(out_dir, plot=plot)
     return result
+
+
+def _measures(ep: dict[str, Any], ref: Reference, p: HMRCParams) -> dict[str, Any]:
+    """The measured columns of one episode (see the module docstring), in column order."""
+    N, J = p.n_robots, ep["J"]
+    row: dict[str, Any] = {"J": J, "J_star": ref.J_star, "J_ratio": ref.ratio(J), "score": score(J, ref)}
+    row["J_zero"] = ref.J_zero
+    if p.cost == "individual":
+        for i in range(N):
+            row[f"J_robot_{i}"] = float(ep["costs"][i])
+            row[f"J_star_robot_{i}"] = float(ref.J_star_robot[i])
+    for i in range(N):
+        row[f"peak_force_robot_{i}"] = float(ep["peak"][i])
+    row["clipped_fraction"] = ep["clipped"] / max(1, ep["steps"] * N)
+    row["env_steps"] = ep["steps"]
+    return row
 
 
 def _summarise(
@@ -313,47 +372,6 @@ def _summarise(
 
 
 # ----------------------------------------------------------------------------------- output
-def plot_trajectory(traj: dict[str, Any], path: str | Path, title: str = "") -> None:
-    """Three panels over time: position with both references, each robot's force (and the
-    human's, dashed), and the running cost against ``J*``. Agg canvas, no global pyplot state."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    t = traj["t"]
-    x, xd, xd1, fh = traj["x"], traj["x_d"], traj["x_d1"], traj["human_force"]
-    forces = traj["forces"]  # (T, N, dim)
-    _, N, d = forces.shape
-    fig = Figure(figsize=(8, 8), constrained_layout=True)
-    FigureCanvasAgg(fig)
-    ax_x, ax_f, ax_c = fig.subplots(3, 1, sharex=True)
-    for j in range(d):
-        tag = f"[{j}]" if d > 1 else ""
-        c = f"C{j}"
-        ax_x.plot(t, x[:, j], color=c, label=f"x{tag}")
-        ax_x.plot(t, xd[:, j], color=c, ls="--", label=f"x_d{tag} (human)")
-        ax_x.plot(t, xd1[:, j], color=c, ls=":", label=f"x_d1{tag} (robots)")
-    ax_x.set_ylabel("position [m]")
-    ax_x.legend(fontsize="small", ncol=min(3, 3 * d))
-    # Forces are held over each period: draw them as steps. Vectors are shown by their norm.
-    tf = t[:-1]
-    mag = (lambda f: f[..., 0]) if d == 1 else (lambda f: np.linalg.norm(f, axis=-1))
-    for i in range(N):
-        ax_f.step(
-            tf, mag(forces[:, i]), where="post", lw=1.0 if N <= 8 else 0.5, label=f"robot {i}" if N <= 8 else None
-        )
-    ax_f.plot(t, mag(fh), color="k", ls="--", lw=1.0, label="human")
-    ax_f.set_ylabel("force [N]" if d == 1 else "|force| [N]")
-    ax_f.legend(fontsize="small", ncol=4)
-    ax_c.plot(t, traj["running_cost"], label="running cost")
-    ax_c.axhline(traj["J_star"], color="k", ls=":", label="J* (episode optimum)")
-    ax_c.set_ylabel("cost")
-    ax_c.set_xlabel("time [s]")
-    ax_c.legend(fontsize="small")
-    J = traj["running_cost"][-1]
-    fig.suptitle(f"{title}: seed {traj.get('seed')}, J = {J:.6g}, J/J* = {J / traj['J_star']:.6f}")
-    fig.savefig(path, dpi=100)
-
-
 def _fmt_ci(mean: float, lo: float, hi: float, spec: str) -> str:
     if math.isnan(lo):
         return format(mean, spec)
@@ -415,15 +433,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--seeds", type=int, default=1, metavar="N", help="number of runs, seeds S..S+N-1 (default 1)")
     ap.add_argument("--seed-start", type=int, default=0, metavar="S", help="first seed (default 0)")
     ap.add_argument("--episodes", type=int, default=1, metavar="E", help="episodes per run, agent kept (default 1)")
-    ap.add_argument(
-        "--set",
-        type=parse_key_value,
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="env override, any HMRCParams field, value parsed as a Python literal (e.g. --set n_robots=64 "
-        "--set dt=0.001 --set R=0.01,0.001); repeatable",
-    )
+    add_env_overrides(ap, example="--set n_robots=64 --set dt=0.001 --set R=0.01,0.001")
     ap.add_argument(
         "--agent-arg",
         type=parse_key_value,

@@ -8,7 +8,7 @@ Command line::
     hmrc reproduce --variant printed                 # eqs (13), (17), (18) exactly as printed
 
 For each scenario (default ``paper_printed``, the paper's A as printed, and ``paper``, the
-physical A; DESIGN §2 E2) one :class:`agents.adp.ADPAgent` learns online over ``--episodes``
+physical A; docs/design.md ("Errata")) one :class:`agents.adp.ADPAgent` learns online over ``--episodes``
 episodes (the env resets, the agent keeps its weights), then the script writes, into
 ``OUT/<scenario>/``:
 
@@ -22,7 +22,9 @@ and ``OUT/metrics.json``: per scenario ``J`` (last episode), ``J_star``, ``J_zer
 ``J_ratio = J / J*``, ``score = (J_zero - J) / (J_zero - J*)``, the per-episode ``J`` and
 ``J_ratio`` over the training episodes, the final observer output error, the forces' RMS and peak
 and whether ``f1 < f2`` as the paper claims for ``R1 > R2`` (by RMS over the last episode),
-divergence, and wall time. ``J*`` and ``J_zero`` come from :mod:`agents.optimum`.
+divergence, and wall time. ``J*`` and ``J_zero`` come from :func:`hmrc_env.optimum.reference`;
+episodes run through :func:`train.evaluate.run_episode` and the figures are drawn by
+:func:`train.plots.paper_figures`.
 
 Seeding: the env and the agent are reset with ``--seed`` at the first episode and ``None``
 afterwards (the env's generator continues), so a run is reproducible from ``--seed``.
@@ -39,29 +41,24 @@ from typing import Any
 import numpy as np
 
 from agents.adp import CONFIGS, MODES, VARIANTS, ADPAgent
-from agents.base import EnvConfig, Transition
+from agents.base import EnvConfig
 from hmrc_env import parallel_env, scenario_names
-from hmrc_env.optimum import reference, score
+from hmrc_env.optimum import Reference, score
 from train.common import atomic_write, jsonable
+from train.evaluate import episode_reference, run_episode
+from train.plots import paper_figures
 
 DEFAULT_SCENARIOS = ("paper_printed", "paper")
 
 
 def _optimal_rollout(scenario: str, seed: int) -> dict[str, np.ndarray]:
-    """The optimum's forces and states on the same episode, for the figures (privileged oracle)."""
+    """The optimum's (applied) forces ``(T, N dim)`` and states on the same episode, for the figures
+    (privileged oracle)."""
     from agents.optimum import OptimumAgent
 
     env = parallel_env(scenario)
-    agent = OptimumAgent()
-    obs, _ = env.reset(seed=seed)
-    agent.reset(seed, EnvConfig.from_env(env), env)
-    forces, states = [], [env.state()[: env.simulator.layout.n].astype(float)]
-    while env.agents:
-        act = agent.act(obs)
-        forces.append(np.concatenate([act[a] for a in env.possible_agents]))
-        obs, *_ = env.step(act)
-        states.append(env.state()[: env.simulator.layout.n].astype(float))
-    return {"force": np.array(forces, dtype=float), "z": np.array(states)}
+    tr = run_episode(env, OptimumAgent(), seed, record=True)["trajectory"]
+    return {"force": tr["forces"].reshape(len(tr["forces"]), -1), "z": tr["z"]}
 
 
 def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str, Any]) -> dict[str, Any]:
@@ -69,35 +66,21 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
     env = parallel_env(scenario)
     config = EnvConfig.from_env(env)
     agent = ADPAgent(**agent_kwargs)
-    a0 = env.possible_agents[0]
     J_ep, ratio_ep, score_ep, traces = [], [], [], []
-    refs: dict[int, tuple[float, float]] = {}
+    refs: dict[int, tuple[Any, Reference]] = {}
     wall = 0.0
-    states: list[np.ndarray] = []
+    states = np.zeros((0, 0))
     for e in range(episodes):
-        s = seed if e == 0 else None
         last = e == episodes - 1
-        t0 = time.perf_counter()
-        obs, _ = env.reset(seed=s)
-        agent.reset(s, config)
+        ep = run_episode(env, agent, seed if e == 0 else None, config=config, record=last)
+        J = ep["J"]
+        wall += ep["wall"]
         if last:
-            states = [env.state()[: env.simulator.layout.n].astype(float)]
-        J = 0.0
-        while env.agents:
-            act = agent.act(obs)
-            nxt, rew, term, trunc, info = env.step(act)
-            agent.observe(Transition(obs, act, rew, nxt, term, trunc, info))
-            J -= rew[a0] if config.cost == "team" else sum(rew.values())
-            obs = nxt
-            if last:
-                states.append(env.state()[: env.simulator.layout.n].astype(float))
-        wall += time.perf_counter() - t0
-        pe = env.episode_params
-        if id(pe) not in refs:
-            refs[id(pe)] = reference(pe)
+            states = ep["trajectory"]["z"]
+        ref = episode_reference(env, refs)
         J_ep.append(J)
-        ratio_ep.append(refs[id(pe)].ratio(J))
-        score_ep.append(score(J, refs[id(pe)]))
+        ratio_ep.append(ref.ratio(J))
+        score_ep.append(score(J, ref))
         tr = agent.trace()
         stride = max(1, len(tr["t"]) // 200)  # keep ~200 points per episode for Figs 3-4
         traces.append({k: tr[k][::stride] for k in ("t", "W1", "V1", "W2")})
@@ -111,8 +94,8 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
         "scenario": scenario,
         "episodes": episodes,
         "J": J_ep[-1],
-        "J_star": refs[id(pe)].J_star,
-        "J_zero": refs[id(pe)].J_zero,
+        "J_star": ref.J_star,
+        "J_zero": ref.J_zero,
         "J_ratio": ratio_ep[-1],
         "score": score_ep[-1],
         "episode_J": J_ep,
@@ -130,7 +113,7 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
         "env_steps_per_s": steps / wall,
         "wall_s_per_simulated_s": wall / (steps * config.dt),
         "final_W2": tr["W2"][-1].tolist(),
-        "gain_error": _gain_error(agent, pe),
+        "gain_error": _gain_error(agent, env.episode_params),
     }
     return {
         "metrics": metrics,
@@ -144,107 +127,6 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
 
 
 # ----------------------------------------------------------------------------------------------- figures
-def _run_time(traces: list[dict[str, np.ndarray]], horizon: float) -> tuple[np.ndarray, list[float]]:
-    t = np.concatenate([e * horizon + tr["t"] for e, tr in enumerate(traces)])
-    return t, [e * horizon for e in range(1, len(traces))]
-
-
-def write_figures(res: dict[str, Any], scenario: str, out: Path, optimum: dict[str, np.ndarray] | None) -> list[Path]:
-    """Figs 3-6 of the paper for one run, as PNGs in ``out``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out.mkdir(parents=True, exist_ok=True)
-    horizon = res["n_steps"] * res["dt"]
-    traces = res["traces"]
-    t_run, bounds = _run_time(traces, horizon)
-    agent: ADPAgent = res["agent"]
-    paths = []
-
-    def marks(ax: Any) -> None:
-        for b in bounds if len(bounds) <= 60 else []:
-            ax.axvline(b, color="0.85", lw=0.5, ls=":")
-
-    # Fig 3: W1 and V1 (copy 0) over the run
-    W1 = np.concatenate([tr["W1"][:, 0] for tr in traces])
-    V1 = np.concatenate([tr["V1"][:, 0] for tr in traces])
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
-    axes[0].plot(t_run, W1.reshape(len(t_run), -1), lw=0.6)
-    axes[0].set_ylabel(r"$\hat W_1$ entries")
-    axes[1].plot(t_run, V1.reshape(len(t_run), -1), lw=0.6)
-    axes[1].set_ylabel(r"$\hat V_1$ entries")
-    axes[1].set_xlabel(f"time over the run [s] ({len(traces)} episodes of {horizon:g} s)")
-    for ax in axes:
-        marks(ax)
-    fig.suptitle(f"Fig. 3: observer NN weights, {scenario}")
-    paths.append(_save(fig, out / "fig3_W1_V1.png"))
-
-    # Fig 4: W2 (copy 0), with the optimum's P in the basis (20) as dashed levels when known
-    W2 = np.concatenate([tr["W2"][:, 0] for tr in traces])
-    fig, ax = plt.subplots(figsize=(8, 4))
-    a, b = np.triu_indices(agent.n)
-    labels = [f"$z_{i + 1}^2$" if i == j else f"$z_{i + 1} z_{j + 1}$" for i, j in zip(a, b, strict=True)]
-    lines = ax.plot(t_run, W2, lw=0.8, label=labels)
-    if len(lines) <= 10:
-        ax.legend(loc="center left", bbox_to_anchor=(1.0, 0.5), fontsize=8, title="basis (20)")
-    if optimum is not None and "W2_star" in optimum:
-        for ln, w in zip(lines, optimum["W2_star"], strict=True):
-            ax.axhline(w, color=ln.get_color(), lw=0.6, ls="--")
-    marks(ax)
-    ax.set_xlabel(f"time over the run [s] ({len(traces)} episodes)")
-    ax.set_ylabel(r"$\hat W_2$ entries")
-    ax.set_yscale("symlog", linthresh=1e-2)
-    ax.set_title(f"Fig. 4: critic weights, {scenario} (dashed: the optimum's P in the basis (20))")
-    paths.append(_save(fig, out / "fig4_W2.png"))
-
-    # Fig 5: states and estimates, last episode
-    tr, z = res["trace"], res["states"]
-    t = tr["t"]
-    zh = tr["zhat"][:, 0]
-    n, d = agent.n, agent.dim
-    k = (n - 2 * d) // 2
-    names = [
-        (r"$\dot x$ [m/s]", 0, 0),
-        (r"$x$ [m]", d, d),
-        (r"$w$ (human's reference, hidden) [m]", 2 * d, 2 * d),
-        (r"$w_1$ ($x_{d1}$ with $V_2 = 1$) [m]", 2 * d + k, z.shape[1] - k),
-    ]
-    fig, axes = plt.subplots(4, 1, figsize=(8, 8), sharex=True)
-    for ax, (label, i_hat, i_true) in zip(axes, names, strict=True):
-        ax.plot(t, z[:, i_true], label="true", lw=1.2)
-        ax.plot(t, zh[:, i_hat], "--", label="estimate", lw=1.2)
-        ax.set_ylabel(label)
-    axes[0].legend(loc="upper right")
-    axes[-1].set_xlabel("t [s]")
-    fig.suptitle(f"Fig. 5: states and observer estimates, last episode, {scenario}")
-    paths.append(_save(fig, out / "fig5_states.png"))
-
-    # Fig 6: forces, last episode
-    f = tr["force"][:-1]
-    fig, ax = plt.subplots(figsize=(8, 4))
-    for i in range(f.shape[1]):
-        (ln,) = ax.plot(t[:-1], f[:, i], label=f"$f_{i + 1}$ (ADP, $R_{i + 1}$ = {agent.R[i // d]:g})", lw=1.2)
-        if optimum is not None:
-            ax.plot(t[:-1], optimum["force"][:, i], ls=":", color=ln.get_color(), label=f"$f_{i + 1}^*$ (optimum)")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("force [N]")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"Fig. 6: the robots' forces, last episode, {scenario}")
-    paths.append(_save(fig, out / "fig6_forces.png"))
-    return paths
-
-
-def _save(fig: Any, path: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
     """The optimum's value ``z0' P0 z0`` written in the basis (20): ``W2* = [P_aa or 2 P_ab]``."""
     try:
@@ -334,7 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                     opt["W2_star"] = w2
             except ImportError:
                 pass
-            m["figures"] = [str(p) for p in write_figures(res, sc, args.out / sc, opt)]
+            m["figures"] = [str(p) for p in paper_figures(res, sc, args.out / sc, opt)]
         report["scenarios"][sc] = m
         r = m["episode_J_ratio"]
         div = m["divergence"]
