@@ -11,7 +11,6 @@ model per robot row, one-hot id appended) and independent (one model per robot).
 from __future__ import annotations
 
 import json
-import pickle
 import shutil
 from pathlib import Path
 from typing import Any, ClassVar
@@ -21,8 +20,6 @@ import numpy as np
 from agents.base import Agent, EnvConfig
 
 __all__ = ["SB3Agent", "resolve_model_dir"]
-
-_LAYOUT = {"centralised": "joint", "shared": "shared", "independent": "robot"}
 
 
 def resolve_model_dir(path: str | Path, which: str = "final") -> Path:
@@ -60,26 +57,20 @@ class SB3Agent(Agent):
 
     # ------------------------------------------------------------------------------ persistence
     def load(self, path: str | Path) -> None:
-        from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
-
-        from train.sb3_wrappers import Controller, Featurizer
+        from agents.sb3_common import ALGOS, LAYOUTS, Controller, Featurizer, load_frozen_vecnorm
 
         d = resolve_model_dir(path, self.which)
         meta = json.loads((d / "meta.json").read_text())
-        cls = {"ppo": PPO, "sac": SAC, "td3": TD3, "a2c": A2C, "ddpg": DDPG}[meta["algo"]]
+        cls = ALGOS[meta["algo"]]
         feat = Featurizer.from_dict(meta["featurizer"])
         ctrls = []
         for i, name in enumerate(meta["models"]):
-            vn = None
-            if meta["vecnormalize"][i]:
-                with open(d / meta["vecnormalize"][i], "rb") as f:
-                    vn = pickle.load(f)  # VecNormalize without its venv: only its statistics are used
-                vn.training = False
+            vn = load_frozen_vecnorm(d / meta["vecnormalize"][i]) if meta["vecnormalize"][i] else None
             ctrls.append(
                 Controller(
                     cls.load(str(d / name), device="cpu"),
                     feat,
-                    layout=_LAYOUT[meta["mode"]],
+                    layout=LAYOUTS[meta["mode"]],
                     n_robots=int(meta["n_robots"]),
                     action_scale=float(meta["action_scale"]),
                     frame_stack=int(meta["frame_stack"]),

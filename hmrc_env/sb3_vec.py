@@ -7,7 +7,10 @@
   different R_i different forces; the action is that robot's force; the reward is that robot's.
   Sub-env ``b * N + i`` is robot i of env b.
 
-Both are same-step auto-resetting, set ``TimeLimit.truncated`` and ``terminal_observation`` at the
+* :class:`RobotVecEnv`: B sub-envs seen by one robot (independent learners); the other robots act
+  through frozen co-players (:class:`CoPlayer`, e.g. ``agents.sb3_common.Controller``).
+
+All are same-step auto-resetting, set ``TimeLimit.truncated`` and ``terminal_observation`` at the
 horizon (so SB3 bootstraps through truncation), report ``episode`` (return, length, time) as
 ``VecMonitor`` would, and honour ``VecEnv.seed`` (env b is seeded with ``seed + b``).
 """
@@ -15,7 +18,7 @@ horizon (so SB3 bootstraps through truncation), report ``episode`` (return, leng
 from __future__ import annotations
 
 import time
-from typing import Any
+from typing import Any, Protocol
 
 import gymnasium
 import numpy as np
@@ -24,7 +27,16 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 from hmrc_env.params import HMRCParams
 from hmrc_env.vector import HMRCVectorEnv
 
-__all__ = ["JointVecEnv", "SharedVecEnv", "SimulatorVecEnvBase"]
+__all__ = ["CoPlayer", "JointVecEnv", "RobotVecEnv", "SharedVecEnv", "SimulatorVecEnvBase"]
+
+
+class CoPlayer(Protocol):
+    """A frozen policy of one robot for :class:`RobotVecEnv`: raw observations ``(B, n_obs)`` and
+    episode starts ``(B,)`` -> that robot's forces ``(B, dim)`` [N]; ``reset`` forgets history."""
+
+    def reset(self) -> None: ...
+
+    def __call__(self, obs: np.ndarray, episode_start: np.ndarray) -> np.ndarray: ...
 
 
 class SimulatorVecEnvBase(VecEnv):
@@ -137,3 +149,86 @@ class SharedVecEnv(_HMRCVecEnv):
 
     def _rewards(self, rewards: np.ndarray) -> np.ndarray:
         return rewards.reshape(-1)
+
+
+class RobotVecEnv(SimulatorVecEnvBase):
+    """Robot ``robot``'s single-agent view of B envs, for independent learners: the other robots
+    act through frozen co-players (``others[j]`` for robot j, a :class:`CoPlayer` such as
+    ``agents.sb3_common.Controller``; ``None`` applies zero force).
+
+    Observation: the common raw observation; action: this robot's force ``(B, dim)`` [N]; reward:
+    this robot's (the team reward in team scenarios). Same-step auto-reset, ``TimeLimit.truncated``,
+    ``terminal_observation`` and ``episode`` infos, as the other adapters.
+    """
+
+    def __init__(
+        self,
+        scenario: str | HMRCParams,
+        num_envs: int,
+        robot: int,
+        others: list[CoPlayer | None] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.venv = HMRCVectorEnv(scenario, num_envs, **kwargs)
+        self.params = p = self.venv.params
+        if not 0 <= robot < p.n_robots:
+            raise ValueError(f"robot={robot} is invalid: expected 0 <= robot < n_robots={p.n_robots}")
+        self.robot, self.dim = robot, p.dim
+        self.others: list[CoPlayer | None] = list(others) if others is not None else [None] * p.n_robots
+        obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.venv.n_obs,), np.float32)
+        act_space = gymnasium.spaces.Box(-p.force_limit, p.force_limit, (p.dim,), np.float32)
+        super().__init__(num_envs, obs_space, act_space)
+        self._obs = np.zeros((num_envs, self.venv.n_obs), np.float32)
+        self._start = np.ones(num_envs, bool)
+        self._ret = np.zeros(num_envs)
+        self._len = np.zeros(num_envs, dtype=np.int64)
+        self._actions: np.ndarray | None = None
+        self._t0 = time.perf_counter()
+
+    def set_others(self, others: list[CoPlayer | None]) -> None:
+        self.others = list(others)
+
+    def reset(self):
+        seeds = self._seeds
+        seed = None if all(s is None for s in seeds) else [int(s) for s in seeds]
+        self._reset_seeds()
+        self._obs = self.venv.reset(seed)
+        for c in self.others:
+            if c is not None:
+                c.reset()
+        self._start[:] = True
+        self._ret[:] = 0.0
+        self._len[:] = 0
+        return self._obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self):
+        B, d = self.num_envs, self.dim
+        u = np.zeros((B, self.params.n_robots * d))
+        for j in range(self.params.n_robots):
+            sl = slice(j * d, (j + 1) * d)
+            if j == self.robot:
+                u[:, sl] = np.asarray(self._actions, dtype=np.float64).reshape(B, d)
+            elif self.others[j] is not None:
+                u[:, sl] = self.others[j](self._obs, self._start)
+        obs, rewards, _, done, final = self.venv.step(u)
+        r = rewards[:, self.robot]
+        self._ret += r
+        self._len += 1
+        infos: list[dict[str, Any]] = [{} for _ in range(B)]
+        for b in np.flatnonzero(done).tolist():
+            infos[b] = {
+                "TimeLimit.truncated": True,
+                "terminal_observation": final[b],
+                "episode": {
+                    "r": float(self._ret[b]),
+                    "l": int(self._len[b]),
+                    "t": round(time.perf_counter() - self._t0, 6),
+                },
+            }
+        self._ret[done] = 0.0
+        self._len[done] = 0
+        self._obs, self._start = obs, done.copy()
+        return obs, r.astype(np.float32), done.copy(), infos

@@ -84,7 +84,7 @@ PRESETS = {
             "learner": "sb3",
             "algo": "ppo",
             "mode": "centralised",
-            "sets": [
+            "hp": [
                 "n_envs=4",
                 "hyperparams.n_steps=32",
                 "hyperparams.batch_size=64",
@@ -158,7 +158,7 @@ def test_keys_follow_configuration_and_code(presets: Path, monkeypatch: pytest.M
     base = bm.plan_cells(["standin"], ["paper"], [0], 1, presets_file=presets)[0]
     assert bm.plan_cells(["standin"], ["paper"], [0], 2, presets_file=presets)[0].key != base.key
     assert bm.plan_cells(["standin"], ["paper"], [0], 1, overrides=HORIZON, presets_file=presets)[0].key != base.key
-    monkeypatch.setattr(bm, "code_fingerprint", lambda modules: "edited")
+    monkeypatch.setattr(bm.plan, "code_fingerprint", lambda modules: "edited")
     assert bm.plan_cells(["standin"], ["paper"], [0], 1, presets_file=presets)[0].key != base.key
 
 

@@ -51,8 +51,8 @@ def _episode_cost(agent, scenario: str = "paper", seed: int = 0, observation: st
         ["--algo", "ppo", "--mode", "anarchy"],
         ["--algo", "ppo", "--scenario", "nowhere"],
         ["--algo", "ppo", "--bogus-option", "1"],
-        ["--algo", "ppo", "--set", "no_such_key=1"],
-        ["--algo", "ppo", "--env", "no_such_field=1"],
+        ["--algo", "ppo", "--hp", "no_such_key=1"],
+        ["--algo", "ppo", "--set", "no_such_field=1"],
         ["--mode", "shared"],  # no --algo
     ],
 )
@@ -81,7 +81,7 @@ def test_cli_lists_valid_algos(capsys) -> None:
     ],
 )
 def test_mode_trains_saves_and_acts_as_agent(algo: str, mode: str, extra: list[str], tmp_path: Path) -> None:
-    run = train(algo, mode, "paper", 512, seed=1, out=tmp_path, sets=[*FAST[algo], *SMALL, *extra])
+    run = train(algo, mode, "paper", 512, seed=1, out=tmp_path, hp=[*FAST[algo], *SMALL, *extra])
     cfg = (run / "config.yaml").read_text()
     assert f"algo: {algo}" in cfg and f"mode: {mode}" in cfg
     meta = json.loads((run / "final" / "meta.json").read_text())
@@ -114,7 +114,7 @@ def test_controller_replays_training_pipeline(tmp_path: Path) -> None:
         "env": {"horizon": 0.5},
         "seed": 0,
         "timesteps": 0,
-        "learner": sb3_train.load_config("ppo", sets=[*FAST["ppo"], "frame_stack=3", "norm_obs=true"]),
+        "learner": sb3_train.load_config("ppo", hp=[*FAST["ppo"], "frame_stack=3", "norm_obs=true"]),
     }
     tr = sb3_train.Trainer(run, tmp_path)
     stack = tr.envs[0]
@@ -142,7 +142,7 @@ def test_controller_replays_training_pipeline(tmp_path: Path) -> None:
 
 
 def test_privileged_state_observation(tmp_path: Path) -> None:
-    run = train("ppo", "centralised", "paper", 256, out=tmp_path, sets=[*FAST["ppo"], *SMALL], observation="state")
+    run = train("ppo", "centralised", "paper", 256, out=tmp_path, hp=[*FAST["ppo"], *SMALL], observation="state")
     agent = make_agent("sb3", path=run)
     assert _episode_cost(agent, observation="state") == pytest.approx(float(_rows(run)[-1]["J"]), rel=1e-5)
     with pytest.raises(ValueError, match="observation"):
@@ -150,7 +150,7 @@ def test_privileged_state_observation(tmp_path: Path) -> None:
 
 
 def test_agent_rejects_mismatched_env(tmp_path: Path) -> None:
-    run = train("ppo", "centralised", "paper", 256, out=tmp_path, sets=[*FAST["ppo"], *SMALL])
+    run = train("ppo", "centralised", "paper", 256, out=tmp_path, hp=[*FAST["ppo"], *SMALL])
     agent = make_agent("sb3", path=run)
     env = parallel_env("paper", n_robots=3)
     env.reset(seed=0)
@@ -160,10 +160,10 @@ def test_agent_rejects_mismatched_env(tmp_path: Path) -> None:
 
 # ------------------------------------------------------------------------------------------------ runs
 def test_same_seed_same_result(tmp_path: Path) -> None:
-    runs = [train("ppo", "shared", "paper", 512, seed=3, out=tmp_path, sets=[*FAST["ppo"], *SMALL]) for _ in range(2)]
+    runs = [train("ppo", "shared", "paper", 512, seed=3, out=tmp_path, hp=[*FAST["ppo"], *SMALL]) for _ in range(2)]
     a, b = (_rows(r) for r in runs)
     assert [r["J"] for r in a] == [r["J"] for r in b]
-    other = train("ppo", "shared", "paper", 512, seed=4, out=tmp_path, sets=[*FAST["ppo"], *SMALL])
+    other = train("ppo", "shared", "paper", 512, seed=4, out=tmp_path, hp=[*FAST["ppo"], *SMALL])
     assert [r["J"] for r in _rows(other)] != [r["J"] for r in a]
 
 
@@ -180,9 +180,9 @@ def test_interrupt_checkpoints_and_resume_continues(algo: str, mode: str, tmp_pa
         return original(self)
 
     monkeypatch.setattr(sb3_train.Trainer, "evaluate", interrupting)
-    sets = [*FAST[algo], *SMALL, "rounds=2"]
+    hp = [*FAST[algo], *SMALL, "rounds=2"]
     with pytest.raises(KeyboardInterrupt):
-        train(algo, mode, "paper", 2048, seed=0, out=tmp_path, sets=sets, run_name="r")
+        train(algo, mode, "paper", 2048, seed=0, out=tmp_path, hp=hp, run_name="r")
     monkeypatch.setattr(sb3_train.Trainer, "evaluate", original)
     run = tmp_path / "r"
     latest = run / "checkpoints" / (run / "checkpoints" / "latest").read_text().strip()
@@ -209,7 +209,7 @@ def test_interrupt_checkpoints_and_resume_continues(algo: str, mode: str, tmp_pa
 def test_learning_improves_on_paper(tmp_path: Path) -> None:
     """The documented best configuration (SAC, centralised, defaults of sb3_config.yaml), on a CI budget
     of 16k env steps (~13 s of CPU), must clearly beat its initial policy (measured: 2.31 -> 1.33)."""
-    run = train("sac", "centralised", "paper", 16_000, seed=0, out=tmp_path, sets=["eval_freq=4000"])
+    run = train("sac", "centralised", "paper", 16_000, seed=0, out=tmp_path, hp=["eval_freq=4000"])
     rows = _rows(run)
     first, last = float(rows[0]["J_ratio"]), float(rows[-1]["J_ratio"])
     assert first > 2.0  # the untrained policy is about as bad as no help at all (J_zero/J* = 2.27)
@@ -217,9 +217,24 @@ def test_learning_improves_on_paper(tmp_path: Path) -> None:
     assert float(rows[-1]["score"]) > 0.5
 
 
+def test_cli_set_is_an_env_override_and_hp_a_learner_key(tmp_path: Path) -> None:
+    """``hmrc train --set`` sets an HMRCParams field (a Python literal, as in evaluate); ``--hp`` a
+    learner key of sb3_config.yaml (YAML)."""
+    argv = ["--algo", "ppo", "--timesteps", "64", "--out", str(tmp_path), "--run-name", "o", "--no-progress"]
+    hp = [x for s in [*FAST["ppo"], *SMALL, "norm_obs=true"] for x in ("--hp", s)]
+    assert main([*argv, "--set", "horizon=0.5", "--set", "R=(0.02, 0.002)", *hp]) == 0
+    import yaml
+
+    run = yaml.safe_load((tmp_path / "o" / "config.yaml").read_text())
+    assert run["env"] == {"horizon": 0.5, "R": [0.02, 0.002]}
+    assert run["learner"]["norm_obs"] is True and run["learner"]["n_envs"] == 8
+    meta = json.loads((tmp_path / "o" / "final" / "meta.json").read_text())
+    assert meta["env"]["horizon"] == 0.5
+
+
 def test_wall_clock_budget_stops_and_saves(tmp_path: Path) -> None:
     argv = ["--algo", "ppo", "--timesteps", "1000000", "--out", str(tmp_path), "--run-name", "w", "--no-progress"]
-    assert main([*argv, "--max-minutes", "0.02", *[x for s in [*FAST["ppo"], *SMALL] for x in ("--set", s)]]) == 0
+    assert main([*argv, "--max-minutes", "0.02", *[x for s in [*FAST["ppo"], *SMALL] for x in ("--hp", s)]]) == 0
     meta = json.loads((tmp_path / "w" / "final" / "meta.json").read_text())
     assert 0 < meta["env_steps"] < 1_000_000 and meta["wall_time"] < 30
 
@@ -232,9 +247,9 @@ def test_signal_saves_checkpoint(sig: str, tmp_path: Path) -> None:
     import sys
     import time
 
-    sets = [x for s in [*FAST["ppo"], *SMALL] for x in ("--set", s)]
+    hp = [x for s in [*FAST["ppo"], *SMALL] for x in ("--hp", s)]
     cmd = [sys.executable, "-m", "train.cli", "train", "--algo", "ppo", "--timesteps", "100000000"]
-    proc = subprocess.Popen([*cmd, "--out", str(tmp_path), "--run-name", "s", "--no-progress", *sets])
+    proc = subprocess.Popen([*cmd, "--out", str(tmp_path), "--run-name", "s", "--no-progress", *hp])
     csv_path = tmp_path / "s" / "eval.csv"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and (not csv_path.exists() or len(csv_path.read_text().splitlines()) < 3):

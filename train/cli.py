@@ -28,7 +28,14 @@ def main(argv: list[str] | None = None) -> int:
     if cmd not in COMMANDS:
         print(f"hmrc: unknown command {cmd!r}; valid commands are {list(COMMANDS)}", file=sys.stderr)
         return 2
-    module = importlib.import_module(COMMANDS[cmd][0])
+    try:
+        module = importlib.import_module(COMMANDS[cmd][0])
+    except ModuleNotFoundError as e:  # an optional extra that is not installed: say which
+        extra = {"torch": "sb3", "stable_baselines3": "sb3", "ray": "cluster"}.get((e.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(f"hmrc {cmd}: needs {e.name}: pip install 'hmrc[{extra}]'", file=sys.stderr)
+        return 2
     return int(module.main(rest) or 0)
 
 

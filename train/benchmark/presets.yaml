@@ -1,4 +1,4 @@
-# `hmrc benchmark`: the agents it knows (entries) and its two presets (train/benchmark.py).
+# `hmrc benchmark`: the agents it knows (entries) and its two presets (train/benchmark/plan.py).
 #
 # An entry is a row of the results table: a registry agent (agents.AGENTS) with keyword arguments
 # and how it is prepared before evaluation:
@@ -6,8 +6,9 @@
 #   learner: online  learns online for `train_episodes` episodes, then is evaluated with learning
 #                    frozen (`freeze: false` keeps it learning during evaluation)
 #   learner: sb3     `train.sb3_train.train(algo, mode, ...)` for `sb3_timesteps` env steps, then the
-#                    trained model is evaluated as `make_agent("sb3", path=run_dir)`; `sets` are
-#                    `hmrc train --set` overrides of train/sb3_config.yaml
+#                    trained model is evaluated as `make_agent("sb3", path=run_dir)`; `hp` (a list
+#                    of KEY=VALUE) are `hmrc train --hp` learner overrides of train/sb3_config.yaml
+#                    (env overrides are the benchmark's own `--set`, for every entry)
 # Any registry name that is not an entry can be passed to --agents too (learner: none).
 
 entries:

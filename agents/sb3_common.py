@@ -1,8 +1,16 @@
-"""Learner-side wrappers for the Stable-Baselines3 baselines (the env keeps speaking newtons and SI units).
+"""The learner side of the Stable-Baselines3 integration, shared by training (``train.sb3_train``)
+and acting (:mod:`agents.sb3_agent`); needs ``hmrc[sb3]``. The env keeps speaking newtons and SI
+units; the VecEnvs themselves are :mod:`hmrc_env.sb3_vec`.
+
+* :data:`ALGOS`: the algorithm map, ``"ppo" -> stable_baselines3.PPO`` and so on;
+* the wrappers :class:`ScaleAction`, :class:`ScaleReward`, :class:`Featurize` and the fixed
+  observation map :class:`Featurizer` (:func:`make_featurizer`);
+* :class:`Controller`, which replays a trained model's pipeline outside SB3's loop, and the frozen
+  ``VecNormalize`` helpers :func:`frozen_vecnorm` and :func:`load_frozen_vecnorm`.
 
 The training stack, innermost first::
 
-    JointVecEnv | SharedVecEnv | RobotVecEnv     (hmrc_env.sb3_vec / below: forces [N], SI observations)
+    JointVecEnv | SharedVecEnv | RobotVecEnv     (hmrc_env.sb3_vec: forces [N], SI observations)
     -> ScaleAction      policy acts in [-1, 1]; times ``action_scale`` newtons
     -> ScaleReward      fixed reward multiplier (rewards are ~ -1e-4 per step)
     -> Featurize        fixed observation scale and the tracking-error feature ``x - V2 w1``
@@ -20,29 +28,41 @@ all act through it, so a trained model is scored exactly as it was trained.
 from __future__ import annotations
 
 import copy
-import time
+import pickle
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Any
 
 import gymnasium
 import numpy as np
+from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.stacked_observations import StackedObservations
 
 from hmrc_env.params import HMRCParams
-from hmrc_env.sb3_vec import SimulatorVecEnvBase
 from hmrc_env.vector import HMRCVectorEnv
 
 __all__ = [
+    "ALGOS",
+    "LAYOUTS",
+    "OFF_POLICY",
     "Controller",
     "Featurize",
     "Featurizer",
-    "RobotVecEnv",
     "ScaleAction",
     "ScaleReward",
+    "frozen_vecnorm",
+    "load_frozen_vecnorm",
     "make_featurizer",
 ]
+
+#: The algorithms ``hmrc train --algo`` knows, by name.
+ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "a2c": A2C, "ddpg": DDPG}
+#: The off-policy ones (a replay buffer to checkpoint).
+OFF_POLICY = ("sac", "td3", "ddpg")
+#: How each training mode's model acts (:class:`Controller`'s ``layout``).
+LAYOUTS = {"centralised": "joint", "shared": "shared", "independent": "robot"}
 
 
 # ---------------------------------------------------------------------------------------------- actions / rewards
@@ -291,84 +311,10 @@ def frozen_vecnorm(venv: VecEnv | None) -> VecNormalize | None:
     return vn
 
 
-# ---------------------------------------------------------------------------------------------- independent learners
-class RobotVecEnv(SimulatorVecEnvBase):
-    """Robot ``robot``'s single-agent view of B envs: the other robots act through frozen
-    :class:`Controller`\\ s (``others[j]`` for robot j; ``None`` applies zero force).
-
-    Observation: the common raw observation; action: this robot's force ``(B, dim)`` [N]; reward:
-    this robot's (the team reward in team scenarios). Same-step auto-reset, ``TimeLimit.truncated``,
-    ``terminal_observation`` and ``episode`` infos, as :mod:`hmrc_env.sb3_vec`.
-    """
-
-    def __init__(
-        self,
-        scenario: str | HMRCParams,
-        num_envs: int,
-        robot: int,
-        others: list[Controller | None] | None = None,
-        **kwargs: Any,
-    ) -> None:
-        self.venv = HMRCVectorEnv(scenario, num_envs, **kwargs)
-        self.params = p = self.venv.params
-        if not 0 <= robot < p.n_robots:
-            raise ValueError(f"robot={robot} is invalid: expected 0 <= robot < n_robots={p.n_robots}")
-        self.robot, self.dim = robot, p.dim
-        self.others: list[Controller | None] = list(others) if others is not None else [None] * p.n_robots
-        obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.venv.n_obs,), np.float32)
-        act_space = gymnasium.spaces.Box(-p.force_limit, p.force_limit, (p.dim,), np.float32)
-        super().__init__(num_envs, obs_space, act_space)
-        self._obs = np.zeros((num_envs, self.venv.n_obs), np.float32)
-        self._start = np.ones(num_envs, bool)
-        self._ret = np.zeros(num_envs)
-        self._len = np.zeros(num_envs, dtype=np.int64)
-        self._actions: np.ndarray | None = None
-        self._t0 = time.perf_counter()
-
-    def set_others(self, others: list[Controller | None]) -> None:
-        self.others = list(others)
-
-    def reset(self):
-        seeds = self._seeds
-        seed = None if all(s is None for s in seeds) else [int(s) for s in seeds]
-        self._reset_seeds()
-        self._obs = self.venv.reset(seed)
-        for c in self.others:
-            if c is not None:
-                c.reset()
-        self._start[:] = True
-        self._ret[:] = 0.0
-        self._len[:] = 0
-        return self._obs
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
-
-    def step_wait(self):
-        B, d = self.num_envs, self.dim
-        u = np.zeros((B, self.params.n_robots * d))
-        for j in range(self.params.n_robots):
-            sl = slice(j * d, (j + 1) * d)
-            if j == self.robot:
-                u[:, sl] = np.asarray(self._actions, dtype=np.float64).reshape(B, d)
-            elif self.others[j] is not None:
-                u[:, sl] = self.others[j](self._obs, self._start)
-        obs, rewards, _, done, final = self.venv.step(u)
-        r = rewards[:, self.robot]
-        self._ret += r
-        self._len += 1
-        infos: list[dict[str, Any]] = [{} for _ in range(B)]
-        for b in np.flatnonzero(done).tolist():
-            infos[b] = {
-                "TimeLimit.truncated": True,
-                "terminal_observation": final[b],
-                "episode": {
-                    "r": float(self._ret[b]),
-                    "l": int(self._len[b]),
-                    "t": round(time.perf_counter() - self._t0, 6),
-                },
-            }
-        self._ret[done] = 0.0
-        self._len[done] = 0
-        self._obs, self._start = obs, done.copy()
-        return obs, r.astype(np.float32), done.copy(), infos
+def load_frozen_vecnorm(path: str | Path) -> VecNormalize:
+    """A saved ``VecNormalize`` (``VecNormalize.save``), frozen, without its venv: only its
+    statistics are used. It is a pickle: load only files you trust."""
+    with open(path, "rb") as f:
+        vn = pickle.load(f)
+    vn.training = False
+    return vn

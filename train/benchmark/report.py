@@ -1,0 +1,192 @@
+"""The results folder's report: statistics per scenario and agent, the Markdown tables, the CSVs,
+``README_table.md``, ``config.yaml`` and ``versions.json`` (see :mod:`train.benchmark`)."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+import platform
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from train.benchmark.plan import TRAIN_SEED_OFFSET, Cell, hmrc_version
+from train.benchmark.plots import plot_all
+from train.benchmark.store import load_result
+from train.common import atomic_write, jsonable, versions, write_csv
+
+__all__ = ["render_tables", "summarise", "write_report"]
+
+
+def summarise(cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """One dict per (scenario, entry), in plan order: the numbers of the tables (see the module
+    docstring). ``results`` maps cell keys to results; missing cells are counted, not guessed."""
+    from train.evaluate import mean_ci
+
+    groups: dict[tuple[str, str], list[Cell]] = {}
+    for c in cells:
+        groups.setdefault((c.scenario, c.entry), []).append(c)
+    out = []
+    for (sc, entry), cs in groups.items():
+        done = [results[c.key] for c in cs if c.key in results]
+        evals = [[r for r in res["rows"] if r["phase"] == "eval"] for res in done]
+        ratios = [r["J_ratio"] for rows in evals for r in rows]
+        seed_scores = [float(np.mean([r["score"] for r in rows])) for rows in evals if rows]
+        s_mean, s_lo, s_hi = mean_ci(seed_scores)
+        j_mean = mean_ci(ratios)[0]
+        c0 = cs[0]
+        out.append(
+            {
+                "scenario": sc,
+                "agent": entry,
+                "learner": c0.learner,
+                "seeds": len(done),
+                "missing": len(cs) - len(done),
+                "episodes": len(ratios),
+                "J_ratio_mean": j_mean,
+                "score_mean": s_mean,
+                "score_ci_low": s_lo,
+                "score_ci_high": s_hi,
+                "train_env_steps": float(np.mean([d["train_env_steps"] for d in done])) if done else math.nan,
+                "wall_time": float(np.mean([d["wall_time"] for d in done])) if done else math.nan,
+                "train_wall_time": float(np.mean([d["train_wall_time"] for d in done])) if done else math.nan,
+                "diverged": sum(bool(d.get("diagnostics", {}).get("diverged")) for d in done),
+            }
+        )
+    return out
+
+
+def _num(x: float, digits: int) -> str:
+    if x is None or not math.isfinite(x):
+        return "—"
+    return f"{x:.{digits}f}" if abs(x) < 1e4 else f"{x:.3g}"
+
+
+def _budget(c: Cell) -> str:
+    if c.learner == "online":
+        frozen = "then evaluated frozen" if c.freeze else "learning on during evaluation"
+        return f"{c.train_episodes} online-learning episodes, {frozen}"
+    if c.learner == "sb3" and c.sb3:
+        return f"{c.sb3['algo'].upper()} ({c.sb3['mode']}), a budget of {c.sb3['timesteps']:,} env steps"
+    return ""
+
+
+def render_tables(
+    cells: Sequence[Cell], results: dict[str, dict[str, Any]], *, wall_time: bool = True
+) -> dict[str, str]:
+    """The Markdown table of each scenario (``wall_time=False`` leaves out the one column that is
+    not deterministic)."""
+    rows = summarise(cells, results)
+    by_cell = {(c.scenario, c.entry): c for c in cells}
+    tables: dict[str, str] = {}
+    for sc in dict.fromkeys(r["scenario"] for r in rows):
+        sub = [r for r in rows if r["scenario"] == sc]
+        c0 = by_cell[(sc, sub[0]["agent"])]
+        head = ["agent", "J/J*", "score [95% CI]", "train steps", "seeds x episodes"]
+        if wall_time:
+            head.insert(4, "wall [s]")
+        lines = [f"### {sc}", ""]
+        if c0.overrides:
+            lines += [f"Overrides: `{json.dumps(c0.overrides, default=repr)}`", ""]
+        lines += ["| " + " | ".join(head) + " |", "|" + "|".join(["---"] + ["---:"] * (len(head) - 1)) + "|"]
+        notes, budgets = [], []
+        for r in sub:
+            score = _num(r["score_mean"], 3)
+            if math.isfinite(r["score_ci_low"]):
+                score += f" [{_num(r['score_ci_low'], 3)}, {_num(r['score_ci_high'], 3)}]"
+            steps = f"{int(r['train_env_steps']):,}" if r["learner"] != "none" and r["seeds"] else "—"
+            n = r["episodes"] // max(1, r["seeds"])
+            cols = [f"`{r['agent']}`", _num(r["J_ratio_mean"], 4), score, steps, f"{r['seeds']} x {n}"]
+            if wall_time:
+                cols.insert(4, _num(r["wall_time"], 2))
+            lines.append("| " + " | ".join(cols) + " |")
+            budget = _budget(by_cell[(sc, r["agent"])])
+            if budget:
+                budgets.append(f"`{r['agent']}` {budget}")
+            if r["diverged"]:
+                notes.append(f"`{r['agent']}`: learning diverged in {r['diverged']} of {r['seeds']} seeds.")
+            if r["missing"]:
+                notes.append(f"`{r['agent']}`: {r['missing']} cell(s) missing (failed or not run).")
+        if budgets:
+            notes.insert(0, "Budgets: " + "; ".join(budgets) + ".")
+        if notes:
+            lines += [""] + [f"- {n}" for n in notes]
+        tables[sc] = "\n".join(lines) + "\n"
+    return tables
+
+
+def _machine() -> str:
+    return f"{platform.platform()} ({platform.machine()}), {os.cpu_count()} CPUs, Python {platform.python_version()}"
+
+
+def write_report(
+    out: str | Path,
+    cells: Sequence[Cell],
+    *,
+    command: str = "hmrc benchmark",
+    options: dict[str, Any] | None = None,
+    plots: bool = True,
+) -> str:
+    """Write the results folder from the finished cells of ``cells`` (see the module docstring);
+    returns the text of ``README_table.md``."""
+    out = Path(out)
+    results = {c.key: r for c in cells if (r := load_result(out / "cells", c)) is not None}
+    episodes, curves = [], []
+    for c in cells:
+        if c.key not in results:
+            continue
+        res = results[c.key]
+        lab = {"cell": c.key, "cell_seed": c.seed}
+        episodes += [{**lab, **r} for r in res["rows"]]
+        curves += [{**lab, **p} for p in res["learning_curve"]]
+    if episodes:
+        write_csv(out / "episodes.csv", episodes)
+    if curves:
+        write_csv(out / "learning_curves.csv", curves)
+    summary = summarise(cells, results)
+    if summary:
+        write_csv(out / "summary.csv", summary)
+    tables = render_tables(cells, results)
+    (out / "tables").mkdir(exist_ok=True)
+    for sc, text in tables.items():
+        atomic_write(out / "tables" / f"{sc}.md", text)
+    date = datetime.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z")
+    header = f"Generated by `{command}` on {date}, machine: {_machine()}, hmrc {hmrc_version()}."
+    legend = (
+        "J/J*: mean cost over the episode optimum (1 is optimal). Score: (J_zero - J)/(J_zero - J*), "
+        "mean and 95% t-interval over seeds (1 optimal, 0 no help). Train steps, wall: means per cell."
+    )
+    readme = "\n".join([header, "", legend, "", *tables.values()])
+    atomic_write(out / "README_table.md", readme)
+    config = {
+        "command": command,
+        "options": options or {},
+        "resolved": _resolved(cells),
+        "cells": [{"key": c.key, **c.to_dict()} for c in cells],
+    }
+    atomic_write(out / "config.yaml", yaml.safe_dump(jsonable(config), sort_keys=False))
+    atomic_write(out / "versions.json", json.dumps(versions(), indent=2) + "\n")
+    if plots:
+        plot_all(out / "plots", cells, results)
+    return readme
+
+
+def _resolved(cells: Sequence[Cell]) -> dict[str, Any]:
+    """The plan in a few lines: what the preset and the options resolved to."""
+    if not cells:
+        return {}
+    return {
+        "agents": {c.entry: {"agent": c.agent, "learner": c.learner, "kwargs": c.kwargs, "sb3": c.sb3} for c in cells},
+        "scenarios": list(dict.fromkeys(c.scenario for c in cells)),
+        "seeds": sorted({c.seed for c in cells}),
+        "episodes": cells[0].episodes,
+        "train_episodes": max(c.train_episodes for c in cells),
+        "train_seed_offset": TRAIN_SEED_OFFSET,
+        "overrides": cells[0].overrides,
+        "n_cells": len(cells),
+    }

@@ -1,0 +1,397 @@
+"""One ``hmrc train`` run: :class:`Trainer` builds a mode's env stacks and models, trains them,
+evaluates against J* and checkpoints; the callbacks (module-level classes) schedule evaluation,
+checkpoints and the progress bar in simulator steps. Needs ``hmrc[sb3]``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import random
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+
+from agents.sb3_common import ALGOS, LAYOUTS, OFF_POLICY, Controller, frozen_vecnorm, make_featurizer
+from hmrc_env.optimum import reference
+from hmrc_env.scenarios import make_params
+from train.common import atomic_dir, atomic_write
+from train.evaluate import run_batch
+from train.sb3_config import hyperparams, policy_kwargs
+
+__all__ = ["EVAL_FIELDS", "EveryCallback", "ProgressCallback", "Trainer", "make_callbacks"]
+
+#: The columns of a run's ``eval.csv``.
+EVAL_FIELDS = ("step", "J", "J_ratio", "score", "wall_time", "J_star", "J_zero", "sb3_timesteps")
+
+
+class Trainer:
+    """One run: builds the env stacks and models of a mode, trains, evaluates, checkpoints."""
+
+    def __init__(self, run: dict[str, Any], run_dir: Path, resume: bool = False) -> None:
+        import torch
+        from stable_baselines3.common.utils import set_random_seed
+
+        self.run, self.cfg, self.run_dir = run, run["learner"], Path(run_dir)
+        self.algo, self.mode, self.seed = run["algo"], run["mode"], int(run["seed"])
+        self.params = make_params(run["scenario"], **run["env"])
+        self.N, self.dim = self.params.n_robots, self.params.dim
+
+        # ---- seeding (CleanRL style): every source of randomness, top to bottom --------------------
+        # Python, NumPy and torch global generators; then each model gets seed + i (SB3 seeds its
+        # policy and action space), each training env stack seed + 1000 (i + 1) (env b of it draws
+        # from that + b), and evaluation always draws from cfg.eval_seed, so runs compare.
+        random.seed(self.seed)
+        np.random.seed(self.seed)
+        torch.manual_seed(self.seed)
+        set_random_seed(self.seed)
+        torch.set_num_threads(int(self.cfg["torch_threads"]))
+        torch.use_deterministic_algorithms(True, warn_only=True)
+
+        self.featurizer = make_featurizer(
+            self.params,
+            float(self.cfg["action_scale"]),
+            obs_scale=self.cfg["obs_scale"],
+            error_feature=bool(self.cfg["error_feature"]),
+            observation=run.get("observation", "output"),
+        )
+        n_models = self.N if self.mode == "independent" else 1
+        self.envs = [self._make_env(i) for i in range(n_models)]
+        ckpt = self._latest_checkpoint() if resume else None
+        if ckpt is None:
+            self.models = [self._make_model(i) for i in range(n_models)]
+        else:
+            self.models = [self._load_model(i, ckpt) for i in range(n_models)]
+        self._eval_refs: list[tuple[float, float]] | None = None
+        self.start_wall = time.perf_counter()
+        self.wall_offset = float(self._read_state(ckpt).get("wall_time", 0.0)) if ckpt else 0.0
+        self.best = float(self._read_state(ckpt).get("best_J_ratio") or np.inf) if ckpt else np.inf
+        self.max_wall_time: float | None = None
+        self.stopped = False
+
+    # ------------------------------------------------------------------------------ env stacks
+    def _make_env(self, index: int, seed_offset: int = 0):
+        from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize
+
+        from agents.sb3_common import Featurize, ScaleAction, ScaleReward
+        from hmrc_env.sb3_vec import JointVecEnv, RobotVecEnv, SharedVecEnv
+
+        cfg, n = self.cfg, int(self.cfg["n_envs"])
+        kw = {"observation": self.run.get("observation", "output"), **self.run["env"]}
+        if self.mode == "centralised":
+            env = JointVecEnv(self.run["scenario"], n, **kw)
+            feat = self.featurizer
+        elif self.mode == "shared":
+            env = SharedVecEnv(self.run["scenario"], n, **kw)
+            feat = self.featurizer.with_ids(self.N)
+        else:
+            env = RobotVecEnv(self.run["scenario"], n, index, **kw)
+            feat = self.featurizer
+        env = ScaleAction(env, float(cfg["action_scale"]))
+        env = ScaleReward(env, float(cfg["reward_scale"]))
+        env = Featurize(env, feat)
+        if int(cfg["frame_stack"]) > 1:
+            env = VecFrameStack(env, int(cfg["frame_stack"]))
+        if cfg["norm_obs"] or cfg["norm_reward"]:
+            gamma = float(cfg["hyperparams"].get("gamma", 0.99))
+            env = VecNormalize(env, norm_obs=bool(cfg["norm_obs"]), norm_reward=bool(cfg["norm_reward"]), gamma=gamma)
+        env.seed(self.seed + 1000 * (index + 1) + seed_offset)
+        return env
+
+    def _base(self, index: int):
+        from stable_baselines3.common.vec_env import VecEnvWrapper
+
+        env = self.envs[index]
+        while isinstance(env, VecEnvWrapper):
+            env = env.venv
+        return env
+
+    def _make_model(self, index: int):
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        cls = ALGOS[self.algo]
+        kw: dict[str, Any] = hyperparams(self.cfg)
+        if self.algo in ("td3", "ddpg") and float(self.cfg["action_noise_std"]) > 0:
+            d = self.envs[index].action_space.shape[0]
+            kw["action_noise"] = NormalActionNoise(np.zeros(d), float(self.cfg["action_noise_std"]) * np.ones(d))
+        return cls(
+            "MlpPolicy",
+            self.envs[index],
+            seed=self.seed + index,
+            device="cpu",
+            verbose=0,
+            tensorboard_log=str(self.run_dir / "tb"),
+            policy_kwargs=policy_kwargs(self.cfg),
+            **kw,
+        )
+
+    def _load_model(self, index: int, ckpt: Path):
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        cls = ALGOS[self.algo]
+        vn_path = ckpt / f"vecnormalize_{index}.pkl"
+        env = self.envs[index]
+        if isinstance(env, VecNormalize) and vn_path.exists():
+            env = VecNormalize.load(str(vn_path), env.venv)
+        # Fresh (deterministic) env draws after a resume: offset the seed by the steps done.
+        steps = int(self._read_state(ckpt)["sb3_timesteps"][index])
+        env.seed(self.seed + 1000 * (index + 1) + steps)
+        self.envs[index] = env
+        m = cls.load(str(ckpt / f"model_{index}.zip"), env=env, device="cpu", tensorboard_log=str(self.run_dir / "tb"))
+        rb = ckpt / f"replay_buffer_{index}.pkl"
+        if self.algo in OFF_POLICY and rb.exists():
+            m.load_replay_buffer(str(rb))
+        return m
+
+    # ------------------------------------------------------------------------------ acting
+    def controllers(self) -> list[Any]:
+        """Frozen acting pipelines of the current models (one, or one per robot)."""
+        return [
+            Controller(
+                m,
+                self.featurizer,
+                layout=LAYOUTS[self.mode],
+                n_robots=self.N,
+                action_scale=float(self.cfg["action_scale"]),
+                frame_stack=int(self.cfg["frame_stack"]),
+                vecnorm=frozen_vecnorm(self.envs[i]),
+            )
+            for i, m in enumerate(self.models)
+        ]
+
+    def policy(self):
+        """``policy(raw_obs, episode_start) -> forces (B, N dim)`` of the whole team."""
+        ctrls = self.controllers()
+        return ctrls[0] if self.mode != "independent" else _Team(ctrls)
+
+    # ------------------------------------------------------------------------------ bookkeeping
+    @property
+    def env_steps(self) -> int:
+        """Simulator steps so far (in ``shared`` mode SB3 counts N sub-env steps per simulator step)."""
+        if self.mode == "shared":
+            return self.models[0].num_timesteps // self.N
+        return int(sum(m.num_timesteps for m in self.models))
+
+    def wall_time(self) -> float:
+        return self.wall_offset + time.perf_counter() - self.start_wall
+
+    def evaluate(self) -> dict[str, float]:
+        if self._eval_refs is None:
+            from hmrc_env.vector import HMRCVectorEnv
+
+            v = HMRCVectorEnv(self.run["scenario"], int(self.cfg["eval_episodes"]), **self.run["env"])
+            v.reset(int(self.cfg["eval_seed"]))
+            self._eval_refs = [reference(p) for p in v.sim.episode_params]
+        pol = self.policy()
+        n, seed = int(self.cfg["eval_episodes"]), int(self.cfg["eval_seed"])
+        res = run_batch(pol, self.params, n, seed, self._eval_refs, self.run.get("observation", "output"))
+        res.update(step=self.env_steps, wall_time=round(self.wall_time(), 3))
+        res["sb3_timesteps"] = int(sum(m.num_timesteps for m in self.models))
+        path = self.run_dir / "eval.csv"
+        new = not path.exists()
+        with path.open("a", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=EVAL_FIELDS)
+            if new:
+                w.writeheader()
+            w.writerow({k: res[k] for k in EVAL_FIELDS})
+        if res["J_ratio"] < self.best:
+            self.best = res["J_ratio"]
+            self.save(self.run_dir / "best", replay=False)
+        return res
+
+    def _read_state(self, ckpt: Path | None) -> dict[str, Any]:
+        return json.loads((ckpt / "meta.json").read_text()) if ckpt else {}
+
+    def _latest_checkpoint(self) -> Path | None:
+        latest = self.run_dir / "checkpoints" / "latest"
+        if latest.exists():
+            p = self.run_dir / "checkpoints" / latest.read_text().strip()
+            if p.exists():
+                return p
+        return None
+
+    def meta(self) -> dict[str, Any]:
+        return {
+            "algo": self.algo,
+            "mode": self.mode,
+            "scenario": self.run["scenario"],
+            "env": self.run["env"],
+            "observation": self.run.get("observation", "output"),
+            "n_robots": self.N,
+            "dim": self.dim,
+            "n_obs": self.featurizer.n_raw,
+            "action_scale": float(self.cfg["action_scale"]),
+            "frame_stack": int(self.cfg["frame_stack"]),
+            "featurizer": self.featurizer.to_dict(),
+            "env_steps": self.env_steps,
+            "sb3_timesteps": [int(m.num_timesteps) for m in self.models],
+            "wall_time": round(self.wall_time(), 3),
+            "best_J_ratio": None if not np.isfinite(self.best) else self.best,
+            "models": [f"model_{i}.zip" for i in range(len(self.models))],
+            "vecnormalize": [
+                f"vecnormalize_{i}.pkl" if self._vecnorm(i) is not None else None for i in range(len(self.models))
+            ],
+        }
+
+    def _vecnorm(self, index: int):
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        env = self.envs[index]
+        return env if isinstance(env, VecNormalize) else None
+
+    def save(self, target: Path, replay: bool = False) -> Path:
+        """Write a model directory atomically (a temporary directory, then ``os.replace``)."""
+        with atomic_dir(target) as tmp:
+            for i, m in enumerate(self.models):
+                m.save(str(tmp / f"model_{i}.zip"))
+                vn = self._vecnorm(i)
+                if vn is not None:
+                    vn.save(str(tmp / f"vecnormalize_{i}.pkl"))
+                if replay and self.algo in OFF_POLICY and self.cfg["save_replay_buffer"]:
+                    m.save_replay_buffer(str(tmp / f"replay_buffer_{i}.pkl"))
+            (tmp / "meta.json").write_text(json.dumps(self.meta(), indent=1))
+        return target
+
+    def checkpoint(self) -> Path:
+        ck = self.run_dir / "checkpoints"
+        ck.mkdir(exist_ok=True)
+        name = f"step_{self.env_steps:010d}"
+        self.save(ck / name, replay=True)
+        atomic_write(ck / "latest", name + "\n")
+        keep = int(self.cfg["keep_checkpoints"])
+        old = sorted(p for p in ck.glob("step_*") if p.is_dir() and p.name != name)
+        for p in old[: max(0, len(old) - max(keep - 1, 0))]:
+            shutil.rmtree(p, ignore_errors=True)
+        return ck / name
+
+    # ------------------------------------------------------------------------------ training
+    def learn(self, total_env_steps: int, progress: bool = True, max_wall_time: float | None = None) -> None:
+        """Train until ``total_env_steps`` simulator steps (counting those already done) or until the
+        run's wall time (including earlier sessions of a resumed run) exceeds ``max_wall_time`` s."""
+        self.max_wall_time, self.stopped = max_wall_time, False
+        cb = make_callbacks(self, total_env_steps, progress)
+        try:
+            if self.env_steps == 0:
+                res = self.evaluate()
+                print(f"[hmrc train] step 0: J/J* = {res['J_ratio']:.4f}", flush=True)
+            if self.mode == "independent":
+                rounds = max(1, int(self.cfg["rounds"]))
+                chunk = total_env_steps / (rounds * self.N)
+                for r in range(rounds):
+                    for i, m in enumerate(self.models):
+                        target = round(chunk * (r + 1))
+                        if m.num_timesteps >= target or self.stopped:
+                            continue
+                        ctrls = self.controllers()
+                        self._base(i).set_others([None if j == i else c for j, c in enumerate(ctrls)])
+                        m._last_obs = None  # a round starts on fresh episodes (co-players changed)
+                        m.learn(
+                            target - m.num_timesteps,
+                            callback=cb,
+                            reset_num_timesteps=False,
+                            tb_log_name=f"{self.algo}_robot{i}",
+                        )
+            else:
+                m = self.models[0]
+                per = self.N if self.mode == "shared" else 1
+                remaining = total_env_steps * per - m.num_timesteps
+                if remaining > 0:
+                    m.learn(remaining, callback=cb, reset_num_timesteps=False, tb_log_name=self.algo)
+        finally:
+            for c in cb.callbacks:
+                if hasattr(c, "close"):
+                    c.close()
+
+
+class _Team:
+    """Independent learners acting together: each robot's controller gives its own forces."""
+
+    def __init__(self, ctrls: list[Controller]) -> None:
+        self.ctrls = ctrls
+
+    def reset(self) -> None:
+        for c in self.ctrls:
+            c.reset()
+
+    def __call__(self, obs: np.ndarray, start: np.ndarray) -> np.ndarray:
+        return np.concatenate([c(obs, start) for c in self.ctrls], axis=1)
+
+
+# ================================================================================================ callbacks
+class EveryCallback(BaseCallback):
+    """Call ``fn(self)`` every ``freq`` simulator steps of ``trainer`` (checked at rollout start,
+    which follows the previous update: the policy evaluated or saved is the post-update one)."""
+
+    def __init__(self, trainer: Trainer, freq: int, fn: Any) -> None:
+        super().__init__()
+        self.trainer, self.freq, self.fn = trainer, max(1, int(freq)), fn
+        self.next = (trainer.env_steps // self.freq + 1) * self.freq
+
+    def _on_rollout_start(self) -> None:
+        if self.trainer.env_steps >= self.next:
+            self.fn(self)
+            self.next = (self.trainer.env_steps // self.freq + 1) * self.freq
+
+    def _on_step(self) -> bool:
+        return True
+
+
+class ProgressCallback(BaseCallback):
+    """Advance the progress bar (or None) to ``trainer``'s simulator steps; end ``learn()`` once
+    the run's wall time reaches ``trainer.max_wall_time``."""
+
+    def __init__(self, trainer: Trainer, total_env_steps: int, bar: Any = None) -> None:
+        super().__init__()
+        self.trainer, self.total, self.bar = trainer, int(total_env_steps), bar
+
+    def _on_step(self) -> bool:
+        tr = self.trainer
+        if self.bar is not None:
+            self.bar.update(min(tr.env_steps, self.total) - self.bar.n)
+        if tr.max_wall_time is not None and tr.wall_time() >= tr.max_wall_time:
+            tr.stopped = True
+            return False  # SB3 ends learn() when a callback returns False
+        return True
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def make_callbacks(trainer: Trainer, total_env_steps: int, progress: bool) -> CallbackList:
+    """Evaluation against J*, atomic checkpoints and a tqdm bar, all counted in simulator steps
+    (one set serves every model of a run, so independent learners share one schedule)."""
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=total_env_steps,
+            initial=min(trainer.env_steps, total_env_steps),
+            unit="step",
+            desc=f"{trainer.algo}/{trainer.mode}",
+            dynamic_ncols=True,
+        )
+
+    def do_eval(cb: BaseCallback) -> None:
+        res = trainer.evaluate()
+        for k in ("J", "J_ratio", "score"):
+            cb.logger.record(f"eval/{k}", res[k])
+        cb.logger.record("eval/env_steps", res["step"])
+        if bar is not None:
+            bar.set_postfix(J_ratio=f"{res['J_ratio']:.3f}")
+
+    def do_ckpt(cb: BaseCallback) -> None:
+        trainer.checkpoint()
+
+    return CallbackList(
+        [
+            EveryCallback(trainer, trainer.cfg["eval_freq"], do_eval),
+            EveryCallback(trainer, trainer.cfg["checkpoint_freq"], do_ckpt),
+            ProgressCallback(trainer, total_env_steps, bar),
+        ]
+    )
