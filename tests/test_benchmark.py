@@ -304,6 +304,7 @@ def test_failed_cell_is_reported_and_rerun(
     assert bm.run_benchmark(sub, tmp_path, executor="serial").ran == [bad]
 
 
+@pytest.mark.slow
 def test_ray_executor_matches_process(process_run: bm.BenchmarkRun, cells: list[bm.Cell], tmp_path: Path) -> None:
     ray = pytest.importorskip("ray")
     # Ray workers import agents by module path, so registry agents only (this test module is not on their path)
@@ -317,6 +318,7 @@ def test_ray_executor_matches_process(process_run: bm.BenchmarkRun, cells: list[
     assert any(r["pid"] != os.getpid() for r in _results(tmp_path, sub).values())
 
 
+@pytest.mark.slow
 def test_ray_cluster_address(tmp_path: Path) -> None:
     """``--address``: the command joins a running Ray cluster (here a local instance started by the test)
     and ships this checkout's packages to it; a driver already connected is reused and left running."""
@@ -352,6 +354,7 @@ def test_cli_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
     assert "ran 0, skipped 4" in capsys.readouterr().err  # 2 agents x 2 seeds, all done
 
 
+@pytest.mark.slow
 def test_sb3_cell(cells: list[bm.Cell], presets: Path, tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     sb3 = bm.plan_cells(["sb3_tiny"], ["paper"], [0], 1, overrides=HORIZON, presets_file=presets)

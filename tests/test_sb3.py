@@ -70,6 +70,7 @@ def test_cli_lists_valid_algos(capsys) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ modes
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("algo", "mode", "extra"),
     [
@@ -158,6 +159,7 @@ def test_agent_rejects_mismatched_env(tmp_path: Path) -> None:
         agent.reset(0, EnvConfig.from_env(env))
 
 
+@pytest.mark.slow
 # ------------------------------------------------------------------------------------------------ runs
 def test_same_seed_same_result(tmp_path: Path) -> None:
     runs = [train("ppo", "shared", "paper", 512, seed=3, out=tmp_path, hp=[*FAST["ppo"], *SMALL]) for _ in range(2)]
@@ -167,6 +169,7 @@ def test_same_seed_same_result(tmp_path: Path) -> None:
     assert [r["J"] for r in _rows(other)] != [r["J"] for r in a]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("algo", "mode"), [("td3", "centralised"), ("ppo", "independent")])
 def test_interrupt_checkpoints_and_resume_continues(algo: str, mode: str, tmp_path: Path, monkeypatch) -> None:
     # Ctrl-C arrives in the middle of training (at the third evaluation).
@@ -206,6 +209,7 @@ def test_interrupt_checkpoints_and_resume_continues(algo: str, mode: str, tmp_pa
 
 
 # ------------------------------------------------------------------------------------------------ learning
+@pytest.mark.slow
 def test_learning_improves_on_paper(tmp_path: Path) -> None:
     """The documented best configuration (SAC, centralised, defaults of sb3_config.yaml), on a CI budget
     of 16k env steps (~13 s of CPU), must clearly beat its initial policy (measured: 2.31 -> 1.33)."""
@@ -239,6 +243,7 @@ def test_wall_clock_budget_stops_and_saves(tmp_path: Path) -> None:
     assert 0 < meta["env_steps"] < 1_000_000 and meta["wall_time"] < 30
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
 def test_signal_saves_checkpoint(sig: str, tmp_path: Path) -> None:
     """A real Ctrl-C (or SIGTERM) in the middle of `hmrc train` writes a checkpoint and exits 130."""
