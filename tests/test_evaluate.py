@@ -204,3 +204,17 @@ def test_bad_input_names_the_field_and_the_valid_values(capsys) -> None:
             main(argv)
         assert e.value.code == 2
         assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("scenario", ["randomized_human", "individual_costs"])
+def test_batched_runner_scores_as_the_episode_runner(scenario: str) -> None:
+    """run_batch (the SB3 evaluator) on B episodes from seed s scores as the evaluator does on run
+    seeds s..s+B-1: the same episodes (env b of the batch is seeded s + b), the same J, J* and score."""
+    from train.evaluate import run_batch
+
+    zero = lambda obs, start: np.zeros((obs.shape[0], 2))  # noqa: E731
+    batch = run_batch(zero, scenario, 3, 5)
+    ev = evaluate("zero", scenario, [5, 6, 7], plot=False).summary
+    for key in ("J", "J_ratio", "score", "J_star", "J_zero"):
+        assert batch[key] == pytest.approx(ev[f"{key}_mean"], rel=1e-12), key
+    assert batch["J_ratio"] > 1.2  # no help is clearly worse than the optimum (a test that can fail)

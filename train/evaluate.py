@@ -1,4 +1,4 @@
-"""Score any agent on any scenario against the exact optimum: ``hmrc evaluate`` (docs/design.md, "Scores").
+"""Score any agent on any scenario against the exact optimum: ``hmrc evaluate`` (docs/design.md ("Scores")).
 
 Python API::
 

@@ -146,7 +146,7 @@ def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
 # ----------------------------------------------------------------------------------------------- command line
 def _gain_error(agent: ADPAgent, p: Any) -> float:
     """``||K_hat - K*|| / ||K*||``: the gain the final weights imply against the continuous-time
-    optimum of the true model (docs/design.md, "Scores")."""
+    optimum of the true model (docs/design.md ("Scores"))."""
     from hmrc_env.model import continuous_system
     from hmrc_env.optimum import lqr
 
