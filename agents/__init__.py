@@ -43,3 +43,6 @@ register_agent("adp", "agents.adp:ADPAgent")
 register_agent("adp_tuned", "agents.adp:ADPAgent", config="tuned")
 register_agent("adp_printed", "agents.adp:ADPAgent", variant="printed")
 register_agent("sb3", "agents.sb3_agent:SB3Agent")
+# Model-free Q-function policy iteration on the measured history (docs/adp_q.md).
+register_agent("adp_q", "agents.adp_q:ADPQAgent")
+register_agent("adp_q_decentralised", "agents.adp_q:ADPQAgent", mode="decentralised")

@@ -1,0 +1,404 @@
+"""The model-free Q-function ADP agent (:mod:`agents.adp_q`): protocol, data and policy iteration."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+
+from agents.adp_q import qfit
+from agents.adp_q.config import FIELDS, ADPQConfig
+from agents.base import Agent, EnvConfig, Transition
+
+__all__ = ["ADPQAgent"]
+
+MODES = ("centralised", "decentralised")
+
+
+class ADPQAgent(Agent):
+    """Policy iteration on a quadratic Q-function of the measured history (module docstring).
+
+    Parameters
+    ----------
+    config : an :class:`~agents.adp_q.config.ADPQConfig` (default: its defaults).
+    mode : ``"centralised"`` (one learner, the joint force, the team cost or the sum of the robots'
+        costs) or ``"decentralised"`` (robot i learns from its own observation and reward and applies
+        only its own force).
+    **overrides : any :class:`ADPQConfig` field; unknown names raise ``TypeError``.
+
+    Set :attr:`learning` to False to act frozen (no probing, no data, no updates).
+    """
+
+    name: ClassVar[str] = "adp_q"
+    privileged: ClassVar[bool] = False
+
+    def __init__(self, config: ADPQConfig | None = None, *, mode: str = "centralised", **overrides: Any) -> None:
+        unknown = sorted(set(overrides) - set(FIELDS))
+        if unknown:
+            raise TypeError(
+                f"{type(self).__name__} got unknown argument(s) {unknown}: valid names are config, mode, {list(FIELDS)}"
+            )
+        if config is not None and not isinstance(config, ADPQConfig):
+            raise TypeError(f"config must be an ADPQConfig or None, got {type(config).__name__}")
+        if mode not in MODES:
+            raise ValueError(f"mode={mode!r} is invalid: expected one of {MODES}")
+        base = config if config is not None else ADPQConfig()
+        self.config = dataclasses.replace(base, **overrides) if overrides else base
+        self.mode = mode
+        #: Online-learning switch: False acts frozen (no probing, nothing recorded).
+        self.learning = True
+        self._env: EnvConfig | None = None
+        self._K: np.ndarray | None = None  # (M, n_u, n_s): copy m's belief of the joint policy u = -K s
+        self._H: np.ndarray | None = None  # (M, n_x, n_x): last accepted Q-function
+        self._K0: np.ndarray | None = None  # (M, n_u, n_y): first-step gain u_0 = -K_0 y_0 (NaN: none yet)
+        self._starts: list[tuple[np.ndarray, ...]] = []  # per episode: y_0, u_0, c_0, s_1 of every copy
+        self._pending: dict[str, Any] | None = None  # weights loaded before the first reset
+        self._rng: list[np.random.Generator] = []
+        self._episode = -1
+        self._k = 0
+        self._recording = False
+        self._batches: list[list[np.ndarray]] = []  # each: per copy [S, U, c, S_next] stacked arrays
+        self._batch_eps: list[tuple[np.ndarray, ...]] = []
+        self._done = 0  # improvement steps attempted
+        self._updates: list[dict[str, Any]] = []
+        self._J: list[float] = []
+        self._nonfinite = 0
+
+    # ------------------------------------------------------------------------------------------- set-up
+    def _setup(self, env: EnvConfig) -> None:
+        """Sizes and the index maps of the history vector, from the public config only."""
+        env.require_output(type(self).__name__)
+        c = self.config
+        d, N, n_y = env.dim, env.n_robots, env.n_y
+        self.dim, self.N, self.n_y, self.n_u = d, N, n_y, N * d
+        self.M = 1 if self.mode == "centralised" else N
+        lag_idx = {"velocity": np.arange(d), "motion": np.arange(2 * d), "output": np.arange(n_y)}[c.lagged]
+        L, nl, nu = c.history, lag_idx.size, self.n_u
+        self.n_s = n_y + L * (nl + nu)
+        self.n_x = self.n_s + nu
+        ylag = [n_y + j * nl + np.arange(nl) for j in range(L)]
+        ulag = [n_y + L * nl + j * nu + np.arange(nu) for j in range(L)]
+        # s_k[dst] = s_k-1[src]: the newest lag from y_k-1, every older lag shifted by one
+        self._dst = np.concatenate([*ylag, *ulag[1:]]).astype(int) if L else np.zeros(0, int)
+        self._src = np.concatenate([lag_idx, *ylag[:-1], *ulag[:-1]]).astype(int) if L else np.zeros(0, int)
+        self._u1 = ulag[0] if L else None
+        self._lag_idx, self._ylag = lag_idx, ylag
+        self._slices = [slice(i * d, (i + 1) * d) for i in range(N)]
+        self._own = [np.arange(i * d, (i + 1) * d) for i in range(N)]
+        self._team = env.cost == "team"
+        imp = c.improvement if c.improvement != "auto" else ("joint" if self._team else "best_response")
+        self._improvement = "joint" if self.M == 1 else imp
+        self._env = env
+
+    def _sizes(self) -> tuple[int, int, int]:
+        return (self.M, self.n_u, self.n_s)
+
+    # ------------------------------------------------------------------------------------------- protocol
+    def reset(self, seed: int | None, config: EnvConfig, env: Any = None) -> None:
+        """Start an episode; the learned policy and the stored data persist. A given ``seed`` reseeds
+        the probing noise (one stream per robot in decentralised mode)."""
+        old = None if self._env is None else self._sizes()
+        self._setup(config)
+        if old is not None and old != self._sizes():
+            raise ValueError(f"{type(self).__name__}.reset: the env's sizes changed; use a new agent for a new task")
+        if self._K is None:
+            self._K = np.zeros(self._sizes())
+            self._H = np.full((self.M, self.n_x, self.n_x), np.nan)
+            self._K0 = np.full((self.M, self.n_u, self.n_y), np.nan)
+            self._K_fit = np.zeros(self._sizes())
+            if self._pending is not None:
+                self._apply_weights(self._pending)
+                self._pending = None
+        if seed is not None or not self._rng:
+            root = np.random.SeedSequence(seed)
+            self._rng = [np.random.default_rng(s) for s in root.spawn(self.M)]
+        self._finish_episode()
+        self._episode += 1
+        self._k = 0
+        T, M = config.n_steps, self.M
+        self._recording = self.active
+        self._S = np.zeros((M, T + 1, self.n_s))
+        self._U = np.zeros((M, T, self.n_u))
+        self._C = np.zeros((M, T))
+        self._noise = np.zeros((M, T, self.n_u // M if M > 1 else self.n_u))
+        if self._recording and self.config.probing > 0:
+            self._noise = np.stack([g.standard_normal(self._noise.shape[1:]) * self.config.probing for g in self._rng])
+        self._Kown = self._own_gains()
+        self._cost_ep = 0.0
+
+    @property
+    def active(self) -> bool:
+        """Whether the agent is still learning (``learning`` and improvement steps left)."""
+        return bool(self.learning) and self._done < self.config.improvements
+
+    def _own_gains(self) -> np.ndarray:
+        """``(M, m, n_s)``: the gain each copy applies (the joint gain when centralised, its rows else);
+        also sets the first-step gains ``_K0own`` and whether they are used."""
+        self._use_K0 = self.config.history > 0 and bool(np.isfinite(self._K0).all())
+        if self.M == 1:
+            self._K0own = self._K0.copy()
+            return self._K.copy()
+        self._K0own = np.stack([self._K0[i, self._own[i]] for i in range(self.M)])
+        return np.stack([self._K[i, self._own[i]] for i in range(self.M)])
+
+    def _history(self, o: np.ndarray, k: int) -> None:
+        """Write ``s_k`` of every copy from its observations ``o (M, n_obs)`` into ``self._S[:, k]``."""
+        S, n_y = self._S, self.n_y
+        if k == 0:  # before the episode: at rest where it starts, no force (rows with pads are not fitted)
+            prev = np.zeros((self.M, self.n_s))
+            prev[:, :n_y] = o[:, :n_y]
+            for yl in self._ylag:
+                prev[:, yl] = o[:, self._lag_idx]
+        else:
+            prev = S[:, k - 1]
+        row = S[:, k]
+        row[:, self._dst] = prev[:, self._src]
+        row[:, :n_y] = o[:, :n_y]
+        if self._u1 is not None:
+            row[:, self._u1] = o[:, n_y:]
+
+    def _obs(self, observations: dict[str, np.ndarray]) -> np.ndarray:
+        agents = self._env.agents
+        if self.M == 1:
+            return np.asarray(observations[agents[0]], dtype=float)[None]
+        return np.stack([np.asarray(observations[a], dtype=float) for a in agents])
+
+    def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Every robot's force ``-K s_k`` (plus probing while learning), float32, finite, clipped."""
+        if self._env is None:
+            raise RuntimeError(f"{type(self).__name__}.act() called before reset()")
+        k = self._k
+        T = self._env.n_steps
+        kk = min(k, T)  # past the horizon (the env would have raised): reuse the last row
+        self._history(self._obs(observations), kk)
+        s = self._S[:, kk]
+        if k == 0 and self._use_K0:  # the padded history is not a state: the first-step gain on y_0
+            f = -np.einsum("miy,my->mi", self._K0own, s[:, : self.n_y]).reshape(-1)
+            if self._recording:
+                f += self._noise[:, 0].reshape(-1)
+        elif self.M == 1:
+            f = -(self._Kown[0] @ s[0])
+            if self._recording and k < T:
+                f += self._noise[0, k]
+        else:
+            f = -np.einsum("mis,ms->mi", self._Kown, s)
+            if self._recording and k < T:
+                f += self._noise[:, k]
+            f = f.reshape(-1)
+        if not np.isfinite(f).all():
+            self._nonfinite += 1
+            f = np.zeros(self.n_u)
+        lim = self._env.force_limit
+        f32 = np.clip(f, -lim, lim).astype(np.float32)
+        self._k = k + 1
+        return {a: f32[sl] for a, sl in zip(self._env.agents, self._slices, strict=True) if a in observations}
+
+    def observe(self, transition: Transition) -> None:
+        """Book the step's cost and applied forces; at the episode's end store it and, after every
+        ``episodes_per_step`` episodes, run a policy-improvement step."""
+        if self._env is None or not transition.rewards:
+            return
+        k = self._k - 1
+        agents = self._env.agents
+        rew = transition.rewards
+        team_cost = -float(rew[agents[0]]) if self._team else -float(sum(rew.values()))
+        self._cost_ep += team_cost
+        if not self._recording or not 0 <= k < self._env.n_steps:
+            return
+        if self.M == 1:
+            self._C[0, k] = team_cost
+        else:
+            self._C[:, k] = [-float(rew[a]) for a in agents]
+        nxt = transition.next_observations
+        o = self._obs(nxt) if nxt else None
+        self._U[:, k] = o[:, self.n_y :] if o is not None else self._U[:, k]
+        if k + 1 == self._env.n_steps and o is not None:
+            self._history(o, k + 1)
+            self._store_episode()
+
+    # ------------------------------------------------------------------------------------------- learning
+    def _store_episode(self) -> None:
+        """Keep the rows whose history is measured (k >= L) and improve when a batch is complete."""
+        L, T = self.config.history, self._env.n_steps
+        self._recording = False
+        ep = (self._S[:, L:T].copy(), self._U[:, L:T].copy(), self._C[:, L:T].copy(), self._S[:, L + 1 :].copy())
+        self._batch_eps.append(ep)
+        start = (self._S[:, 0, : self.n_y].copy(), self._U[:, 0].copy(), self._C[:, 0].copy(), self._S[:, 1].copy())
+        self._starts.append(start)
+        if self.config.memory is not None:
+            self._starts = self._starts[-self.config.memory * self.config.episodes_per_step :]
+        if len(self._batch_eps) >= self.config.episodes_per_step:
+            batch = [np.concatenate(parts, axis=1) for parts in zip(*self._batch_eps, strict=True)]
+            self._batch_eps = []
+            self._batches.append(batch)
+            if self.config.memory is not None:
+                self._batches = self._batches[-self.config.memory :]
+            self._improve()
+
+    def _improve(self) -> None:
+        """One policy-improvement step (``sweeps`` evaluate/improve iterations), each checked."""
+        self._done += 1
+        S, U, c, Sn = (np.concatenate(parts, axis=1) for parts in zip(*self._batches, strict=True))
+        last = self._batches[-1]
+        for sweep in range(self.config.sweeps):
+            for m in range(self.M):
+                K_target = self._K[m].copy()
+                if self.M > 1:  # the others' current policy, regressed from the latest batch
+                    others = np.setdiff1d(np.arange(self.n_u), self._own[m])
+                    G, *_ = np.linalg.lstsq(last[0][m], last[1][m][:, others], rcond=None)
+                    K_target[others] = -G.T
+                self._update_copy(m, S[m], U[m], c[m], Sn[m], K_target, sweep)
+            if self._updates and not self._updates[-1]["accepted"]:
+                break
+        self._update_start_gains()
+        self._Kown = self._own_gains()
+
+    def _update_start_gains(self) -> None:
+        """Refit every copy's first-step gain (:func:`agents.adp_q.qfit.start_gain`) on the stored
+        starts, with ``V(s_1)`` from the last accepted Q-function; a non-finite result is discarded."""
+        Y0, U0, c0, S1 = (np.stack(parts, axis=1) for parts in zip(*self._starts, strict=True))
+        for m in range(self.M):
+            H = self._H[m]
+            if not np.isfinite(H).all():
+                continue
+            K_t = self._K_fit[m]
+            X1 = np.hstack((S1[m], -S1[m] @ K_t.T))
+            target = c0[m] + np.einsum("ei,ij,ej->e", X1, H, X1)
+            Huu = H[self.n_s :, self.n_s :]
+            own = None if self._improvement == "joint" else self._own[m]
+            try:
+                K0 = qfit.start_gain(Y0[m], U0[m], target, Huu, own)
+            except np.linalg.LinAlgError:
+                K0 = None
+            if K0 is not None and np.isfinite(K0).all():
+                self._K0[m] = K0
+
+    def _update_copy(
+        self, m: int, S: np.ndarray, U: np.ndarray, c: np.ndarray, Sn: np.ndarray, K_target: np.ndarray, sweep: int
+    ) -> None:
+        cfg = self.config
+        n_s = self.n_s
+        fit = qfit.fit_q(S, U, c, Sn, K_target, cfg.ridge)
+        K_new = K_target.copy()
+        try:
+            if self._improvement == "joint":
+                K_new = qfit.greedy_gain(fit.H, n_s)
+            else:
+                K_new[self._own[m]] = qfit.best_response_gain(fit.H, n_s, self._own[m], K_target)
+        except np.linalg.LinAlgError:
+            K_new = np.full_like(K_target, np.nan)
+        excite = qfit.excitation(S, U)
+        rho = qfit.identify_closed_loop(S, U, Sn, K_new) if np.isfinite(K_new).all() else math.nan
+        reason = qfit.check_update(
+            fit.H, K_new, rho, excite, min_excitation=cfg.min_excitation, max_radius=cfg.max_radius
+        )
+        rec = {
+            "step": self._done,
+            "sweep": sweep,
+            "copy": m,
+            "episode": self._episode,
+            "rows": fit.rows,
+            "accepted": reason is None,
+            "reason": reason,
+            "residual": fit.residual,
+            "excitation": excite,
+            "radius": rho,
+            "gain_change": float(np.linalg.norm(K_new - self._K[m]) / max(np.linalg.norm(self._K[m]), 1e-12))
+            if np.isfinite(K_new).all()
+            else math.nan,
+        }
+        self._updates.append(rec)
+        if reason is None:
+            self._K[m] = K_new
+            self._H[m] = fit.H
+            self._K_fit[m] = K_target  # the policy whose Q-function H is
+
+    def _finish_episode(self) -> None:
+        if self._episode >= 0 and self._k > 0:
+            self._J.append(self._cost_ep)
+
+    # ------------------------------------------------------------------------------------------- extras
+    @property
+    def gain(self) -> np.ndarray:
+        """The joint gain applied, ``u = -K s`` (``(n_u, n_s)``; row block i from copy i when decentralised)."""
+        if self._K is None:
+            raise RuntimeError("no gain before the first reset()")
+        if self.M == 1:
+            return self._K[0].copy()
+        return np.vstack([self._K[i, self._own[i]] for i in range(self.M)])
+
+    def diagnostics(self) -> dict[str, Any]:
+        """JSON-friendly: scalars (``episodes``, ``improvements``, ``accepted``, ``rejected``,
+        ``nonfinite_forces``, ``gain_norm``, ``last_residual``, ``last_radius``, ``last_excitation``),
+        ``rejections`` (every rejected update with its reason), ``updates`` (every fit) and
+        ``episode_costs`` (J of every episode seen, the current one included)."""
+        ups = self._updates
+        rej = [u for u in ups if not u["accepted"]]
+        last = ups[-1] if ups else {}
+        J = [*self._J, self._cost_ep] if self._k > 0 else list(self._J)
+        return {
+            "agent": self.name,
+            "mode": self.mode,
+            "episodes": self._episode + 1,
+            "improvements": self._done,
+            "accepted": len(ups) - len(rej),
+            "rejected": len(rej),
+            "nonfinite_forces": self._nonfinite,
+            "gain_norm": float(np.linalg.norm(self.gain)) if self._K is not None else math.nan,
+            "last_residual": last.get("residual", math.nan),
+            "last_radius": last.get("radius", math.nan),
+            "last_excitation": last.get("excitation", math.nan),
+            "learning_finished": not self.active,
+            "rejections": [dict(u) for u in rej],
+            "updates": [dict(u) for u in ups],
+            "episode_costs": J,
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write the policy (``K``, ``H``) and its metadata to ``path`` (``.npz``, no pickle), atomically."""
+        if self._K is None:
+            raise RuntimeError("nothing to save before the first reset()")
+        path = Path(path)
+        meta = {
+            "agent": self.name,
+            "mode": self.mode,
+            "config": dataclasses.asdict(self.config),
+            "improvements": self._done,
+            "episodes": self._episode + 1,
+        }
+        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
+        try:
+            with os.fdopen(fd, "wb") as fh:
+                np.savez(fh, K=self._K, H=self._H, K0=self._K0, K_fit=self._K_fit, meta=np.array(json.dumps(meta)))
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+
+    def load(self, path: str | Path) -> None:
+        """Load a policy written by :meth:`save` (applied at the first reset if none yet). The number
+        of improvement steps already done comes with it, so a finished learner stays frozen."""
+        with np.load(Path(path), allow_pickle=False) as data:
+            w = {k: np.array(data[k]) for k in ("K", "H", "K0", "K_fit")}
+            w["meta"] = json.loads(str(data["meta"]))
+        if w["meta"].get("mode") != self.mode:
+            raise ValueError(f"{path}: saved in mode {w['meta'].get('mode')!r}, this agent is {self.mode!r}")
+        if self._K is None:
+            self._pending = w
+        else:
+            self._apply_weights(w)
+
+    def _apply_weights(self, w: dict[str, Any]) -> None:
+        if w["K"].shape != self._K.shape:
+            raise ValueError(f"saved gain has shape {w['K'].shape}, this task needs {self._K.shape}")
+        self._K, self._H = w["K"].astype(float), w["H"].astype(float)
+        self._K0, self._K_fit = w["K0"].astype(float), w["K_fit"].astype(float)
+        self._done = int(w["meta"].get("improvements", 0))
+        self._Kown = self._own_gains()
