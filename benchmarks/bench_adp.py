@@ -1,4 +1,4 @@
-"""Throughput of the ADP agent (agents/adp.py): env steps/s of the agent alone and of the closed loop.
+"""Throughput of the ADP agents (agents/adp.py, agents/adp_q): env steps/s of the agent alone and of the closed loop.
 
     python benchmarks/bench_adp.py                 # dt = 0.01, median of 5 repeats of 4 episodes
     python benchmarks/bench_adp.py --repeats 9 --dt 0.001
@@ -7,6 +7,11 @@ Agent alone: one episode of observations is recorded beforehand, then replayed t
 ``act`` + ``observe`` (each env step: the integration of (11), (13), (17) over the step with its
 substeps, the forces (14), the divergence check and the per-step trace), so the env's time is not
 counted. Closed loop: the same agent driving ``parallel_env`` through the agents/base.py protocol.
+
+``adp_q`` (Q-function policy iteration): each repeat is a fresh agent run through its whole default
+training (``episodes_per_step x improvements`` = 24 episodes), so its least-squares fits, done at
+the end of every sixth episode, are amortised over the steps they use; per step it builds the
+history vector, applies ``u = -K s`` plus probing, and books the cost and forces.
 Reports the median over repeats of env-steps/s and wall time per simulated second.
 """
 
@@ -20,14 +25,17 @@ from collections.abc import Callable
 import numpy as np
 
 from agents.adp import ADPAgent
-from agents.base import EnvConfig, Transition
+from agents.adp_q import ADPQAgent
+from agents.base import Agent, EnvConfig, Transition
 from hmrc_env import parallel_env
 
 
-def _record(scenario: str, dt: float, **agent_kwargs) -> tuple[EnvConfig, list[Transition]]:
+def _record(
+    scenario: str, dt: float, factory: Callable[..., Agent] = ADPAgent, **agent_kwargs
+) -> tuple[EnvConfig, list[Transition]]:
     """One episode of transitions, driven by an ADP agent (so the observations are realistic)."""
     env = parallel_env(scenario, dt=dt)
-    agent = ADPAgent(**agent_kwargs)
+    agent = factory(**agent_kwargs)
     obs, _ = env.reset(seed=0)
     config = EnvConfig.from_env(env)
     agent.reset(0, config)
@@ -43,12 +51,22 @@ def _record(scenario: str, dt: float, **agent_kwargs) -> tuple[EnvConfig, list[T
 
 
 def agent_case(
-    scenario: str, dt: float, episodes: int, **agent_kwargs
+    scenario: str,
+    dt: float,
+    episodes: int,
+    factory: Callable[..., Agent] = ADPAgent,
+    fresh: bool = False,
+    **agent_kwargs,
 ) -> tuple[Callable[[], tuple[float, float]], int]:
-    config, transitions = _record(scenario, dt, **agent_kwargs)
-    agent = ADPAgent(**agent_kwargs)
+    """Replay one recorded episode ``episodes`` times through ``act`` + ``observe``; with ``fresh``,
+    each repeat starts from a new agent (a learner's whole training, its fits included)."""
+    config, transitions = _record(scenario, dt, factory, **agent_kwargs)
+    agent = factory(**agent_kwargs)
 
     def run() -> tuple[float, float]:
+        nonlocal agent
+        if fresh:
+            agent = factory(**agent_kwargs)
         t, c = time.perf_counter(), time.process_time()
         for e in range(episodes):
             agent.reset(e, config)
@@ -60,12 +78,22 @@ def agent_case(
     return run, episodes * len(transitions)
 
 
-def loop_case(scenario: str, dt: float, episodes: int, **agent_kwargs) -> tuple[Callable[[], tuple[float, float]], int]:
+def loop_case(
+    scenario: str,
+    dt: float,
+    episodes: int,
+    factory: Callable[..., Agent] = ADPAgent,
+    fresh: bool = False,
+    **agent_kwargs,
+) -> tuple[Callable[[], tuple[float, float]], int]:
     env = parallel_env(scenario, dt=dt)
     config = EnvConfig.from_env(env)
-    agent = ADPAgent(**agent_kwargs)
+    agent = factory(**agent_kwargs)
 
     def run() -> tuple[float, float]:
+        nonlocal agent
+        if fresh:
+            agent = factory(**agent_kwargs)
         t, c = time.perf_counter(), time.process_time()
         for e in range(episodes):
             obs, _ = env.reset(seed=e)
@@ -78,6 +106,12 @@ def loop_case(scenario: str, dt: float, episodes: int, **agent_kwargs) -> tuple[
         return time.perf_counter() - t, time.process_time() - c
 
     return run, episodes * config.n_steps
+
+
+def _frozen_adp_q() -> ADPQAgent:
+    agent = ADPQAgent()
+    agent.learning = False
+    return agent
 
 
 def measure(name: str, case: tuple[Callable[[], tuple[float, float]], int], dt: float, repeats: int) -> dict:
@@ -109,6 +143,11 @@ def main(argv: list[str] | None = None) -> int:
     measure("agent alone, adp, integrator=rk4", agent_case("paper", dt, E, integrator="rk4"), dt, r)
     measure("agent alone, adp, decentralised (2 copies)", agent_case("paper", dt, E, mode="decentralised"), dt, r)
     measure("closed loop with parallel_env, adp", loop_case("paper", dt, E), dt, r)
+    Q = ADPQAgent().config
+    EQ = Q.episodes_per_step * Q.improvements  # the whole default training, fits included
+    measure(f"agent alone, adp_q ({EQ} training episodes)", agent_case("paper", dt, EQ, ADPQAgent, True), dt, r)
+    measure("agent alone, adp_q frozen (learning off)", agent_case("paper", dt, E, _frozen_adp_q), dt, r)
+    measure(f"closed loop with parallel_env, adp_q ({EQ} ep.)", loop_case("paper", dt, EQ, ADPQAgent, True), dt, r)
     return 0
 
 

@@ -79,9 +79,11 @@ class ADPQAgent(Agent):
         self.dim, self.N, self.n_y, self.n_u = d, N, n_y, N * d
         self.M = 1 if self.mode == "centralised" else N
         lag_idx = {"velocity": np.arange(d), "motion": np.arange(2 * d), "output": np.arange(n_y)}[c.lagged]
-        L, nl, nu = c.history, lag_idx.size, self.n_u
+        # Forces add on the one rigid object (m xdd = l1 + sum_i f_i), so "sum" keeps only their sum
+        self._sum_forces = c.force_history == "sum"
+        L, nl, nu = c.history, lag_idx.size, (d if self._sum_forces else self.n_u)
         self.n_s = n_y + L * (nl + nu)
-        self.n_x = self.n_s + nu
+        self.n_x = self.n_s + self.n_u
         ylag = [n_y + j * nl + np.arange(nl) for j in range(L)]
         ulag = [n_y + L * nl + j * nu + np.arange(nu) for j in range(L)]
         # s_k[dst] = s_k-1[src]: the newest lag from y_k-1, every older lag shifted by one
@@ -161,7 +163,8 @@ class ADPQAgent(Agent):
         row[:, self._dst] = prev[:, self._src]
         row[:, :n_y] = o[:, :n_y]
         if self._u1 is not None:
-            row[:, self._u1] = o[:, n_y:]
+            u = o[:, n_y:]
+            row[:, self._u1] = u.reshape(self.M, self.N, self.dim).sum(axis=1) if self._sum_forces else u
 
     def _obs(self, observations: dict[str, np.ndarray]) -> np.ndarray:
         agents = self._env.agents
@@ -273,7 +276,7 @@ class ADPQAgent(Agent):
             Huu = H[self.n_s :, self.n_s :]
             own = None if self._improvement == "joint" else self._own[m]
             try:
-                K0 = qfit.start_gain(Y0[m], U0[m], target, Huu, own)
+                K0 = qfit.start_gain(Y0[m], U0[m], target, Huu, own, latest=self.config.episodes_per_step)
             except np.linalg.LinAlgError:
                 K0 = None
             if K0 is not None and np.isfinite(K0).all():

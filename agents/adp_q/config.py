@@ -37,6 +37,8 @@ class ADPQConfig:
     lagged : which entries of y are lagged (``ybar``): ``"velocity"`` (``xdot``, the default: with one
         lag, the least history from which the hidden reference is a linear function), ``"motion"``
         (``xdot, x``) or ``"output"`` (all of y; ``w1``'s lags are redundant, its generator is known).
+    force_history : ``"sum"`` (default: the lagged force is the sum of the robots' forces, which is
+        all the object feels, ``m xdd = l1 + sum_i f_i``) or ``"each"`` (every robot's force).
     probing : std [N] of the Gaussian probing noise added to every force component while learning.
     episodes_per_step : episodes of data collected between two policy improvements.
     improvements : policy-improvement steps; after the last one learning stops (no probing).
@@ -56,6 +58,7 @@ class ADPQConfig:
 
     history: int = 1
     lagged: Literal["velocity", "motion", "output"] = "velocity"
+    force_history: Literal["sum", "each"] = "sum"
     probing: float = 2.0
     episodes_per_step: int = 6
     improvements: int = 4
@@ -79,6 +82,8 @@ class ADPQConfig:
         _real("max_radius", self.max_radius, 0.0, 1.0, open_low=True)
         if self.lagged not in LAGGED:
             raise ValueError(f"lagged={self.lagged!r} is invalid: expected one of {LAGGED}")
+        if self.force_history not in ("sum", "each"):
+            raise ValueError(f"force_history={self.force_history!r} is invalid: expected 'sum' or 'each'")
         if self.improvement not in IMPROVEMENTS:
             raise ValueError(f"improvement={self.improvement!r} is invalid: expected one of {IMPROVEMENTS}")
 

@@ -87,7 +87,12 @@ def fit_q(S: np.ndarray, U: np.ndarray, c: np.ndarray, S_next: np.ndarray, K_tar
 
 
 def start_gain(
-    Y0: np.ndarray, U0: np.ndarray, target: np.ndarray, Huu: np.ndarray, own: np.ndarray | None = None
+    Y0: np.ndarray,
+    U0: np.ndarray,
+    target: np.ndarray,
+    Huu: np.ndarray,
+    own: np.ndarray | None = None,
+    latest: int | None = None,
 ) -> np.ndarray | None:
     """The gain of the first step of an episode, ``u_0 = -K_0 y_0``, from its measured outcomes.
 
@@ -98,7 +103,8 @@ def start_gain(
     With ``target = c_0 + V(s_1)`` per episode, fit ``target - u_0' H_uu u_0 = phi(y_0) a + 2 u_0' G y_0``
     (least squares, minimum norm: starts may all be alike) and return ``K_0 = H_uu^-1 G``; with
     ``own``, the best response of those inputs when the others follow ``u_other = -K_other y_0``
-    regressed from the data. None when there are too few episodes (fewer than ``n_u + 2``).
+    regressed from the ``latest`` starts (the others' current policy; default all). None when there
+    are too few episodes (fewer than ``n_u + 2``).
     """
     n, n_u = U0.shape
     if n < n_u + 2:
@@ -110,7 +116,8 @@ def start_gain(
     if own is None:
         return np.linalg.solve(Huu, G)
     other = np.setdiff1d(np.arange(n_u), own)
-    B, *_ = np.linalg.lstsq(Y0, U0[:, other], rcond=1e-10)  # u_other = B' y0 = -K_other y0
+    recent = slice(-latest if latest else None, None)
+    B, *_ = np.linalg.lstsq(Y0[recent], U0[recent][:, other], rcond=1e-10)  # u_other = B' y0 = -K_other y0
     K0 = np.zeros((n_u, Y0.shape[1]))
     K0[other] = -B.T
     K0[own] = np.linalg.solve(Huu[np.ix_(own, own)], G[own] - Huu[np.ix_(own, other)] @ K0[other])
@@ -162,14 +169,14 @@ def identify_closed_loop(S: np.ndarray, U: np.ndarray, S_next: np.ndarray, K: np
 def check_update(
     H: np.ndarray, K_new: np.ndarray, rho: float, excite: float, *, min_excitation: float, max_radius: float
 ) -> str | None:
-    """Why an update must be rejected, or None: non-finite, too little excitation in the data, an input
+    """Why an update must be rejected, or None: too little excitation in the data, non-finite, an input
     block ``H_uu`` that is not positive definite (the Q-function would have no minimum in u), or a new
     policy whose closed loop on the identified one-step map is not stable (``rho >= max_radius``)."""
     n_s = K_new.shape[1]
+    if not excite >= min_excitation:
+        return f"insufficient excitation: input residual ratio {excite:.3g} < min_excitation={min_excitation:g}"
     if not (np.isfinite(H).all() and np.isfinite(K_new).all()):
         return "non-finite Q-function or gain"
-    if excite < min_excitation:
-        return f"insufficient excitation: input residual ratio {excite:.3g} < min_excitation={min_excitation:g}"
     eig = np.linalg.eigvalsh(H[n_s:, n_s:])
     if eig.min() <= 1e-12 * max(abs(eig).max(), 1e-300):
         return f"input block H_uu is not positive definite (smallest eigenvalue {eig.min():.3g})"
