@@ -7,6 +7,7 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -51,6 +52,9 @@ class ADPQAgent(Agent):
         base = config if config is not None else ADPQConfig()
         self.config = dataclasses.replace(base, **overrides) if overrides else base
         self.mode = mode
+        #: The budget, resolved at the first reset when the config leaves it None.
+        self.episodes_per_step: int | None = self.config.episodes_per_step
+        self.improvements: int | None = self.config.improvements
         #: Online-learning switch: False acts frozen (no probing, nothing recorded).
         self.learning = True
         self._env: EnvConfig | None = None
@@ -96,6 +100,13 @@ class ADPQAgent(Agent):
         self._team = env.cost == "team"
         imp = c.improvement if c.improvement != "auto" else ("joint" if self._team else "best_response")
         self._improvement = "joint" if self.M == 1 else imp
+        # Budget (None: 6 episodes x 4 steps for the joint Q; 3 x 4N round-robin turns for best responses)
+        br = self._improvement == "best_response"
+        self.episodes_per_step = c.episodes_per_step or (3 if br else 6)
+        self.improvements = c.improvements if c.improvements is not None else (4 * N if br else 4)
+        # Best response: copy i's Q-function is over (s, u_i) only; the others, who hold their policy
+        # and do not probe while robot i learns (round-robin turns), are part of its world
+        self._n_q = self.n_s + (self.n_u if self._improvement == "joint" else d)
         self._env = env
 
     def _sizes(self) -> tuple[int, int, int]:
@@ -111,7 +122,7 @@ class ADPQAgent(Agent):
             raise ValueError(f"{type(self).__name__}.reset: the env's sizes changed; use a new agent for a new task")
         if self._K is None:
             self._K = np.zeros(self._sizes())
-            self._H = np.full((self.M, self.n_x, self.n_x), np.nan)
+            self._H = np.full((self.M, self._n_q, self._n_q), np.nan)
             self._K0 = np.full((self.M, self.n_u, self.n_y), np.nan)
             self._K_fit = np.zeros(self._sizes())
             if self._pending is not None:
@@ -131,22 +142,31 @@ class ADPQAgent(Agent):
         self._noise = np.zeros((M, T, self.n_u // M if M > 1 else self.n_u))
         if self._recording and self.config.probing > 0:
             self._noise = np.stack([g.standard_normal(self._noise.shape[1:]) * self.config.probing for g in self._rng])
+            if self._improvement == "best_response":  # only the robot whose turn it is probes
+                self._noise[np.arange(M) != self._turn] = 0.0
         self._Kown = self._own_gains()
         self._cost_ep = 0.0
 
     @property
+    def _turn(self) -> int:
+        """Best response: the robot that learns in the current batch (round-robin over improvement steps)."""
+        return self._done % self.M
+
+    @property
     def active(self) -> bool:
         """Whether the agent is still learning (``learning`` and improvement steps left)."""
-        return bool(self.learning) and self._done < self.config.improvements
+        return bool(self.learning) and (self.improvements is None or self._done < self.improvements)
 
     def _own_gains(self) -> np.ndarray:
         """``(M, m, n_s)``: the gain each copy applies (the joint gain when centralised, its rows else);
         also sets the first-step gains ``_K0own`` and whether they are used."""
-        self._use_K0 = self.config.history > 0 and bool(np.isfinite(self._K0).all())
         if self.M == 1:
             self._K0own = self._K0.copy()
+        else:
+            self._K0own = np.stack([self._K0[i, self._own[i]] for i in range(self.M)])
+        self._use_K0 = self.config.history > 0 and bool(np.isfinite(self._K0own).all())
+        if self.M == 1:
             return self._K.copy()
-        self._K0own = np.stack([self._K0[i, self._own[i]] for i in range(self.M)])
         return np.stack([self._K[i, self._own[i]] for i in range(self.M)])
 
     def _history(self, o: np.ndarray, k: int) -> None:
@@ -235,8 +255,8 @@ class ADPQAgent(Agent):
         start = (self._S[:, 0, : self.n_y].copy(), self._U[:, 0].copy(), self._C[:, 0].copy(), self._S[:, 1].copy())
         self._starts.append(start)
         if self.config.memory is not None:
-            self._starts = self._starts[-self.config.memory * self.config.episodes_per_step :]
-        if len(self._batch_eps) >= self.config.episodes_per_step:
+            self._starts = self._starts[-self.config.memory * self.episodes_per_step :]
+        if len(self._batch_eps) >= self.episodes_per_step:
             batch = [np.concatenate(parts, axis=1) for parts in zip(*self._batch_eps, strict=True)]
             self._batch_eps = []
             self._batches.append(batch)
@@ -245,61 +265,71 @@ class ADPQAgent(Agent):
             self._improve()
 
     def _improve(self) -> None:
-        """One policy-improvement step (``sweeps`` evaluate/improve iterations), each checked."""
-        self._done += 1
-        S, U, c, Sn = (np.concatenate(parts, axis=1) for parts in zip(*self._batches, strict=True))
+        """One policy-improvement step (``sweeps`` evaluate/improve iterations), each checked; under
+        best response only the robot whose turn it was (Gauss-Seidel)."""
+        br = self._improvement == "best_response"
+        # Off-policy data stay valid for the joint Q, not for a best response: the others' policy,
+        # part of robot i's world, changed since the older batches
+        used = self._batches[-1:] if br else self._batches
+        S, U, c, Sn = (np.concatenate(parts, axis=1) for parts in zip(*used, strict=True))
         last = self._batches[-1]
+        copies = [self._turn] if br else range(self.M)
+        self._done += 1
         for sweep in range(self.config.sweeps):
-            for m in range(self.M):
+            for m in copies:
                 K_target = self._K[m].copy()
-                if self.M > 1:  # the others' current policy, regressed from the latest batch
+                if self._improvement == "joint" and self.M > 1:  # the others' policy, from the latest batch
                     others = np.setdiff1d(np.arange(self.n_u), self._own[m])
                     G, *_ = np.linalg.lstsq(last[0][m], last[1][m][:, others], rcond=None)
                     K_target[others] = -G.T
                 self._update_copy(m, S[m], U[m], c[m], Sn[m], K_target, sweep)
             if self._updates and not self._updates[-1]["accepted"]:
                 break
-        self._update_start_gains()
+        self._update_start_gains(copies)
         self._Kown = self._own_gains()
 
-    def _update_start_gains(self) -> None:
+    def _update_start_gains(self, copies: Iterable[int]) -> None:
         """Refit every copy's first-step gain (:func:`agents.adp_q.qfit.start_gain`) on the stored
         starts, with ``V(s_1)`` from the last accepted Q-function; a non-finite result is discarded."""
-        Y0, U0, c0, S1 = (np.stack(parts, axis=1) for parts in zip(*self._starts, strict=True))
-        for m in range(self.M):
+        starts = self._starts
+        if self._improvement == "best_response":  # the others' start policy changes between batches
+            starts = starts[-self.episodes_per_step :]
+        Y0, U0, c0, S1 = (np.stack(parts, axis=1) for parts in zip(*starts, strict=True))
+        for m in copies:
             H = self._H[m]
             if not np.isfinite(H).all():
                 continue
-            K_t = self._K_fit[m]
+            rows = slice(None) if self._improvement == "joint" else self._own[m]
+            K_t = self._K_fit[m][rows]
             X1 = np.hstack((S1[m], -S1[m] @ K_t.T))
             target = c0[m] + np.einsum("ei,ij,ej->e", X1, H, X1)
-            Huu = H[self.n_s :, self.n_s :]
-            own = None if self._improvement == "joint" else self._own[m]
             try:
-                K0 = qfit.start_gain(Y0[m], U0[m], target, Huu, own, latest=self.config.episodes_per_step)
+                K0 = qfit.start_gain(Y0[m], U0[m][:, rows], target, H[self.n_s :, self.n_s :])
             except np.linalg.LinAlgError:
                 K0 = None
             if K0 is not None and np.isfinite(K0).all():
-                self._K0[m] = K0
+                self._K0[m][rows] = K0
 
     def _update_copy(
         self, m: int, S: np.ndarray, U: np.ndarray, c: np.ndarray, Sn: np.ndarray, K_target: np.ndarray, sweep: int
     ) -> None:
         cfg = self.config
         n_s = self.n_s
-        fit = qfit.fit_q(S, U, c, Sn, K_target, cfg.ridge)
         K_new = K_target.copy()
+        if self._improvement == "joint":
+            rows, U_q = slice(None), U
+        else:  # best response: Q over (s, u_own); the others' policy is part of the dynamics
+            rows, U_q = self._own[m], U[:, self._own[m]]
+        fit = qfit.fit_q(S, U_q, c, Sn, K_target[rows], cfg.ridge)
         try:
-            if self._improvement == "joint":
-                K_new = qfit.greedy_gain(fit.H, n_s)
-            else:
-                K_new[self._own[m]] = qfit.best_response_gain(fit.H, n_s, self._own[m], K_target)
+            K_new[rows] = qfit.greedy_gain(fit.H, n_s)
         except np.linalg.LinAlgError:
-            K_new = np.full_like(K_target, np.nan)
-        excite = qfit.excitation(S, U)
-        rho = qfit.identify_closed_loop(S, U, Sn, K_new) if np.isfinite(K_new).all() else math.nan
+            K_new[rows] = np.nan
+        excite = qfit.excitation(S, U_q)
+        ok = bool(np.isfinite(K_new).all())
+        rho = qfit.identify_closed_loop(S, U_q, Sn, K_new[rows]) if ok else math.nan
         reason = qfit.check_update(
-            fit.H, K_new, rho, excite, min_excitation=cfg.min_excitation, max_radius=cfg.max_radius
+            fit.H, K_new[rows], rho, excite, min_excitation=cfg.min_excitation, max_radius=cfg.max_radius
         )
         rec = {
             "step": self._done,

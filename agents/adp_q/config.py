@@ -40,8 +40,10 @@ class ADPQConfig:
     force_history : ``"sum"`` (default: the lagged force is the sum of the robots' forces, which is
         all the object feels, ``m xdd = l1 + sum_i f_i``) or ``"each"`` (every robot's force).
     probing : std [N] of the Gaussian probing noise added to every force component while learning.
-    episodes_per_step : episodes of data collected between two policy improvements.
-    improvements : policy-improvement steps; after the last one learning stops (no probing).
+    episodes_per_step : episodes of data collected between two policy improvements (``None``: 6 for
+        the joint Q-function, 3 for round-robin best responses).
+    improvements : policy-improvement steps; after the last one learning stops (no probing)
+        (``None``: 4 for the joint Q-function, 4 N turns for best responses: 24 episodes with N = 2).
     sweeps : evaluate/improve iterations per step on the stored data (1: classic policy iteration;
         more re-use the off-policy data, as LSPI does).
     memory : batches of data kept for the fits (``None``: all).
@@ -51,28 +53,31 @@ class ADPQConfig:
     max_radius : reject a policy whose closed loop on the identified one-step map has a spectral
         radius at or above this (<= 1).
     improvement : decentralised form only: ``"joint"`` (minimise the own Q over every robot's force
-        and apply one's own part), ``"best_response"`` (minimise over one's own force, the others'
-        policy regressed from the data), ``"auto"`` (joint in team scenarios, best response under
-        ``cost="individual"``).
+        and apply one's own part), ``"best_response"`` (round-robin: in turn, one robot probes and
+        learns a Q-function over its own force while the others hold theirs, then takes its greedy
+        policy; Gauss-Seidel best-response iteration), ``"auto"`` (joint in team scenarios, best
+        response under ``cost="individual"``).
     """
 
     history: int = 1
     lagged: Literal["velocity", "motion", "output"] = "velocity"
     force_history: Literal["sum", "each"] = "sum"
     probing: float = 2.0
-    episodes_per_step: int = 6
-    improvements: int = 4
+    episodes_per_step: int | None = None
+    improvements: int | None = None
     sweeps: int = 1
     memory: int | None = None
-    ridge: float = 1e-9
+    ridge: float = 1e-12
     min_excitation: float = 1e-3
     max_radius: float = 1.0
     improvement: Literal["auto", "joint", "best_response"] = "auto"
 
     def __post_init__(self) -> None:
         _int("history", self.history, 0)
-        _int("episodes_per_step", self.episodes_per_step, 1)
-        _int("improvements", self.improvements, 0)
+        if self.episodes_per_step is not None:
+            _int("episodes_per_step", self.episodes_per_step, 1)
+        if self.improvements is not None:
+            _int("improvements", self.improvements, 0)
         _int("sweeps", self.sweeps, 1)
         if self.memory is not None:
             _int("memory", self.memory, 1)

@@ -19,7 +19,6 @@ import numpy as np
 
 __all__ = [
     "QFit",
-    "best_response_gain",
     "check_update",
     "excitation",
     "fit_q",
@@ -59,7 +58,14 @@ class QFit:
     scale: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))
 
 
-def fit_q(S: np.ndarray, U: np.ndarray, c: np.ndarray, S_next: np.ndarray, K_target: np.ndarray, ridge: float) -> QFit:
+def fit_q(
+    S: np.ndarray,
+    U: np.ndarray,
+    c: np.ndarray,
+    S_next: np.ndarray,
+    K_target: np.ndarray,
+    ridge: float,
+) -> QFit:
     """Least-squares Q-function of the policy ``u = -K_target s`` from the steps ``(S, U, c, S_next)``.
 
     Solves ``min_theta |Psi theta - c|^2 + ridge |theta|^2`` with
@@ -86,14 +92,7 @@ def fit_q(S: np.ndarray, U: np.ndarray, c: np.ndarray, S_next: np.ndarray, K_tar
     return QFit(H=H, residual=res, rows=X.shape[0], scale=d)
 
 
-def start_gain(
-    Y0: np.ndarray,
-    U0: np.ndarray,
-    target: np.ndarray,
-    Huu: np.ndarray,
-    own: np.ndarray | None = None,
-    latest: int | None = None,
-) -> np.ndarray | None:
+def start_gain(Y0: np.ndarray, U0: np.ndarray, target: np.ndarray, Huu: np.ndarray) -> np.ndarray | None:
     """The gain of the first step of an episode, ``u_0 = -K_0 y_0``, from its measured outcomes.
 
     At ``k = 0`` no past is measured, so the history of ``y_0`` is padded and ``-K s_0`` is not the
@@ -101,10 +100,8 @@ def start_gain(
     linear in ``y_0`` and ``Q_0(y_0, u_0) = c_0 + V(s_1)`` is quadratic in ``(y_0, u_0)`` with the same
     input block ``H_uu`` as the stationary Q-function (the input enters ``s_1`` through the same map).
     With ``target = c_0 + V(s_1)`` per episode, fit ``target - u_0' H_uu u_0 = phi(y_0) a + 2 u_0' G y_0``
-    (least squares, minimum norm: starts may all be alike) and return ``K_0 = H_uu^-1 G``; with
-    ``own``, the best response of those inputs when the others follow ``u_other = -K_other y_0``
-    regressed from the ``latest`` starts (the others' current policy; default all). None when there
-    are too few episodes (fewer than ``n_u + 2``).
+    (least squares, minimum norm: the starts may all be alike) and return ``K_0 = H_uu^-1 G``. None when
+    there are too few episodes (fewer than ``n_u + 2``).
     """
     n, n_u = U0.shape
     if n < n_u + 2:
@@ -113,33 +110,12 @@ def start_gain(
     F = np.hstack((quadratic_features(Y0), 2.0 * (U0[:, :, None] * Y0[:, None, :]).reshape(n, -1)))
     theta, *_ = np.linalg.lstsq(F, r, rcond=1e-10)
     G = theta[F.shape[1] - n_u * Y0.shape[1] :].reshape(n_u, Y0.shape[1])
-    if own is None:
-        return np.linalg.solve(Huu, G)
-    other = np.setdiff1d(np.arange(n_u), own)
-    recent = slice(-latest if latest else None, None)
-    B, *_ = np.linalg.lstsq(Y0[recent], U0[recent][:, other], rcond=1e-10)  # u_other = B' y0 = -K_other y0
-    K0 = np.zeros((n_u, Y0.shape[1]))
-    K0[other] = -B.T
-    K0[own] = np.linalg.solve(Huu[np.ix_(own, own)], G[own] - Huu[np.ix_(own, other)] @ K0[other])
-    return K0
+    return np.linalg.solve(Huu, G)
 
 
 def greedy_gain(H: np.ndarray, n_s: int) -> np.ndarray:
     """``K = H_uu^-1 H_us``: ``u = -K s`` minimises ``[s; u]' H [s; u]`` over the whole input."""
     return np.linalg.solve(H[n_s:, n_s:], H[n_s:, :n_s])
-
-
-def best_response_gain(H: np.ndarray, n_s: int, own: np.ndarray, K_others: np.ndarray) -> np.ndarray:
-    """Rows ``own`` of the input minimising ``Q(s, u)`` over ``u_own`` when the other inputs follow
-    ``u_other = -K_others s`` (``K_others``: the full gain, only its non-own rows are read)::
-
-        K_own = H_oo^-1 (H_os - H_o,other K_other)
-    """
-    u = np.arange(H.shape[0] - n_s)
-    other = np.setdiff1d(u, own)
-    Huu = H[n_s:, n_s:]
-    rhs = H[n_s + own, :n_s] - Huu[np.ix_(own, other)] @ K_others[other]
-    return np.linalg.solve(Huu[np.ix_(own, own)], rhs)
 
 
 def excitation(S: np.ndarray, U: np.ndarray) -> float:
