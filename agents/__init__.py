@@ -46,3 +46,5 @@ register_agent("sb3", "agents.sb3_agent:SB3Agent")
 # Model-free Q-function policy iteration on the measured history (docs/adp_q.md).
 register_agent("adp_q", "agents.adp_q:ADPQAgent")
 register_agent("adp_q_decentralised", "agents.adp_q:ADPQAgent", mode="decentralised")
+# Within-episode adaptation for a changing human, from a prior learned on paper (agents/adp_q/online.py).
+register_agent("adp_q_online", "agents.adp_q.online:ADPQOnline")
