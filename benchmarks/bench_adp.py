@@ -2,6 +2,7 @@
 
     python benchmarks/bench_adp.py                 # dt = 0.01, median of 5 repeats of 4 episodes
     python benchmarks/bench_adp.py --repeats 9 --dt 0.001
+    python benchmarks/bench_adp.py --agents adp_q      # only the Q-function learner
 
 Agent alone: one episode of observations is recorded beforehand, then replayed through
 ``act`` + ``observe`` (each env step: the integration of (11), (13), (17) over the step with its
@@ -135,19 +136,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="timed repeats per case (median reported)")
     ap.add_argument("--episodes", type=int, default=4, help="episodes of 8 s per repeat")
     ap.add_argument("--dt", type=float, default=0.01, help="env control period [s] (default 0.01)")
+    ap.add_argument("--agents", choices=("all", "adp", "adp_q"), default="all", help="which agents to time")
     args = ap.parse_args(argv)
     dt, E, r = args.dt, args.episodes, args.repeats
     print(f"median of {r} repeats of {E} episodes, dt = {dt:g} s, numpy {np.__version__}")
-    measure("agent alone, adp (exponential Euler)", agent_case("paper", dt, E), dt, r)
-    measure("agent alone, adp_tuned", agent_case("paper", dt, E, config="tuned"), dt, r)
-    measure("agent alone, adp, integrator=rk4", agent_case("paper", dt, E, integrator="rk4"), dt, r)
-    measure("agent alone, adp, decentralised (2 copies)", agent_case("paper", dt, E, mode="decentralised"), dt, r)
-    measure("closed loop with parallel_env, adp", loop_case("paper", dt, E), dt, r)
-    Q = ADPQAgent().config
-    EQ = Q.episodes_per_step * Q.improvements  # the whole default training, fits included
-    measure(f"agent alone, adp_q ({EQ} training episodes)", agent_case("paper", dt, EQ, ADPQAgent, True), dt, r)
-    measure("agent alone, adp_q frozen (learning off)", agent_case("paper", dt, E, _frozen_adp_q), dt, r)
-    measure(f"closed loop with parallel_env, adp_q ({EQ} ep.)", loop_case("paper", dt, EQ, ADPQAgent, True), dt, r)
+    if args.agents in ("all", "adp"):
+        measure("agent alone, adp (exponential Euler)", agent_case("paper", dt, E), dt, r)
+        measure("agent alone, adp_tuned", agent_case("paper", dt, E, config="tuned"), dt, r)
+        measure("agent alone, adp, integrator=rk4", agent_case("paper", dt, E, integrator="rk4"), dt, r)
+        measure("agent alone, adp, decentralised (2 copies)", agent_case("paper", dt, E, mode="decentralised"), dt, r)
+        measure("closed loop with parallel_env, adp", loop_case("paper", dt, E), dt, r)
+    if args.agents in ("all", "adp_q"):
+        EQ = 6 * 4  # the centralised default budget (episodes_per_step x improvements), fits included
+        measure(f"agent alone, adp_q ({EQ} training episodes)", agent_case("paper", dt, EQ, ADPQAgent, True), dt, r)
+        measure("agent alone, adp_q frozen (learning off)", agent_case("paper", dt, E, _frozen_adp_q), dt, r)
+        measure(f"closed loop with parallel_env, adp_q ({EQ} ep.)", loop_case("paper", dt, EQ, ADPQAgent, True), dt, r)
     return 0
 
 

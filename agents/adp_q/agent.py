@@ -90,11 +90,22 @@ class ADPQAgent(Agent):
         self.n_x = self.n_s + self.n_u
         ylag = [n_y + j * nl + np.arange(nl) for j in range(L)]
         ulag = [n_y + L * nl + j * nu + np.arange(nu) for j in range(L)]
-        # s_k[dst] = s_k-1[src]: the newest lag from y_k-1, every older lag shifted by one
-        self._dst = np.concatenate([*ylag, *ulag[1:]]).astype(int) if L else np.zeros(0, int)
-        self._src = np.concatenate([lag_idx, *ylag[:-1], *ulag[:-1]]).astype(int) if L else np.zeros(0, int)
-        self._u1 = ulag[0] if L else None
-        self._lag_idx, self._ylag = lag_idx, ylag
+        # The history is linear in the observation o_k = [y_k, forces_k-1] and s_k-1:
+        #   s_k = Ao o_k + As s_k-1,  and before the episode s_-1 = Pad o_0 (at rest, no force)
+        n_obs = n_y + self.n_u
+        Ao, As, Pad = np.zeros((self.n_s, n_obs)), np.zeros((self.n_s, self.n_s)), np.zeros((self.n_s, n_obs))
+        Ao[np.arange(n_y), np.arange(n_y)] = 1.0
+        Pad[np.arange(n_y), np.arange(n_y)] = 1.0
+        if L:
+            dst = np.concatenate([*ylag, *ulag[1:]]).astype(int)  # newest y lag from y_k-1, older ones shifted
+            src = np.concatenate([lag_idx, *ylag[:-1], *ulag[:-1]]).astype(int)
+            As[dst, src] = 1.0
+            for i in range(N):  # the newest force lag: the sum of the robots' forces, or every force
+                cols = n_y + i * d + np.arange(d)
+                Ao[ulag[0], cols if self._sum_forces else ulag[0] - ulag[0][0] + n_y] = 1.0
+            for yl in ylag:
+                Pad[yl, lag_idx] = 1.0
+        self._Ao, self._As, self._A0 = Ao, As, Ao + As @ Pad
         self._slices = [slice(i * d, (i + 1) * d) for i in range(N)]
         self._own = [np.arange(i * d, (i + 1) * d) for i in range(N)]
         self._team = env.cost == "team"
@@ -146,6 +157,9 @@ class ADPQAgent(Agent):
                 self._noise[np.arange(M) != self._turn] = 0.0
         self._Kown = self._own_gains()
         self._cost_ep = 0.0
+        self._S0, self._U0, self._C0 = self._S[0], self._U[0], self._C[0]
+        self._a0 = config.agents[0]
+        self._out = list(zip(config.agents, self._slices, strict=True))
 
     @property
     def _turn(self) -> int:
@@ -170,21 +184,12 @@ class ADPQAgent(Agent):
         return np.stack([self._K[i, self._own[i]] for i in range(self.M)])
 
     def _history(self, o: np.ndarray, k: int) -> None:
-        """Write ``s_k`` of every copy from its observations ``o (M, n_obs)`` into ``self._S[:, k]``."""
-        S, n_y = self._S, self.n_y
-        if k == 0:  # before the episode: at rest where it starts, no force (rows with pads are not fitted)
-            prev = np.zeros((self.M, self.n_s))
-            prev[:, :n_y] = o[:, :n_y]
-            for yl in self._ylag:
-                prev[:, yl] = o[:, self._lag_idx]
+        """Write ``s_k`` of every copy from its observations ``o (M, n_obs)`` into ``self._S[:, k]``
+        (rows k < L hold padded lags and are never fitted)."""
+        if k == 0:
+            self._S[:, 0] = o @ self._A0.T
         else:
-            prev = S[:, k - 1]
-        row = S[:, k]
-        row[:, self._dst] = prev[:, self._src]
-        row[:, :n_y] = o[:, :n_y]
-        if self._u1 is not None:
-            u = o[:, n_y:]
-            row[:, self._u1] = u.reshape(self.M, self.N, self.dim).sum(axis=1) if self._sum_forces else u
+            self._S[:, k] = o @ self._Ao.T + self._S[:, k - 1] @ self._As.T
 
     def _obs(self, observations: dict[str, np.ndarray]) -> np.ndarray:
         agents = self._env.agents
@@ -199,6 +204,15 @@ class ADPQAgent(Agent):
         k = self._k
         T = self._env.n_steps
         kk = min(k, T)  # past the horizon (the env would have raised): reuse the last row
+        if self.M == 1 and k > 0:  # the hot path: s_k = Ao o_k + As s_k-1, f = -K s_k
+            S0 = self._S0
+            s0 = S0[kk]
+            np.dot(self._Ao, observations[self._a0], out=s0)
+            s0 += self._As @ S0[kk - 1]
+            f = -(self._Kown[0] @ s0)
+            if self._recording and k < T:
+                f += self._noise[0, k]
+            return self._emit(f, observations)
         self._history(self._obs(observations), kk)
         s = self._S[:, kk]
         if k == 0 and self._use_K0:  # the padded history is not a state: the first-step gain on y_0
@@ -214,30 +228,40 @@ class ADPQAgent(Agent):
             if self._recording and k < T:
                 f += self._noise[:, k]
             f = f.reshape(-1)
-        if not np.isfinite(f).all():
+        return self._emit(f, observations)
+
+    def _emit(self, f: np.ndarray, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Finite (zero if not), clipped to ``force_limit``, float32 forces per robot; advances the step."""
+        if not math.isfinite(f @ f):
             self._nonfinite += 1
             f = np.zeros(self.n_u)
         lim = self._env.force_limit
-        f32 = np.clip(f, -lim, lim).astype(np.float32)
-        self._k = k + 1
-        return {a: f32[sl] for a, sl in zip(self._env.agents, self._slices, strict=True) if a in observations}
+        np.minimum(np.maximum(f, -lim, out=f), lim, out=f)
+        f32 = f.astype(np.float32)
+        if self.M == 1 and self._recording and self._k < self._env.n_steps:
+            self._U0[self._k] = f32
+        self._k += 1
+        return {a: f32[sl] for a, sl in self._out if a in observations}
 
     def observe(self, transition: Transition) -> None:
         """Book the step's cost and applied forces; at the episode's end store it and, after every
         ``episodes_per_step`` episodes, run a policy-improvement step."""
-        if self._env is None or not transition.rewards:
+        rew = transition.rewards
+        if self._env is None or not rew:
             return
         k = self._k - 1
-        agents = self._env.agents
-        rew = transition.rewards
-        team_cost = -float(rew[agents[0]]) if self._team else -float(sum(rew.values()))
+        team_cost = -float(rew[self._a0]) if self._team else -float(sum(rew.values()))
         self._cost_ep += team_cost
         if not self._recording or not 0 <= k < self._env.n_steps:
             return
-        if self.M == 1:
-            self._C[0, k] = team_cost
-        else:
-            self._C[:, k] = [-float(rew[a]) for a in agents]
+        if self.M == 1:  # the forces were booked by act (as applied: clipped, float32)
+            self._C0[k] = team_cost
+            if k + 1 == self._env.n_steps and transition.next_observations:
+                self._history(self._obs(transition.next_observations), k + 1)
+                self._store_episode()
+            return
+        agents = self._env.agents
+        self._C[:, k] = [-float(rew[a]) for a in agents]
         nxt = transition.next_observations
         o = self._obs(nxt) if nxt else None
         self._U[:, k] = o[:, self.n_y :] if o is not None else self._U[:, k]

@@ -126,8 +126,17 @@ def excitation(S: np.ndarray, U: np.ndarray) -> float:
         return 0.0
     d = np.sqrt(np.mean(S * S, axis=0))
     d = np.where(d > 0, d, 1.0)
-    G, *_ = np.linalg.lstsq(S / d, U, rcond=None)
-    return float(np.linalg.norm(U - (S / d) @ G) / nu)
+    Sd = S / d
+    G = _regress(Sd, U)
+    return float(np.linalg.norm(U - Sd @ G) / nu)
+
+
+def _regress(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """Least squares ``X G = Y`` by the normal equations with a 1e-10 relative ridge (``X`` has RMS-scaled
+    columns, so this is well conditioned; a redundant history direction gets the minimum-norm answer)."""
+    A = X.T @ X
+    A[np.diag_indices(A.shape[0])] += 1e-10 * max(float(np.trace(A)) / A.shape[0], 1e-300)
+    return np.linalg.solve(A, X.T @ Y)
 
 
 def identify_closed_loop(S: np.ndarray, U: np.ndarray, S_next: np.ndarray, K: np.ndarray) -> float:
@@ -136,8 +145,7 @@ def identify_closed_loop(S: np.ndarray, U: np.ndarray, S_next: np.ndarray, K: np
     X = np.hstack((S, U))
     d = np.sqrt(np.mean(X * X, axis=0))
     d = np.where(d > 0, d, 1.0)
-    F, *_ = np.linalg.lstsq(X / d, S_next, rcond=1e-10)
-    F = (F / d[:, None]).T
+    F = (_regress(X / d, S_next) / d[:, None]).T
     n_s = S.shape[1]
     return float(np.max(np.abs(np.linalg.eigvals(F[:, :n_s] - F[:, n_s:] @ K))))
 
