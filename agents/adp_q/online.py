@@ -12,8 +12,12 @@ prior's Q-function::
 
 then takes the greedy policy if the update passes the same checks as offline (excitation, positive
 definite ``H_uu``, stable identified closed loop); a rejected update keeps the current policy and is
-logged. Probing (``probing``, default 0.5 N) keeps the input identifiable within the episode and costs
-J. Measured figures and what adaptation buys are in docs/adp_q.md.
+logged. Probing (``probing``, default 0.1 N) keeps the input identifiable within the episode and costs
+J. Measured (docs/adp_q.md): it does not beat the fixed prior. On ``randomized_human`` the prior alone
+scores 1.038 J* (mean of 25 episodes, max 1.110) and this form 1.047 (max 1.121); on
+``adaptive_human`` 1.0995 against 1.102. With more probing (0.2-0.5 N) it is worse, and one
+0.2 N run had an episode at 444 J*: short windows of one decaying transient identify the loop too
+poorly for the closed-loop check to catch every bad update.
 """
 
 from __future__ import annotations
@@ -68,9 +72,10 @@ class ADPQOnline(ADPQAgent):
     Parameters
     ----------
     prior : a JSON file from :func:`learn_paper_prior` (default: the shipped ``paper`` prior).
-    update_every : steps between two refits (>= 1).  window : steps of the sliding window (>= 10).
-    prior_weight : weight of the pull towards the prior's Q-function (>= 0; in units of unit-norm
-        feature columns, so 1 is one step's worth).
+    update_every : steps between two refits (>= 1, default 100).  window : steps of the sliding
+        window (>= 10, default 300).
+    prior_weight : weight of the pull towards the prior's Q-function (>= 0, default 10; in units of
+        unit-norm feature columns).
     **overrides : :class:`~agents.adp_q.config.ADPQConfig` fields (``probing``, ``ridge``, ``history``
         and ``lagged`` must match the prior's, ``min_excitation``, ``max_radius``).
 
@@ -84,11 +89,11 @@ class ADPQOnline(ADPQAgent):
         prior: str | Path | None = None,
         *,
         update_every: int = 100,
-        window: int = 200,
-        prior_weight: float = 1.0,
+        window: int = 300,
+        prior_weight: float = 10.0,
         **overrides: Any,
     ) -> None:
-        overrides.setdefault("probing", 0.5)
+        overrides.setdefault("probing", 0.1)
         super().__init__(ADPQConfig(), **overrides)
         for name, v, low in (("update_every", update_every, 1), ("window", window, 10)):
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
