@@ -11,7 +11,6 @@ from agents.adp_q import ADPQAgent, ADPQConfig, qfit
 from hmrc_env import parallel_env
 from train.evaluate import evaluate
 
-
 SHORT = {"horizon": 2.0}  # 200 steps: enough for the protocol tests, which do not score the optimum
 
 
@@ -178,3 +177,15 @@ def test_state_observation_is_rejected():
     env = parallel_env("paper", observation="state")
     with pytest.raises(ValueError, match="observation"):
         ADPQAgent().reset(0, EnvConfig.from_env(env))
+
+
+def test_online_form_adapts_within_episodes_and_stays_finite():
+    agent = make_agent("adp_q_online", update_every=50)
+    res = evaluate(agent, "paper", [0], 1, {"horizon": 3.0}, plot=False)  # (adaptive_human: see docs)
+    d = agent.diagnostics()
+    assert d["accepted"] + d["rejected"] >= 4  # it refits every 50 steps
+    assert res.episodes[0]["J_ratio"] < 3.0 and d["nonfinite_forces"] == 0
+    with pytest.raises(ValueError, match="window"):
+        make_agent("adp_q_online", window=3)
+    with pytest.raises(ValueError, match="sizes"):
+        agent.reset(0, EnvConfig.from_env(parallel_env("many_robots")))
