@@ -1,13 +1,19 @@
-"""Throughput of the ADP agent (agents/adp.py): env steps/s of the agent alone and of the closed loop.
+"""Throughput of the ADP agents (agents/adp/, agents/adp_q/): env steps/s of the agent alone and of the closed loop.
 
     python benchmarks/bench_adp.py                 # dt = 0.01, median of 5 repeats of 4 episodes
     python benchmarks/bench_adp.py --repeats 9 --dt 0.001
+    python benchmarks/bench_adp.py --agents adp_q      # only the Q-function learner
 
 Agent alone: one episode of observations is recorded beforehand, then replayed through
 ``act`` + ``observe`` (each env step: the integration of (11), (13), (17) over the step with its
 substeps, the forces (14), the divergence check and the per-step trace), so the env's time is not
 counted. Closed loop: the same agent driving ``parallel_env`` through the project's episode runner
 (``train.evaluate.run_episode``, which also does the evaluator's per-step bookkeeping).
+
+``adp_q`` (Q-function policy iteration): each repeat is a fresh agent run through its whole default
+training (``episodes_per_step x improvements`` = 24 episodes), so its least-squares fits, done at
+the end of every sixth episode, are amortised over the steps they use; per step it builds the
+history vector, applies ``u = -K s`` plus probing, and books the cost and forces.
 Reports the median over repeats of env-steps/s and wall time per simulated second.
 """
 
@@ -21,6 +27,7 @@ from collections.abc import Callable
 import numpy as np
 
 from agents.adp import ADPAgent
+from agents.adp_q import ADPQAgent
 from agents.base import Agent, EnvConfig, Transition
 from hmrc_env import parallel_env
 from train.evaluate import run_episode
@@ -44,21 +51,33 @@ class _Recording(Agent):
         self.inner.observe(transition)
 
 
-def _record(scenario: str, dt: float, **agent_kwargs) -> tuple[EnvConfig, list[Transition]]:
+def _record(
+    scenario: str, dt: float, factory: Callable[..., Agent] = ADPAgent, **agent_kwargs
+) -> tuple[EnvConfig, list[Transition]]:
     """One episode of transitions, driven by an ADP agent (so the observations are realistic)."""
     env = parallel_env(scenario, dt=dt)
-    agent = _Recording(ADPAgent(**agent_kwargs))
+    agent = _Recording(factory(**agent_kwargs))
     run_episode(env, agent, 0)
     return EnvConfig.from_env(env), agent.transitions
 
 
 def agent_case(
-    scenario: str, dt: float, episodes: int, **agent_kwargs
+    scenario: str,
+    dt: float,
+    episodes: int,
+    factory: Callable[..., Agent] = ADPAgent,
+    fresh: bool = False,
+    **agent_kwargs,
 ) -> tuple[Callable[[], tuple[float, float]], int]:
-    config, transitions = _record(scenario, dt, **agent_kwargs)
-    agent = ADPAgent(**agent_kwargs)
+    """Replay one recorded episode ``episodes`` times through ``act`` + ``observe``; with ``fresh``,
+    each repeat starts from a new agent (a learner's whole training, its fits included)."""
+    config, transitions = _record(scenario, dt, factory, **agent_kwargs)
+    agent = factory(**agent_kwargs)
 
     def run() -> tuple[float, float]:
+        nonlocal agent
+        if fresh:
+            agent = factory(**agent_kwargs)
         t, c = time.perf_counter(), time.process_time()
         for e in range(episodes):
             agent.reset(e, config)
@@ -70,18 +89,34 @@ def agent_case(
     return run, episodes * len(transitions)
 
 
-def loop_case(scenario: str, dt: float, episodes: int, **agent_kwargs) -> tuple[Callable[[], tuple[float, float]], int]:
+def loop_case(
+    scenario: str,
+    dt: float,
+    episodes: int,
+    factory: Callable[..., Agent] = ADPAgent,
+    fresh: bool = False,
+    **agent_kwargs,
+) -> tuple[Callable[[], tuple[float, float]], int]:
     env = parallel_env(scenario, dt=dt)
     config = EnvConfig.from_env(env)
-    agent = ADPAgent(**agent_kwargs)
+    agent = factory(**agent_kwargs)
 
     def run() -> tuple[float, float]:
+        nonlocal agent
+        if fresh:
+            agent = factory(**agent_kwargs)
         t, c = time.perf_counter(), time.process_time()
         for e in range(episodes):
             run_episode(env, agent, e, config=config)
         return time.perf_counter() - t, time.process_time() - c
 
     return run, episodes * config.n_steps
+
+
+def _frozen_adp_q() -> ADPQAgent:
+    agent = ADPQAgent()
+    agent.learning = False
+    return agent
 
 
 def measure(name: str, case: tuple[Callable[[], tuple[float, float]], int], dt: float, repeats: int) -> dict:
@@ -105,14 +140,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="timed repeats per case (median reported)")
     ap.add_argument("--episodes", type=int, default=4, help="episodes of 8 s per repeat")
     ap.add_argument("--dt", type=float, default=0.01, help="env control period [s] (default 0.01)")
+    ap.add_argument("--agents", choices=("all", "adp", "adp_q"), default="all", help="which agents to time")
     args = ap.parse_args(argv)
     dt, E, r = args.dt, args.episodes, args.repeats
     print(f"median of {r} repeats of {E} episodes, dt = {dt:g} s, numpy {np.__version__}")
-    measure("agent alone, adp (exponential Euler)", agent_case("paper", dt, E), dt, r)
-    measure("agent alone, adp_tuned", agent_case("paper", dt, E, config="tuned"), dt, r)
-    measure("agent alone, adp, integrator=rk4", agent_case("paper", dt, E, integrator="rk4"), dt, r)
-    measure("agent alone, adp, decentralised (2 copies)", agent_case("paper", dt, E, mode="decentralised"), dt, r)
-    measure("closed loop with parallel_env, adp", loop_case("paper", dt, E), dt, r)
+    if args.agents in ("all", "adp"):
+        measure("agent alone, adp (exponential Euler)", agent_case("paper", dt, E), dt, r)
+        measure("agent alone, adp_tuned", agent_case("paper", dt, E, config="tuned"), dt, r)
+        measure("agent alone, adp, integrator=rk4", agent_case("paper", dt, E, integrator="rk4"), dt, r)
+        measure("agent alone, adp, decentralised (2 copies)", agent_case("paper", dt, E, mode="decentralised"), dt, r)
+        measure("closed loop with parallel_env, adp", loop_case("paper", dt, E), dt, r)
+    if args.agents in ("all", "adp_q"):
+        EQ = 6 * 4  # the centralised default budget (episodes_per_step x improvements), fits included
+        measure(f"agent alone, adp_q ({EQ} training episodes)", agent_case("paper", dt, EQ, ADPQAgent, True), dt, r)
+        measure("agent alone, adp_q frozen (learning off)", agent_case("paper", dt, E, _frozen_adp_q), dt, r)
+        measure(f"closed loop with parallel_env, adp_q ({EQ} ep.)", loop_case("paper", dt, EQ, ADPQAgent, True), dt, r)
     return 0
 
 
