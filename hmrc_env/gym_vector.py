@@ -18,9 +18,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from hmrc_env.parallel import env_params
+from hmrc_env.optimum import cached_reference
+from hmrc_env.parallel import env_params, resolve_optimum_info
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import FORCE_SCALE, Scaling, episode_reference
+from hmrc_env.scaling import FORCE_SCALE, Scaling
 from hmrc_env.sim import OBSERVATIONS, Simulator
 
 __all__ = ["HMRCGymVectorEnv"]
@@ -38,7 +39,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
       ignores its action and returns the reset observation, reward 0 and no termination.
     * ``infos``: ``J`` (each episode's cost so far) and, with ``optimum_info``, ``J_star`` and
       ``J_ratio``, each ``(B,)`` with its ``_``-prefixed mask; on the step that truncates an
-      episode they are its J, J* and J/J*.
+      episode they are its J, J* and J/J* (``optimum_info`` as in the ``ParallelEnv``: by default
+      on unless every episode draws a new human or is very long).
 
     Same keyword arguments as the ``ParallelEnv`` (``max_cycles``, ``normalize``, ``force_scale``,
     ``optimum_info``, ``observation`` and any ``HMRCParams`` field); no rendering.
@@ -55,7 +57,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         max_cycles: int | None = None,
         normalize: bool = False,
         force_scale: float | None = None,
-        optimum_info: bool = True,
+        optimum_info: bool | None = None,
         **overrides: Any,
     ) -> None:
         if observation not in OBSERVATIONS:
@@ -65,7 +67,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.sim = Simulator(p, num_envs, observation, cost_terms=False)
         self.num_envs = num_envs
-        self.optimum_info = optimum_info
+        self.optimum_info = resolve_optimum_info(optimum_info, p)
         scale = FORCE_SCALE if force_scale is None else force_scale
         self.scaling = Scaling.of(p, observation, scale) if normalize else None
         bound = 1.0 if normalize else p.force_limit
@@ -129,7 +131,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         self._J[envs] = 0.0
         if self.optimum_info:
             for b in envs.tolist():
-                self._J_star[b] = episode_reference(self.sim.episode_params[b], self.sim.systems_for(b)).J_star
+                self._J_star[b] = cached_reference(self.sim.episode_params[b], self.sim.systems_for(b)).J_star
 
     def _observe(self) -> np.ndarray:
         obs = self.sim.observe(np.empty((self.num_envs, self.sim.n_obs), np.float32))

@@ -35,6 +35,7 @@ raises :class:`ModelError`, a ``ValueError`` that says the model, not a policy, 
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -52,6 +53,7 @@ __all__ = [
     "Reference",
     "Stage",
     "best_response",
+    "cached_reference",
     "coupled_riccati_residual",
     "dare_residual",
     "dlqr",
@@ -574,6 +576,21 @@ def reference(params: HMRCParams, systems: Sequence[SampledSystem] | None = None
         robots = nash_costs(params, systems)
         return Reference(float(np.sum(robots)), J_zero, robots, "Nash equilibrium")
     return Reference(reference_cost(params, systems), J_zero, None, "team optimum")
+
+
+_REFERENCES: weakref.WeakKeyDictionary[HMRCParams, Reference] = weakref.WeakKeyDictionary()
+
+
+def cached_reference(params: HMRCParams, systems: Sequence[SampledSystem] | None = None) -> Reference:
+    """:func:`reference`, solved once per parameter object and kept while the object lives.
+
+    An episode of a fixed-system scenario reuses its env's parameter object, so every episode of
+    such an env shares one solve; a randomised human is a new object (and a new solve) per episode.
+    """
+    ref = _REFERENCES.get(params)
+    if ref is None:
+        ref = _REFERENCES[params] = reference(params, systems)
+    return ref
 
 
 def score(J: float, ref: Reference) -> float:

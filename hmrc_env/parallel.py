@@ -12,12 +12,27 @@ from pettingzoo import ParallelEnv
 
 from hmrc_env import model
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
+from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import FORCE_SCALE, Scaling, episode_reference
+from hmrc_env.scaling import FORCE_SCALE, Scaling
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, Simulator, check_seed
 
 __all__ = ["HMRCParallelEnv", "env_params"]
+
+
+#: The default ``optimum_info`` is off for episodes longer than this (J* costs O(steps) to solve).
+OPTIMUM_INFO_MAX_STEPS = 100_000
+
+
+def resolve_optimum_info(optimum_info: bool | None, p: HMRCParams) -> bool:
+    """``optimum_info`` as given, or by default on unless every episode draws a new system or the
+    episode is longer than :data:`OPTIMUM_INFO_MAX_STEPS`."""
+    if optimum_info is None:
+        return p.randomization is None and p.n_steps <= OPTIMUM_INFO_MAX_STEPS
+    if not isinstance(optimum_info, bool):
+        raise TypeError(f"optimum_info={optimum_info!r} is invalid: expected None, True or False")
+    return optimum_info
 
 
 def env_params(scenario: str | HMRCParams, max_cycles: int | None = None, **overrides: Any) -> HMRCParams:
@@ -128,12 +143,15 @@ class HMRCParallelEnv(ParallelEnv):
     unweighted integrals ``cost_position`` and ``cost_velocity``, this robot's ``cost_force``
     (``dt R_i |f_i|^2``), its total ``cost`` (= -reward in SI units), ``force_clipped`` and the
     applied ``force`` (N). ``J`` is the episode's cost so far (the team cost, or the sum of the
-    robots' costs under ``cost="individual"``), and with ``optimum_info`` (default) ``J_star``, the
-    episode's exact optimum (``hmrc_env.optimum.reference``, the evaluator's J*), and
-    ``J_ratio = J / J_star``: at truncation they are the episode's J, J* and J/J*, so any library's
-    info logger reports the distance to the optimum. J* is solved once per distinct episode system:
-    once per env on a fixed-system scenario, but at every reset in ``randomized_human``, where the
-    solve costs about as much as the 800-step episode itself; ``optimum_info=False`` skips it.
+    robots' costs under ``cost="individual"``), and with ``optimum_info`` ``J_star``, the episode's
+    exact optimum (``hmrc_env.optimum.reference``, the evaluator's J*), and ``J_ratio = J / J_star``.
+    At truncation they are the episode's J, J* and J/J*, so any library's info logger reports the
+    distance to the optimum. J* is solved at the reset of each distinct episode system
+    (``hmrc_env.optimum.cached_reference``): once per env on a fixed-system scenario.
+    ``optimum_info=None`` (default) turns it on except where that is costly: when every episode draws
+    a new human (``randomized_human``: one solve per episode, about as costly as the episode itself)
+    or an episode is longer than ``OPTIMUM_INFO_MAX_STEPS`` (100,000) steps; ``True`` or ``False``
+    force it on or off.
 
     ``reset`` returns infos with the same keys, types and shapes (zero costs, zero forces), as
     TorchRL builds its info spec from them. Every agent's info holds its own arrays.
@@ -141,7 +159,7 @@ class HMRCParallelEnv(ParallelEnv):
     ## Arguments
 
     ``parallel_env(scenario="paper", *, observation="output", render_mode=None, max_cycles=None,
-    normalize=False, force_scale=None, optimum_info=True, memory_budget_gib=8.0, **overrides)``:
+    normalize=False, force_scale=None, optimum_info=None, memory_budget_gib=8.0, **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
     raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
@@ -173,7 +191,7 @@ class HMRCParallelEnv(ParallelEnv):
         max_cycles: int | None = None,
         normalize: bool = False,
         force_scale: float | None = None,
-        optimum_info: bool = True,
+        optimum_info: bool | None = None,
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
@@ -183,12 +201,11 @@ class HMRCParallelEnv(ParallelEnv):
             )
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
-        for name, flag in (("normalize", normalize), ("optimum_info", optimum_info)):
-            if not isinstance(flag, bool):
-                raise TypeError(f"{name}={flag!r} is invalid: expected True or False")
+        if not isinstance(normalize, bool):
+            raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.max_cycles = p.n_steps
-        self.optimum_info = optimum_info
+        self.optimum_info = resolve_optimum_info(optimum_info, p)
         # The learner-friendly units (hmrc_env.scaling); None in SI units.
         if force_scale is not None and not normalize:
             raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
@@ -251,7 +268,7 @@ class HMRCParallelEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         obs = self._observations()
         self._J = 0.0
-        self._ref = episode_reference(self.episode_params, self.sampled_systems()) if self.optimum_info else None
+        self._ref = cached_reference(self.episode_params, self.sampled_systems()) if self.optimum_info else None
         N = self.params.n_robots
         infos = self._infos(np.zeros(N), 0.0, 0.0, np.zeros(N), np.zeros(N, bool))
         if self.render_mode == "human":

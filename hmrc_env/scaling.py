@@ -17,35 +17,17 @@ force cost of random unit-scale actions swamps the task. The normalised view cha
 
 from __future__ import annotations
 
-import weakref
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from hmrc_env import model
+from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 
-if TYPE_CHECKING:
-    from hmrc_env.optimum import Reference
-
-__all__ = ["FORCE_SCALE", "Scaling", "episode_reference"]
+__all__ = ["FORCE_SCALE", "Scaling"]
 
 FORCE_SCALE = 10.0  # N per action unit in the normalised view
-
-# J*, J_zero of each distinct episode system, keyed by its parameter object (an episode of a
-# fixed-system scenario reuses the env's params object, so it is solved once per env).
-_REFERENCES: weakref.WeakKeyDictionary[HMRCParams, Reference] = weakref.WeakKeyDictionary()
-
-
-def episode_reference(params: HMRCParams, systems: list[model.SampledSystem] | None = None) -> Reference:
-    """The exact reference (``J*``, ``J_zero``) of one episode's own parameters, cached per object."""
-    ref = _REFERENCES.get(params)
-    if ref is None:
-        from hmrc_env.optimum import reference  # the solvers are only needed once per system
-
-        ref = _REFERENCES[params] = reference(params, systems)
-    return ref
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,7 +58,7 @@ class Scaling:
         obs[L.vel] = x_scale / 1.0  # metres per second over the 1 s time unit
         obs[n_z:] = float(force_scale)
         nominal = params if params.randomization is None else params.replace(randomization=None)
-        ref = episode_reference(nominal)
+        ref = cached_reference(nominal)
         return cls(float(force_scale), obs.astype(np.float32), ref.J_star / params.n_steps)
 
     def forces(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

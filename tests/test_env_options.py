@@ -50,7 +50,7 @@ def test_max_cycles():
 
 @pytest.mark.parametrize("scenario", ["paper", "individual_costs", "randomized_human"])
 def test_final_info_is_the_episode_cost_and_its_optimum(scenario):
-    e = parallel_env(scenario, max_cycles=50)
+    e = parallel_env(scenario, max_cycles=50, optimum_info=True)
     e.reset(seed=3)
     ref = reference(e.episode_params)
     total = 0.0
@@ -64,6 +64,13 @@ def test_final_info_is_the_episode_cost_and_its_optimum(scenario):
     assert all(trunc.values())
 
 
+def _run_to_truncation(e, seed):
+    e.reset(seed=seed)
+    while e.agents:
+        _, _, _, _, infos = e.step(_zero(e))
+    return infos
+
+
 def test_optimum_info_is_optional_and_solved_once_per_system(monkeypatch):
     calls = []
     import hmrc_env.optimum
@@ -71,15 +78,19 @@ def test_optimum_info_is_optional_and_solved_once_per_system(monkeypatch):
     real = hmrc_env.optimum.reference
     monkeypatch.setattr(hmrc_env.optimum, "reference", lambda *a, **k: calls.append(1) or real(*a, **k))
     e = parallel_env("paper", max_cycles=2)
+    assert e.optimum_info  # the default on a fixed system
     for seed in range(3):
-        e.reset(seed=seed)
+        assert np.isfinite(_run_to_truncation(e, seed)["robot_0"]["J_ratio"])
+    assert not parallel_env("paper", horizon=1e4).optimum_info  # 10^6 steps: too long to solve by default
     assert len(calls) == 1  # a fixed system: one solve for every episode
-    r = parallel_env("randomized_human", max_cycles=2)
-    r.reset(seed=0), r.reset(seed=1)
+    r = parallel_env("randomized_human", max_cycles=2, optimum_info=True)
+    _run_to_truncation(r, 0), _run_to_truncation(r, 1)
     assert len(calls) == 3  # one per drawn human
-    off = parallel_env("randomized_human", max_cycles=2, optimum_info=False)
-    _, infos = off.reset(seed=0)
+    default = parallel_env("randomized_human", max_cycles=2)  # a new human each episode: off by default
+    infos = _run_to_truncation(default, 0)
     assert "J" in infos["robot_0"] and "J_star" not in infos["robot_0"] and len(calls) == 3
+    with pytest.raises(TypeError, match="optimum_info"):
+        parallel_env("paper", optimum_info="yes")
 
 
 def test_normalize_keeps_the_physics_in_other_units():

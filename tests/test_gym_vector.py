@@ -11,7 +11,12 @@ from hmrc_env.gym_vector import HMRCGymVectorEnv
 
 @pytest.mark.parametrize(
     ("scenario", "kwargs"),
-    [("randomized_human", {}), ("noisy", {"normalize": True}), ("individual_costs", {}), ("spatial", {})],
+    [
+        ("randomized_human", {"optimum_info": True}),
+        ("noisy", {"normalize": True}),
+        ("individual_costs", {}),
+        ("spatial", {}),
+    ],
 )
 def test_matches_sync_vector_env_through_autoresets(scenario, kwargs):
     B, n = 3, 5

@@ -50,7 +50,7 @@ import scipy.stats
 
 from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
 from hmrc_env import parallel_env, scenario_names
-from hmrc_env.optimum import Reference, reference, score
+from hmrc_env.optimum import Reference, cached_reference, reference, score
 from hmrc_env.params import HMRCParams
 from train.common import add_env_overrides, atomic_write, jsonable, parse_key_value, write_csv
 from train.plots import plot_trajectory
@@ -199,16 +199,11 @@ def run_episode(
     return out
 
 
-def episode_reference(env: Any, cache: dict[int, tuple[HMRCParams, Reference]]) -> Reference:
+def episode_reference(env: Any) -> Reference:
     """:func:`hmrc_env.optimum.reference` of the episode ``env`` last ran (``env.episode_params``),
-    computed once per distinct parameters (every episode when the human is randomised): ``cache``
-    holds the last few, with their parameters (so that an id is never reused while cached)."""
-    pe = env.episode_params
-    if id(pe) not in cache:
-        if len(cache) > 8:
-            cache.clear()
-        cache[id(pe)] = (pe, reference(pe))
-    return cache[id(pe)][1]
+    solved once per distinct parameters (:func:`hmrc_env.optimum.cached_reference`, the cache the
+    env's own J/J* info uses: every episode when the human is randomised)."""
+    return cached_reference(env.episode_params, env.sampled_systems())
 
 
 def run_batch(
@@ -300,7 +295,6 @@ def evaluate(
     config = EnvConfig.from_env(env)
     p = env.params
     scen = env.scenario
-    refs: dict[int, tuple[HMRCParams, Reference]] = {}  # by id of the episode params
     rows: list[dict[str, Any]] = []
     trajectory = None
     from tqdm.auto import tqdm
@@ -314,7 +308,7 @@ def evaluate(
                 record = plot and run == 0 and e == episodes - 1
                 ep = run_episode(env, ag, int(seed) if e == 0 else None, config=config, record=record)
                 total_steps += ep["steps"]
-                ref = episode_reference(env, refs)
+                ref = episode_reference(env)
                 row = {"agent": label, "scenario": scen, "seed": int(seed), "episode": e, **_measures(ep, ref, p)}
                 row["total_env_steps"] = total_steps
                 row["wall_time"] = ep["wall"]

@@ -43,7 +43,7 @@ import numpy as np
 from agents.adp import CONFIGS, MODES, VARIANTS, ADPAgent
 from agents.base import EnvConfig
 from hmrc_env import parallel_env, scenario_names
-from hmrc_env.optimum import Reference, score
+from hmrc_env.optimum import score
 from train.common import atomic_write, jsonable
 from train.evaluate import episode_reference, run_episode
 from train.plots import paper_figures
@@ -67,7 +67,6 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
     config = EnvConfig.from_env(env)
     agent = ADPAgent(**agent_kwargs)
     J_ep, ratio_ep, score_ep, traces = [], [], [], []
-    refs: dict[int, tuple[Any, Reference]] = {}
     wall = 0.0
     states = np.zeros((0, 0))
     for e in range(episodes):
@@ -77,7 +76,7 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
         wall += ep["wall"]
         if last:
             states = ep["trajectory"]["z"]
-        ref = episode_reference(env, refs)
+        ref = episode_reference(env)
         J_ep.append(J)
         ratio_ep.append(ref.ratio(J))
         score_ep.append(score(J, ref))
