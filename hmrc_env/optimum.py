@@ -571,11 +571,15 @@ def reference(params: HMRCParams, systems: Sequence[SampledSystem] | None = None
     """
     _check_episode_params(params)
     systems = model.sampled_systems(params) if systems is None else systems
-    J_zero = zero_force_cost(params, systems)
-    if params.cost == "individual":
-        robots = nash_costs(params, systems)
-        return Reference(float(np.sum(robots)), J_zero, robots, "Nash equilibrium")
-    return Reference(reference_cost(params, systems), J_zero, None, "team optimum")
+    try:
+        J_zero = zero_force_cost(params, systems)
+        if params.cost == "individual":
+            robots = nash_costs(params, systems)
+            return Reference(float(np.sum(robots)), J_zero, robots, "Nash equilibrium")
+        return Reference(reference_cost(params, systems), J_zero, None, "team optimum")
+    except ModelError as e:
+        weights = f"q_pos={params.q_pos!r}, q_vel={params.q_vel!r}, R={params.R_resolved.tolist()!r}, dt={params.dt!r}"
+        raise ModelError(f"J* of these parameters cannot be computed in double precision ({weights}): {e}") from e
 
 
 _REFERENCES: weakref.WeakKeyDictionary[HMRCParams, Reference] = weakref.WeakKeyDictionary()

@@ -146,8 +146,9 @@ class HMRCParallelEnv(ParallelEnv):
     robots' costs under ``cost="individual"``), and with ``optimum_info`` ``J_star``, the episode's
     exact optimum (``hmrc_env.optimum.reference``, the evaluator's J*), and ``J_ratio = J / J_star``.
     At truncation they are the episode's J, J* and J/J*, so any library's info logger reports the
-    distance to the optimum. J* is solved at the reset of each distinct episode system
-    (``hmrc_env.optimum.cached_reference``): once per env on a fixed-system scenario.
+    distance to the optimum. J* is solved once per distinct episode system
+    (``hmrc_env.optimum.cached_reference``): when the env is built on a fixed-system scenario (so
+    parameters whose J* cannot be computed are refused there), else at each reset.
     ``optimum_info=None`` (default) turns it on except where that is costly: when every episode draws
     a new human (``randomized_human``: one solve per episode, about as costly as the episode itself)
     or an episode is longer than ``OPTIMUM_INFO_MAX_STEPS`` (100,000) steps; ``True`` or ``False``
@@ -232,6 +233,8 @@ class HMRCParallelEnv(ParallelEnv):
         self._J = 0.0  # the episode's cost so far (team, or summed individual costs)
         self._ref = None  # this episode's hmrc_env.optimum.Reference, with optimum_info
         self._obs_buf = np.empty((1, self.simulator.n_obs), np.float32)
+        if self.optimum_info and p.randomization is None:  # one solve for every episode: refuse now if it fails
+            cached_reference(self.episode_params, self.sampled_systems())
 
     # ------------------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:

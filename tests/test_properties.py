@@ -26,11 +26,16 @@ from hmrc_env.params import FIELD_NAMES  # noqa: E402
 from hmrc_env.vector import HMRCVectorEnv  # noqa: E402
 
 LARGE = os.environ.get("HMRC_HYPOTHESIS") == "large"
-settings.register_profile("ci", max_examples=25, deadline=None, suppress_health_check=list(HealthCheck))
+# CI: a fixed set of examples (derandomized), so a run is reproducible; the large profile explores.
+settings.register_profile(
+    "ci", max_examples=25, deadline=None, derandomize=True, suppress_health_check=list(HealthCheck)
+)
 LARGE_N = int(os.environ.get("HMRC_HYPOTHESIS_EXAMPLES", "10000"))  # to split a large run into shards
 settings.register_profile("large", max_examples=LARGE_N, deadline=None, suppress_health_check=list(HealthCheck))
 PROFILE = "large" if LARGE else "ci"
-SMALL = settings(max_examples=1000 if LARGE else 12, deadline=None, suppress_health_check=list(HealthCheck))
+SMALL = settings(
+    max_examples=1000 if LARGE else 12, deadline=None, derandomize=not LARGE, suppress_health_check=list(HealthCheck)
+)
 
 NAMED = re.compile(r"\b(" + "|".join(map(re.escape, FIELD_NAMES)) + r")\b|HumanProfile\.|HumanRandomization\.")
 

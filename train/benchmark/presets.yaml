@@ -22,6 +22,10 @@ entries:
   adp: {agent: adp, learner: online}
   adp_tuned: {agent: adp_tuned, learner: online}
   adp_printed: {agent: adp_printed, learner: online}
+  # Model-free policy iteration on a Q-function of the measured history (agents/adp_q): one policy
+  # improvement per training episode, five in all, then it plays frozen (no probing).
+  adp_q: {agent: adp_q, learner: online, kwargs: {episodes_per_step: 1, improvements: 5}}
+  adp_q_decentralised: {agent: adp_q_decentralised, learner: online}
   sb3_ppo: {agent: sb3, learner: sb3, algo: ppo, mode: centralised}
   sb3_a2c: {agent: sb3, learner: sb3, algo: a2c, mode: centralised}
   sb3_sac: {agent: sb3, learner: sb3, algo: sac, mode: centralised}
@@ -32,7 +36,8 @@ presets:
   # Learners get tiny budgets (ADP: 5 episodes = 4,000 env steps; PPO: 25k env steps, a few seconds):
   # enough to show where they stand early on, not what they can reach (see --full).
   short:
-    agents: [zero, impedance, load_sharing, optimum, optimum_output, optimum_output_blind, adp, adp_tuned, sb3_ppo]
+    agents: [zero, impedance, load_sharing, optimum, optimum_output, optimum_output_blind, adp, adp_tuned, adp_q,
+             sb3_ppo]
     scenarios: all
     seeds: 3
     episodes: 2
@@ -42,7 +47,7 @@ presets:
   # ~40/s on this kind of CPU, hence its smaller budget); meant for `--executor ray --address ...`.
   full:
     agents: [zero, impedance, load_sharing, optimum, optimum_output, optimum_output_blind, nash, adp, adp_tuned,
-             adp_printed, sb3_ppo, sb3_a2c, sb3_sac]
+             adp_printed, adp_q, adp_q_decentralised, sb3_ppo, sb3_a2c, sb3_sac]
     scenarios: all
     seeds: 5
     episodes: 5
