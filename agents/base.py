@@ -18,6 +18,8 @@ only :class:`EnvConfig`, the observations and its rewards.
 
 from __future__ import annotations
 
+import os
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -29,7 +31,7 @@ if TYPE_CHECKING:
 
     from hmrc_env.parallel import HMRCParallelEnv
 
-__all__ = ["Agent", "EnvConfig", "SB3PredictAdapter", "Transition", "unwrap_parallel"]
+__all__ = ["Agent", "EnvConfig", "SB3PredictAdapter", "Transition", "save_npz_atomic", "unwrap_parallel"]
 
 
 def unwrap_parallel(env: Any) -> Any:
@@ -176,3 +178,18 @@ class SB3PredictAdapter:
         acts = self.agent.act({a: row for a in self.config.agents})
         joint = np.concatenate([np.asarray(acts[a], dtype=np.float32).reshape(-1) for a in self.config.agents])
         return (joint[None] if batched else joint), state
+
+
+def save_npz_atomic(path: str | Path, **arrays: np.ndarray) -> None:
+    """``np.savez`` to ``path`` through a temporary file in the same folder, renamed into place, so a
+    crash never leaves a half-written file (learners' ``save``; no pickles)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

@@ -32,8 +32,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Literal
 
@@ -42,7 +40,7 @@ import numpy as np
 from agents.adp.config import CONFIGS, FIELDS, MODES, VARIANTS, ADPConfig, Mode, Variant
 from agents.adp.integrate import Gains, ObserverCritic
 from agents.adp.laws import input_jacobian
-from agents.base import Agent, EnvConfig, Transition
+from agents.base import Agent, EnvConfig, Transition, save_npz_atomic
 
 __all__ = ["ADPAgent"]
 
@@ -449,15 +447,7 @@ class ADPAgent(Agent):
         w = self.weights
         path = Path(path)
         meta = {"variant": self.variant, "mode": self.mode, "config": self.config_name, "episodes": self._episode + 1}
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **w, meta=np.array(repr(meta)), diverged=np.array(self._divergence is not None))
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        save_npz_atomic(path, **w, meta=np.array(repr(meta)), diverged=np.array(self._divergence is not None))
 
     def load(self, path: str | Path) -> None:
         """Load weights written by :meth:`save` (applied at the first reset if the agent has none yet)."""

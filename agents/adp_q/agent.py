@@ -5,8 +5,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, ClassVar
@@ -15,7 +13,7 @@ import numpy as np
 
 from agents.adp_q import qfit
 from agents.adp_q.config import FIELDS, ADPQConfig
-from agents.base import Agent, EnvConfig, Transition
+from agents.base import Agent, EnvConfig, Transition, save_npz_atomic
 
 __all__ = ["ADPQAgent"]
 
@@ -429,15 +427,7 @@ class ADPQAgent(Agent):
             "improvements": self._done,
             "episodes": self._episode + 1,
         }
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent if str(path.parent) else ".")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, K=self._K, H=self._H, K0=self._K0, K_fit=self._K_fit, meta=np.array(json.dumps(meta)))
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        save_npz_atomic(path, K=self._K, H=self._H, K0=self._K0, K_fit=self._K_fit, meta=np.array(json.dumps(meta)))
 
     def load(self, path: str | Path) -> None:
         """Load a policy written by :meth:`save` (applied at the first reset if none yet). The number
