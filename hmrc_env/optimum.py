@@ -28,6 +28,10 @@ Under ``cost="individual"`` the reference is the feedback Nash equilibrium of th
 (see "Nash equilibrium" below and docs/design.md ("The optimum")). The force limit is ignored: where
 saturation binds (``noisy``: 3 N) ``J*`` is a lower bound that no policy attains.
 
+The module is one file on purpose (about 600 lines): the ground truth every score rests on, team
+solvers, Nash recursion and reference values, reads top to bottom in one place; the aggregate-input
+fast path lives beside it in ``hmrc_env._aggregate``.
+
 Names follow python-control (``lqr``, ``dlqr``; ``A, B, Q, R, N``; ``u = -K z``), but the solvers
 return ``(K, P)``. A problem the solvers cannot pose (a singular input weight, a non-finite gain)
 raises :class:`ModelError`, a ``ValueError`` that says the model, not a policy, is at fault.
