@@ -28,6 +28,10 @@ Under ``cost="individual"`` the reference is the feedback Nash equilibrium of th
 (see "Nash equilibrium" below and docs/design.md ("The optimum")). The force limit is ignored: where
 saturation binds (``noisy``: 3 N) ``J*`` is a lower bound that no policy attains.
 
+The module is one file on purpose (about 600 lines): the ground truth every score rests on, team
+solvers, Nash recursion and reference values, reads top to bottom in one place; the aggregate-input
+fast path lives beside it in ``hmrc_env._aggregate``.
+
 Names follow python-control (``lqr``, ``dlqr``; ``A, B, Q, R, N``; ``u = -K z``), but the solvers
 return ``(K, P)``. A problem the solvers cannot pose (a singular input weight, a non-finite gain)
 raises :class:`ModelError`, a ``ValueError`` that says the model, not a policy, is at fault.
@@ -35,6 +39,7 @@ raises :class:`ModelError`, a ``ValueError`` that says the model, not a policy, 
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -52,6 +57,7 @@ __all__ = [
     "Reference",
     "Stage",
     "best_response",
+    "cached_reference",
     "coupled_riccati_residual",
     "dare_residual",
     "dlqr",
@@ -569,11 +575,30 @@ def reference(params: HMRCParams, systems: Sequence[SampledSystem] | None = None
     """
     _check_episode_params(params)
     systems = model.sampled_systems(params) if systems is None else systems
-    J_zero = zero_force_cost(params, systems)
-    if params.cost == "individual":
-        robots = nash_costs(params, systems)
-        return Reference(float(np.sum(robots)), J_zero, robots, "Nash equilibrium")
-    return Reference(reference_cost(params, systems), J_zero, None, "team optimum")
+    try:
+        J_zero = zero_force_cost(params, systems)
+        if params.cost == "individual":
+            robots = nash_costs(params, systems)
+            return Reference(float(np.sum(robots)), J_zero, robots, "Nash equilibrium")
+        return Reference(reference_cost(params, systems), J_zero, None, "team optimum")
+    except ModelError as e:
+        weights = f"q_pos={params.q_pos!r}, q_vel={params.q_vel!r}, R={params.R_resolved.tolist()!r}, dt={params.dt!r}"
+        raise ModelError(f"J* of these parameters cannot be computed in double precision ({weights}): {e}") from e
+
+
+_REFERENCES: weakref.WeakKeyDictionary[HMRCParams, Reference] = weakref.WeakKeyDictionary()
+
+
+def cached_reference(params: HMRCParams, systems: Sequence[SampledSystem] | None = None) -> Reference:
+    """:func:`reference`, solved once per parameter object and kept while the object lives.
+
+    An episode of a fixed-system scenario reuses its env's parameter object, so every episode of
+    such an env shares one solve; a randomised human is a new object (and a new solve) per episode.
+    """
+    ref = _REFERENCES.get(params)
+    if ref is None:
+        ref = _REFERENCES[params] = reference(params, systems)
+    return ref
 
 
 def score(J: float, ref: Reference) -> float:
