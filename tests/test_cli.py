@@ -22,3 +22,79 @@ def test_atomic_write_respects_umask(tmp_path):
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "b.txt").stat().st_mode) == 0o600
+
+
+@pytest.fixture
+def afile(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("not a directory")
+    return f
+
+
+def _one_line_error(capsys, argv: list[str], *needles: str) -> str:
+    """Run ``hmrc argv``; assert exit code 2 and a last stderr line ``hmrc <cmd>: error: ...`` holding
+    every needle, with no traceback."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"hmrc {argv[0]}: error: "), err
+    for n in needles:
+        assert n in last, last
+    return last
+
+
+@pytest.mark.parametrize(
+    "argv, needles",
+    [
+        (["train", "--algo", "ppo", "--timesteps", "-5"], ["--timesteps", "-5", ">= 1"]),
+        (["train", "--algo", "ppo", "--timesteps", "0"], ["--timesteps", ">= 1"]),
+        (["train", "--algo", "ppo", "--run-name", "../../x"], ["--run-name", "'../../x'", "plain"]),
+        (["train", "--algo", "ppo", "--run-name", "a/b"], ["--run-name", "plain"]),
+        (["evaluate", "--agent", "sb3"], ["--agent sb3 needs --agent-arg path="]),
+        (["evaluate", "--agent", "zero", "--seeds", "0"], ["--seeds", ">= 1"]),
+        (["evaluate", "--agent", "zero", "--agent-arg", "foo=1"], ["foo", "valid arguments are none"]),
+        (["evaluate", "--agent", "impedance", "--agent-arg", "foo=1"], ["foo", "valid arguments are ["]),
+        (["benchmark", "--sb3-timesteps", "-5"], ["--sb3-timesteps", ">= 1"]),
+        (["benchmark", "--episodes", "0"], ["--episodes", ">= 1"]),
+        (["reproduce", "--episodes", "0"], ["--episodes", ">= 1"]),
+    ],
+)
+def test_user_mistakes_are_one_line(capsys, argv, needles):
+    _one_line_error(capsys, argv, *needles)
+
+
+def test_sb3_missing_path_is_one_line(capsys, tmp_path):
+    _one_line_error(capsys, ["evaluate", "--agent", "sb3", "--agent-arg", f"path={tmp_path / 'nope'}"], "nope")
+
+
+@pytest.mark.parametrize("cmd", ["train", "evaluate", "benchmark", "reproduce"])
+def test_out_is_a_file(capsys, afile, cmd):
+    extra = {"train": ["--algo", "ppo"], "evaluate": ["--agent", "zero"], "benchmark": ["--agents", "zero"]}
+    extra["reproduce"] = ["--episodes", "1"]
+    _one_line_error(capsys, [cmd, *extra[cmd], "--out", str(afile)], str(afile))
+
+
+def test_resume_given_a_file(capsys, afile, tmp_path):
+    _one_line_error(capsys, ["train", "--resume", str(afile)], "--resume", "not a directory")
+    _one_line_error(capsys, ["train", "--resume", str(tmp_path)], "--resume", "no config.yaml")
+
+
+def test_debug_shows_the_traceback(afile):
+    with pytest.raises(ValueError, match="--resume"):
+        main(["--debug", "train", "--resume", str(afile)])
+
+
+def test_version_and_train_help(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("hmrc ")
+    assert main(["train", "--help"]) == 0
+    out = capsys.readouterr().out
+    import yaml
+
+    from train.sb3_config import DEFAULT_CONFIG
+
+    raw = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    for key, value in raw["common"].items():  # every common learner key with its default
+        assert f"{key}={value}" in out
+    assert f"hyperparams.learning_rate={raw['sac']['hyperparams']['learning_rate']}" in out

@@ -14,7 +14,14 @@ pytest.importorskip("stable_baselines3")
 from agents import EnvConfig, make_agent
 from hmrc_env import parallel_env
 from train import sb3_train
-from train.sb3_train import main, train
+from train.cli import main as hmrc
+from train.sb3_train import train
+
+
+def main(argv: list[str]) -> int:
+    """``hmrc train argv`` through the dispatcher (which turns library errors into one line, exit 2)."""
+    return hmrc(["train", *argv])
+
 
 # Small budgets: rollouts of 8 envs x 32 steps, off-policy updates from step 200.
 FAST = {

@@ -26,8 +26,11 @@ __all__ = [
     "atomic_dir",
     "atomic_write",
     "jsonable",
+    "output_dir",
     "parse_key_value",
     "parse_value",
+    "plain_name",
+    "positive_int",
     "versions",
     "write_csv",
 ]
@@ -162,6 +165,40 @@ def parse_key_value(text: str) -> tuple[str, Any]:
     if not sep or not key.strip():
         raise argparse.ArgumentTypeError(f"{text!r} is not of the form KEY=VALUE")
     return key.strip(), parse_value(value.strip())
+
+
+def positive_int(text: str) -> int:
+    """A count or budget for argparse ``type=``: an integer >= 1 (``--timesteps 0`` is a mistake)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{value} is not positive: expected an integer >= 1")
+    return value
+
+
+def output_dir(text: str) -> Path:
+    """An output folder for argparse ``type=``: it may not exist yet, but may not be a file."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file, expected a directory (or a new name)")
+    return path
+
+
+def plain_name(name: str, field: str = "name") -> str:
+    """``name`` if it is a plain file name (no separator, not ``.``/``..``, not empty), else ValueError:
+    names read from a run's metadata, or given as ``--run-name``, must not point outside their folder."""
+    if (
+        not isinstance(name, str)
+        or name in ("", ".", "..")
+        or "/" in name
+        or "\\" in name
+        or (os.altsep and os.altsep in name)
+        or "\0" in name
+    ):
+        raise ValueError(f"{field}={name!r} is invalid: expected a plain file name (no path separator, not '..')")
+    return name
 
 
 def add_env_overrides(ap: argparse.ArgumentParser, scope: str = "", example: str = "--set n_robots=4") -> None:

@@ -52,7 +52,15 @@ from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
 from hmrc_env import parallel_env, scenario_names
 from hmrc_env.optimum import Reference, reference, score
 from hmrc_env.params import HMRCParams
-from train.common import add_env_overrides, atomic_write, jsonable, parse_key_value, write_csv
+from train.common import (
+    add_env_overrides,
+    atomic_write,
+    jsonable,
+    output_dir,
+    parse_key_value,
+    positive_int,
+    write_csv,
+)
 from train.plots import plot_trajectory
 
 __all__ = ["EvalResult", "episode_reference", "evaluate", "format_table", "main", "mean_ci", "run_batch", "run_episode"]
@@ -430,9 +438,13 @@ def _parser() -> argparse.ArgumentParser:
         metavar="NAME",
         help=f"scenario; repeat for several (default paper; one of: {', '.join(scenario_names())})",
     )
-    ap.add_argument("--seeds", type=int, default=1, metavar="N", help="number of runs, seeds S..S+N-1 (default 1)")
+    ap.add_argument(
+        "--seeds", type=positive_int, default=1, metavar="N", help="number of runs, seeds S..S+N-1 (default 1)"
+    )
     ap.add_argument("--seed-start", type=int, default=0, metavar="S", help="first seed (default 0)")
-    ap.add_argument("--episodes", type=int, default=1, metavar="E", help="episodes per run, agent kept (default 1)")
+    ap.add_argument(
+        "--episodes", type=positive_int, default=1, metavar="E", help="episodes per run, agent kept (default 1)"
+    )
     add_env_overrides(ap, example="--set n_robots=64 --set dt=0.001 --set R=0.01,0.001")
     ap.add_argument(
         "--agent-arg",
@@ -444,7 +456,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument(
         "--out",
-        type=Path,
+        type=output_dir,
         default=None,
         metavar="DIR",
         help="write DIR/<scenario>/<agent>/{episodes.csv,summary.json,trajectory.png} and DIR/summary.csv "
@@ -460,6 +472,29 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _check_agent_args(name: str, kwargs: dict[str, Any]) -> None:
+    """ValueError naming the valid ``--agent-arg`` keys of ``name`` if ``kwargs`` has others, or
+    if ``sb3`` has no ``path`` (an SB3 agent acts only with a trained model)."""
+    import importlib
+    import inspect
+
+    if name not in AGENTS:
+        return  # make_agent names the valid agents
+    module, cls = AGENTS[name][0].split(":")
+    params = inspect.signature(getattr(importlib.import_module(module), cls)).parameters.values()
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return
+    valid = [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    unknown = sorted(set(kwargs) - set(valid))
+    if unknown:
+        raise ValueError(
+            f"--agent-arg {', '.join(unknown)} is not an argument of agent {name!r}: "
+            f"valid arguments are {valid or 'none'}"
+        )
+    if name == "sb3" and kwargs.get("path") is None:
+        raise ValueError("--agent sb3 needs --agent-arg path=DIR: a run or model directory made by hmrc train")
+
+
 def main(argv: list[str] | None = None) -> int:
     """``hmrc evaluate``: run every --agent on every --scenario, print the table, write files."""
     ap = _parser()
@@ -467,8 +502,6 @@ def main(argv: list[str] | None = None) -> int:
     scenarios = args.scenario or ["paper"]
     overrides = dict(args.set)
     agent_kwargs = dict(args.agent_arg)
-    if args.seeds < 1 or args.episodes < 1:
-        ap.error("--seeds and --episodes must be >= 1")
     seeds = list(range(args.seed_start, args.seed_start + args.seeds))
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     # Validate names and options before running anything: a clear message, exit status 2.
@@ -476,8 +509,9 @@ def main(argv: list[str] | None = None) -> int:
         for sc in scenarios:
             parallel_env(sc, **overrides)
         for name in args.agent:
+            _check_agent_args(name, agent_kwargs)
             make_agent(name, **agent_kwargs)
-    except (ValueError, TypeError) as e:
+    except (ValueError, TypeError, FileNotFoundError) as e:
         ap.error(str(e))
     summaries = []
     for sc in scenarios:
@@ -504,5 +538,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # through the dispatcher: one-line errors, --debug
+    from train.cli import main as hmrc
+
+    sys.exit(hmrc(["evaluate", *sys.argv[1:]]))

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import re
 import signal
 import sys
 from pathlib import Path
@@ -43,7 +44,7 @@ from typing import Any
 import yaml
 
 from hmrc_env.scenarios import make_params, scenario_names
-from train.common import add_env_overrides, atomic_write, versions
+from train.common import add_env_overrides, atomic_write, output_dir, plain_name, positive_int, versions
 from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, load_config
 from train.sb3_trainer import Trainer
 
@@ -85,8 +86,13 @@ def train(
     """
     if resume is not None:
         run_dir = Path(resume)
+        if not run_dir.is_dir() or not (run_dir / "config.yaml").is_file():
+            what = "is not a directory" if not run_dir.is_dir() else "has no config.yaml"
+            raise ValueError(f"--resume {str(run_dir)!r} {what}: expected a run directory made by hmrc train")
         run = yaml.safe_load((run_dir / "config.yaml").read_text())
         if timesteps is not None:
+            if int(timesteps) < 1:
+                raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
             run["timesteps"] = int(timesteps)
         atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
         trainer = Trainer(run, run_dir, resume=True)
@@ -98,6 +104,12 @@ def train(
             raise ValueError(f"unknown mode {mode!r}: valid modes are {list(MODES)}")
         if scenario not in scenario_names():
             raise ValueError(f"unknown scenario {scenario!r}: valid names are {scenario_names()}")
+        if timesteps is None or int(timesteps) < 1:
+            raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
+        if run_name is not None:
+            plain_name(run_name, "run_name")
+        if Path(out).exists() and not Path(out).is_dir():
+            raise ValueError(f"out={str(out)!r} is a file: expected a directory (or a new name)")
         learner = load_config(algo, config, hp)
         run = {
             "algo": algo,
@@ -119,7 +131,11 @@ def train(
         trainer.learn(int(run["timesteps"]), progress=progress, max_wall_time=max_wall_time)
     except KeyboardInterrupt:
         ck = trainer.checkpoint()
-        print(f"\n[hmrc train] interrupted at {trainer.env_steps} env steps: checkpoint {ck}", file=sys.stderr)
+        print(
+            f"\n[hmrc train] interrupted at {trainer.env_steps} env steps: checkpoint {ck}; "
+            f"continue with: hmrc train --resume {run_dir}",
+            file=sys.stderr,
+        )
         raise
     trainer.checkpoint()
     res = trainer.evaluate()
@@ -132,18 +148,56 @@ def train(
     return run_dir
 
 
+def _run_name(text: str) -> str:
+    try:
+        return plain_name(text, "--run-name")
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def learner_options_help(config: str | Path = DEFAULT_CONFIG) -> str:
+    """The ``--hp`` keys and their defaults, read from the config file (so the help cannot go stale):
+    the ``common`` keys with their comments, then each algorithm's own keys."""
+    text = Path(config).read_text()
+    raw = yaml.safe_load(text)
+    block = re.search(r"^common:\n((?:[ \t]+.*\n|[ \t]*\n)*)", text, flags=re.M)
+    notes = dict(re.findall(r"^  (\w+):[^#\n]*#\s*(.*)$", block.group(1) if block else "", flags=re.M))
+    lines = [f"learner options (--hp KEY=VALUE; defaults from {Path(config).name}):", "  common (every algo):"]
+    for key, value in (raw.get("common") or {}).items():
+        lines.append(f"    {key}={value}".ljust(34) + notes.get(key, ""))
+    for algo in ALGOS:
+        section = dict(raw.get(algo) or {})
+        flat = [f"{k}={v}" for k, v in section.items() if k not in ("hyperparams", "policy_kwargs")]
+        for head in ("hyperparams", "policy_kwargs"):
+            flat += [f"{head}.{k}={v}" for k, v in (section.get(head) or {}).items()]
+        lines.append(f"  {algo}: " + ", ".join(flat))
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="hmrc train",
         description="Train a Stable-Baselines3 baseline on an HMRC scenario; scores J/J* against the exact optimum.",
+        epilog=learner_options_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--algo", choices=list(ALGOS), help="learning algorithm")
     ap.add_argument("--mode", choices=(*MODES, *MODE_ALIASES), default="centralised", help="multi-robot mode")
     ap.add_argument("--scenario", default="paper", help=f"one of {scenario_names()}")
-    ap.add_argument("--timesteps", type=int, default=None, help="total simulator steps (default 100000)")
+    ap.add_argument(
+        "--timesteps",
+        type=positive_int,
+        default=None,
+        help="total simulator steps (default 100000; on resume the new total)",
+    )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="runs", help="parent directory of run directories")
-    ap.add_argument("--run-name", default=None, help="run directory name (default SCENARIO_ALGO_MODE_sSEED)")
+    ap.add_argument("--out", type=output_dir, default=Path("runs"), help="parent directory of run directories")
+    ap.add_argument(
+        "--run-name",
+        type=_run_name,
+        default=None,
+        help="run directory name, a plain name inside --out (default SCENARIO_ALGO_MODE_sSEED)",
+    )
     ap.add_argument("--config", default=None, help=f"YAML config (default {DEFAULT_CONFIG.name})")
     ap.add_argument(
         "--hp",
@@ -174,10 +228,13 @@ def main(argv: list[str] | None = None) -> int:
         return int(e.code or 0)
     if args.resume is None and args.algo is None:
         ap.print_usage(sys.stderr)
-        print(f"hmrc train: --algo is required (one of {list(ALGOS)})", file=sys.stderr)
+        print(f"hmrc train: error: --algo is required (one of {list(ALGOS)})", file=sys.stderr)
         return 2
     if args.scenario not in scenario_names():
-        print(f"hmrc train: unknown scenario {args.scenario!r}; valid names are {scenario_names()}", file=sys.stderr)
+        print(
+            f"hmrc train: error: unknown scenario {args.scenario!r}; valid names are {scenario_names()}",
+            file=sys.stderr,
+        )
         return 2
 
     def _term(signum, frame):  # SIGTERM behaves like Ctrl-C: checkpoint, then exit
@@ -202,13 +259,12 @@ def main(argv: list[str] | None = None) -> int:
             max_wall_time=None if args.max_minutes is None else 60.0 * args.max_minutes,
             observation=args.observation,
         )
-    except (ValueError, TypeError, FileNotFoundError) as e:
-        print(f"hmrc train: {e}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         return 130
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # through the dispatcher: one-line errors, --debug
+    from train.cli import main as hmrc
+
+    sys.exit(hmrc(["train", *sys.argv[1:]]))

@@ -16,7 +16,7 @@ from train.benchmark.executors import EXECUTORS
 from train.benchmark.plan import PRESETS_FILE, load_presets, plan_cells
 from train.benchmark.report import write_report
 from train.benchmark.run import run_benchmark
-from train.common import add_env_overrides
+from train.common import add_env_overrides, output_dir, positive_int
 
 __all__ = ["build_parser", "main"]
 
@@ -36,14 +36,20 @@ def build_parser() -> argparse.ArgumentParser:
         help="agent entries, space- or comma-separated (entries of the presets file or registry names)",
     )
     ap.add_argument("--scenarios", nargs="+", metavar="NAME", help="scenarios, space- or comma-separated, or 'all'")
-    ap.add_argument("--seeds", type=int, metavar="N", help="number of seeds per agent and scenario: S..S+N-1")
+    ap.add_argument("--seeds", type=positive_int, metavar="N", help="number of seeds per agent and scenario: S..S+N-1")
     ap.add_argument("--seed-start", type=int, default=0, metavar="S", help="first seed (default 0)")
-    ap.add_argument("--episodes", type=int, metavar="E", help="evaluation episodes per cell (seed)")
-    ap.add_argument("--train-episodes", type=int, metavar="K", help="online-learning episodes before evaluation (ADP)")
-    ap.add_argument("--sb3-timesteps", type=int, metavar="T", help="training env steps of every SB3 cell")
+    ap.add_argument("--episodes", type=positive_int, metavar="E", help="evaluation episodes per cell (seed)")
+    ap.add_argument(
+        "--train-episodes", type=positive_int, metavar="K", help="online-learning episodes before evaluation (ADP)"
+    )
+    ap.add_argument("--sb3-timesteps", type=positive_int, metavar="T", help="training env steps of every SB3 cell")
     add_env_overrides(ap, " for every scenario", "--set horizon=2.0")
-    ap.add_argument("--out", type=Path, default=Path("results"), metavar="DIR", help="results folder (default results)")
-    ap.add_argument("--workers", type=int, default=None, metavar="W", help="parallel workers (default os.cpu_count())")
+    ap.add_argument(
+        "--out", type=output_dir, default=Path("results"), metavar="DIR", help="results folder (default results)"
+    )
+    ap.add_argument(
+        "--workers", type=positive_int, default=None, metavar="W", help="parallel workers (default os.cpu_count())"
+    )
     ap.add_argument("--full", action="store_true", help="the published preset: more seeds and episodes, larger budgets")
     ap.add_argument(
         "--config", type=Path, default=None, metavar="YAML", help=f"presets file (default {PRESETS_FILE.name})"
@@ -102,10 +108,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.list:
         print(_list(args.config))
         return 0
-    if args.workers is not None and args.workers < 1:
-        ap.error(f"--workers must be >= 1, got {args.workers}")
-    if args.seeds is not None and args.seeds < 1:
-        ap.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.executor == "ray" and importlib.util.find_spec("ray") is None:
         ap.error("--executor ray needs Ray: pip install 'hmrc[cluster]'")
     if args.address is not None and args.executor != "ray":
