@@ -6,11 +6,18 @@ model's whole observation pipeline is replayed: the fixed feature map, the frame
 (``VecFrameStack`` semantics) and the frozen ``VecNormalize`` statistics, then ``[-1, 1]`` actions
 are mapped back to newtons. Every mode loads: centralised (one model, joint force), shared (one
 model per robot row, one-hot id appended) and independent (one model per robot).
+
+Loading is safe by default: nothing in the directory is unpickled (an SB3 zip's ``data`` holds
+cloudpickle entries and ``vecnormalize_*.pkl`` is a pickle; either can run code). The policy is
+rebuilt from ``meta.json`` and its weights read with ``torch.load(weights_only=True)``; file names
+in ``meta.json`` and ``checkpoints/latest`` must be plain names. ``allow_pickle=True`` opts in to
+SB3's own loader, for runs saved before this metadata, and only for directories you trust.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 from typing import Any, ClassVar
@@ -24,19 +31,35 @@ __all__ = ["SB3Agent", "resolve_model_dir"]
 
 def resolve_model_dir(path: str | Path, which: str = "final") -> Path:
     """The model directory that ``path`` names (see the module docstring)."""
+    from agents.sb3_common import CHECKPOINT_NAME
+
     p = Path(path)
     if p.is_file() and p.suffix == ".zip":
         p = p.parent
     if (p / "meta.json").exists():
         return p
+    if which not in ("final", "best"):
+        raise ValueError(f"which={which!r} is invalid: expected 'final' or 'best'")
     candidates = [p / which, p / "final", p / "best"]
     latest = p / "checkpoints" / "latest"
     if latest.exists():
-        candidates.append(p / "checkpoints" / latest.read_text().strip())
+        name = latest.read_text().strip()
+        if CHECKPOINT_NAME.fullmatch(name):  # anything else is not used as a path
+            candidates.append(p / "checkpoints" / name)
     for c in candidates:
         if (c / "meta.json").exists():
             return c
     raise FileNotFoundError(f"{path}: no SB3 model here (expected meta.json in it, or a run dir with final/)")
+
+
+def _plain(name: Any, field: str) -> str:
+    """A file name from ``meta.json``, checked to be a plain name inside the model directory."""
+    if not isinstance(name, str) or not _PLAIN.fullmatch(name) or name in (".", ".."):
+        raise ValueError(f"meta.json {field}={name!r} is invalid: expected a plain file name (letters, digits, ._-)")
+    return name
+
+
+_PLAIN = re.compile(r"[A-Za-z0-9._-]+")
 
 
 class SB3Agent(Agent):
@@ -45,8 +68,15 @@ class SB3Agent(Agent):
 
     name: ClassVar[str] = "sb3"
 
-    def __init__(self, path: str | Path | None = None, *, which: str = "final", deterministic: bool = True) -> None:
-        self.which, self.deterministic = which, deterministic
+    def __init__(
+        self,
+        path: str | Path | None = None,
+        *,
+        which: str = "final",
+        deterministic: bool = True,
+        allow_pickle: bool = False,
+    ) -> None:
+        self.which, self.deterministic, self.allow_pickle = which, deterministic, bool(allow_pickle)
         self.meta: dict[str, Any] = {}
         self.model_dir: Path | None = None
         self._ctrls: list[Any] = []
@@ -57,18 +87,40 @@ class SB3Agent(Agent):
 
     # ------------------------------------------------------------------------------ persistence
     def load(self, path: str | Path) -> None:
-        from agents.sb3_common import ALGOS, LAYOUTS, Controller, Featurizer, load_frozen_vecnorm
+        """Load a model directory. By default nothing in it is unpickled: the policy is rebuilt from
+        ``meta.json`` and its weights read as tensors (:func:`agents.sb3_common.load_policy`), the
+        normalisation statistics from ``.npz``. ``allow_pickle=True`` (only for a directory you
+        trust: a pickle can run any code) also loads runs saved before that metadata existed."""
+        from agents.sb3_common import ALGOS, LAYOUTS, Controller, Featurizer, ObsNorm, load_frozen_vecnorm, load_policy
 
         d = resolve_model_dir(path, self.which)
         meta = json.loads((d / "meta.json").read_text())
-        cls = ALGOS[meta["algo"]]
+        if meta.get("algo") not in ALGOS:
+            raise ValueError(f"{d / 'meta.json'}: algo={meta.get('algo')!r} is invalid: expected one of {list(ALGOS)}")
+        safe = "policy" in meta and "obs_norm" in meta
+        if not safe and not self.allow_pickle:
+            raise ValueError(
+                f"{d}: this model can only be loaded by unpickling it (saved before hmrc stored its policy as "
+                "JSON + tensors); pass allow_pickle=True (--agent-arg allow_pickle=True) only if you trust it"
+            )
         feat = Featurizer.from_dict(meta["featurizer"])
         ctrls = []
         for i, name in enumerate(meta["models"]):
-            vn = load_frozen_vecnorm(d / meta["vecnormalize"][i]) if meta["vecnormalize"][i] else None
+            zip_path = d / _plain(name, f"models[{i}]")
+            if safe and not self.allow_pickle:
+                pol = meta["policy"]
+                model = load_policy(
+                    zip_path, meta["algo"], pol["n_obs"][i], pol["n_act"][i], pol["policy_kwargs"], pol["use_sde"]
+                )
+                norm = meta["obs_norm"][i]
+                vn = ObsNorm.load(d / _plain(norm, f"obs_norm[{i}]")) if norm else None
+            else:  # the opt-in pickle path: SB3's own loader and the pickled VecNormalize
+                model = ALGOS[meta["algo"]].load(str(zip_path), device="cpu")
+                norm = meta["vecnormalize"][i]
+                vn = load_frozen_vecnorm(d / _plain(norm, f"vecnormalize[{i}]")) if norm else None
             ctrls.append(
                 Controller(
-                    cls.load(str(d / name), device="cpu"),
+                    model,
                     feat,
                     layout=LAYOUTS[meta["mode"]],
                     n_robots=int(meta["n_robots"]),

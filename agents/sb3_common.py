@@ -6,7 +6,10 @@ units; the VecEnvs themselves are :mod:`hmrc_env.sb3_vec`.
 * the wrappers :class:`ScaleAction`, :class:`ScaleReward`, :class:`Featurize` and the fixed
   observation map :class:`Featurizer` (:func:`make_featurizer`);
 * :class:`Controller`, which replays a trained model's pipeline outside SB3's loop, and the frozen
-  ``VecNormalize`` helpers :func:`frozen_vecnorm` and :func:`load_frozen_vecnorm`.
+  ``VecNormalize`` helpers :func:`frozen_vecnorm`, :func:`save_obs_norm` / :class:`ObsNorm` (JSON-free
+  ``.npz`` statistics) and :func:`load_frozen_vecnorm` (a pickle: opt-in only);
+* :func:`load_policy`, which rebuilds a saved model's policy from JSON metadata and reads its
+  weights with ``torch.load(..., weights_only=True)``: no pickle of the model is ever executed.
 
 The training stack, innermost first::
 
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import copy
 import pickle
+import re
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -45,22 +49,29 @@ from hmrc_env.vector import HMRCVectorEnv
 
 __all__ = [
     "ALGOS",
+    "CHECKPOINT_NAME",
     "LAYOUTS",
     "OFF_POLICY",
     "Controller",
     "Featurize",
     "Featurizer",
+    "ObsNorm",
     "ScaleAction",
     "ScaleReward",
+    "build_policy_kwargs",
     "frozen_vecnorm",
     "load_frozen_vecnorm",
+    "load_policy",
     "make_featurizer",
+    "save_obs_norm",
 ]
 
 #: The algorithms ``hmrc train --algo`` knows, by name.
 ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "a2c": A2C, "ddpg": DDPG}
 #: The off-policy ones (a replay buffer to checkpoint).
 OFF_POLICY = ("sac", "td3", "ddpg")
+#: A checkpoint directory's name (``checkpoints/latest`` holds one; nothing else is used as a path).
+CHECKPOINT_NAME = re.compile(r"step_\d+")
 #: How each training mode's model acts (:class:`Controller`'s ``layout``).
 LAYOUTS = {"centralised": "joint", "shared": "shared", "independent": "robot"}
 
@@ -313,8 +324,91 @@ def frozen_vecnorm(venv: VecEnv | None) -> VecNormalize | None:
 
 def load_frozen_vecnorm(path: str | Path) -> VecNormalize:
     """A saved ``VecNormalize`` (``VecNormalize.save``), frozen, without its venv: only its
-    statistics are used. It is a pickle: load only files you trust."""
+    statistics are used. It is a pickle, which can run any code: load only files you trust
+    (``SB3Agent(allow_pickle=True)``); new runs also save :func:`save_obs_norm`'s ``.npz``."""
     with open(path, "rb") as f:
         vn = pickle.load(f)
     vn.training = False
     return vn
+
+
+# ---------------------------------------------------------------------------------------------- safe loading
+class ObsNorm:
+    """Frozen observation normalisation read from an ``.npz`` (:func:`save_obs_norm`):
+    ``clip((obs - mean) / sqrt(var + epsilon), -clip_obs, clip_obs)``, as ``VecNormalize.normalize_obs``."""
+
+    def __init__(self, mean: np.ndarray, var: np.ndarray, epsilon: float, clip_obs: float, norm_obs: bool) -> None:
+        self.mean, self.var = np.asarray(mean, np.float64), np.asarray(var, np.float64)
+        self.epsilon, self.clip_obs, self.norm_obs = float(epsilon), float(clip_obs), bool(norm_obs)
+
+    @classmethod
+    def load(cls, path: str | Path) -> ObsNorm:
+        with np.load(path, allow_pickle=False) as z:
+            return cls(z["mean"], z["var"], float(z["epsilon"]), float(z["clip_obs"]), bool(z["norm_obs"]))
+
+    def normalize_obs(self, obs: np.ndarray) -> np.ndarray:
+        if not self.norm_obs:
+            return obs
+        return np.clip((obs - self.mean) / np.sqrt(self.var + self.epsilon), -self.clip_obs, self.clip_obs).astype(
+            np.float32
+        )
+
+
+def save_obs_norm(vn: VecNormalize, path: str | Path) -> None:
+    """The observation statistics of ``vn`` as an ``.npz`` (plain arrays; :class:`ObsNorm` reads it)."""
+    with open(path, "wb") as f:
+        np.savez(
+            f,
+            mean=vn.obs_rms.mean,
+            var=vn.obs_rms.var,
+            epsilon=vn.epsilon,
+            clip_obs=vn.clip_obs,
+            norm_obs=vn.norm_obs,
+        )
+
+
+def build_policy_kwargs(pk: dict[str, Any]) -> dict[str, Any]:
+    """``policy_kwargs`` of a config for SB3, ``activation_fn`` given by name (tanh, relu, ...)."""
+    import torch.nn as nn
+
+    acts = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "silu": nn.SiLU}
+    pk = copy.deepcopy(dict(pk))
+    if "activation_fn" in pk:
+        name = pk["activation_fn"]
+        if name not in acts:
+            raise ValueError(f"policy_kwargs.activation_fn={name!r} is invalid: expected one of {list(acts)}")
+        pk["activation_fn"] = acts[name]
+    return pk
+
+
+def load_policy(
+    model_zip: str | Path, algo: str, n_obs: int, n_act: int, policy_kwargs: dict[str, Any], use_sde: bool = False
+) -> Any:
+    """The policy of an SB3 model zip, without unpickling anything.
+
+    The zip's ``data`` entry (whose ``:serialized:`` values are cloudpickle) is never read: the
+    policy is rebuilt from the run's JSON metadata (``algo``, observation and action sizes, the
+    config's ``policy_kwargs``) and ``policy.pth`` is read with ``torch.load(weights_only=True)``
+    (tensors only) and loaded strictly, so an architecture that differs from the metadata is an error.
+    Acts like the model (``policy.predict``); actions are in ``[-1, 1]``.
+    """
+    import io
+    import zipfile
+
+    import torch
+
+    if algo not in ALGOS:
+        raise ValueError(f"algo={algo!r} is invalid: expected one of {list(ALGOS)}")
+    kw = build_policy_kwargs(policy_kwargs)
+    if algo == "ddpg":
+        kw.setdefault("n_critics", 1)  # as stable_baselines3.DDPG does
+    if algo in ("ppo", "a2c", "sac"):
+        kw["use_sde"] = bool(use_sde)
+    obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (int(n_obs),), np.float32)
+    act_space = gymnasium.spaces.Box(-1.0, 1.0, (int(n_act),), np.float32)
+    policy = ALGOS[algo].policy_aliases["MlpPolicy"](obs_space, act_space, lambda _: 0.0, **kw)
+    with zipfile.ZipFile(model_zip) as z:
+        state = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
+    policy.load_state_dict(state)
+    policy.set_training_mode(False)
+    return policy

@@ -98,3 +98,13 @@ def test_version_and_train_help(capsys):
     for key, value in raw["common"].items():  # every common learner key with its default
         assert f"{key}={value}" in out
     assert f"hyperparams.learning_rate={raw['sac']['hyperparams']['learning_rate']}" in out
+
+
+def test_resume_needs_allow_pickle_and_keeps_config(capsys, tmp_path):
+    pytest.importorskip("stable_baselines3")
+    run = tmp_path / "r"
+    run.mkdir()
+    text = "algo: ppo\nmode: centralised\ntimesteps: 200000\n"
+    (run / "config.yaml").write_text(text)
+    _one_line_error(capsys, ["train", "--resume", str(run), "--timesteps", "4000"], "--allow-pickle")
+    assert (run / "config.yaml").read_text() == text

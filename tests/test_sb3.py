@@ -203,7 +203,7 @@ def test_interrupt_checkpoints_and_resume_continues(algo: str, mode: str, tmp_pa
         assert (latest / "replay_buffer_0.pkl").exists()
     assert not list(run.glob("**/.*tmp*")), "temporary files left behind"
 
-    assert main(["--resume", str(run), "--timesteps", "2560", "--no-progress"]) == 0
+    assert main(["--resume", str(run), "--allow-pickle", "--timesteps", "2560", "--no-progress"]) == 0
     meta = json.loads((run / "final" / "meta.json").read_text())
     assert 2560 <= meta["env_steps"] < 2560 + 512
     steps = [int(r["step"]) for r in _rows(run)]

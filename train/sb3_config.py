@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-from agents.sb3_common import ALGOS, OFF_POLICY
+from agents.sb3_common import ALGOS, OFF_POLICY, build_policy_kwargs
 
 __all__ = [
     "ALGOS",
@@ -102,16 +102,7 @@ def _coerce(v: Any) -> Any:
 
 def policy_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
     """``policy_kwargs`` of the config for SB3 (``activation_fn`` by name: tanh, relu, ...)."""
-    import torch.nn as nn
-
-    acts = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU, "silu": nn.SiLU}
-    pk = copy.deepcopy(cfg["policy_kwargs"])
-    if "activation_fn" in pk:
-        name = pk["activation_fn"]
-        if name not in acts:
-            raise ValueError(f"policy_kwargs.activation_fn={name!r} is invalid: expected one of {list(acts)}")
-        pk["activation_fn"] = acts[name]
-    return pk
+    return build_policy_kwargs(cfg["policy_kwargs"])
 
 
 def hyperparams(cfg: dict[str, Any]) -> dict[str, Any]:

@@ -14,7 +14,7 @@ Example::
     hmrc train --algo sac --mode shared --scenario paper --timesteps 200000 --seed 0 --out runs/
     hmrc train --algo td3 --mode independent --hp rounds=4 --hp hyperparams.learning_rate=3e-4
     hmrc train --algo ppo --set n_robots=4 --set horizon=4.0             # env overrides, as in evaluate
-    hmrc train --resume runs/paper_sac_shared_s0 --timesteps 300000   # continue to 300k env steps
+    hmrc train --resume runs/paper_sac_shared_s0 --allow-pickle --timesteps 300000   # continue to 300k
 
 Two kinds of override: ``--hp KEY=VALUE`` sets a learner key of ``train/sb3_config.yaml``
 (:func:`train.sb3_config.load_config`; YAML values, as in the file), ``--set KEY=VALUE`` an
@@ -24,7 +24,9 @@ Each run directory holds ``config.yaml`` (the resolved configuration), ``tb/`` (
 ``eval.csv`` (step, J, J/J*, score, wall time), ``checkpoints/`` (atomic, the newest named in
 ``checkpoints/latest``), ``best/`` (the best evaluation) and ``final/`` (the last model). A model
 directory (``final/``, ``best/`` or a checkpoint) loads as an agent: ``SB3Agent(path=run_dir)``.
-Ctrl-C (SIGINT) or SIGTERM saves a checkpoint before exiting; ``--resume`` continues its step count.
+Ctrl-C (SIGINT) or SIGTERM saves a checkpoint before exiting; ``--resume`` continues its step count
+(with ``--allow-pickle``: a checkpoint holds pickles, so resume only runs you trust). Loading a model
+as an agent unpickles nothing (:mod:`agents.sb3_agent`).
 
 The pieces: :mod:`train.sb3_config` (the learner configuration), :mod:`train.sb3_trainer` (the
 :class:`~train.sb3_trainer.Trainer` and its callbacks), :mod:`agents.sb3_common` (algorithms,
@@ -75,6 +77,7 @@ def train(
     env: dict[str, Any] | None = None,
     run_name: str | None = None,
     resume: str | Path | None = None,
+    allow_pickle: bool = False,
     progress: bool = False,
     max_wall_time: float | None = None,
     observation: str = "output",
@@ -83,21 +86,28 @@ def train(
 
     ``hp``: learner overrides, ``KEY=VALUE`` strings (``--hp``); ``env``: ``HMRCParams`` overrides
     of the scenario (``--set``); ``timesteps``: simulator steps in all (on resume: the new total).
+    ``resume`` unpickles the checkpoint, so it needs ``allow_pickle=True``: only for runs you trust.
     """
     if resume is not None:
         run_dir = Path(resume)
         if not run_dir.is_dir() or not (run_dir / "config.yaml").is_file():
             what = "is not a directory" if not run_dir.is_dir() else "has no config.yaml"
             raise ValueError(f"--resume {str(run_dir)!r} {what}: expected a run directory made by hmrc train")
+        if not allow_pickle:
+            raise ValueError(
+                f"--resume {str(run_dir)!r} unpickles the checkpoint (SB3 model, replay buffer, VecNormalize), "
+                "which can run any code: add --allow-pickle (allow_pickle=True) if this run directory is yours"
+            )
         run = yaml.safe_load((run_dir / "config.yaml").read_text())
         if timesteps is not None:
             if int(timesteps) < 1:
                 raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
             run["timesteps"] = int(timesteps)
-        atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
         trainer = Trainer(run, run_dir, resume=True)
         if trainer._latest_checkpoint() is None:
             raise FileNotFoundError(f"--resume {run_dir}: no checkpoint in {run_dir / 'checkpoints'}")
+        # Only now that a checkpoint has loaded: a failed resume leaves config.yaml as it was.
+        atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
     else:
         mode = MODE_ALIASES.get(mode, mode)
         if mode not in MODES:
@@ -133,7 +143,7 @@ def train(
         ck = trainer.checkpoint()
         print(
             f"\n[hmrc train] interrupted at {trainer.env_steps} env steps: checkpoint {ck}; "
-            f"continue with: hmrc train --resume {run_dir}",
+            f"continue with: hmrc train --resume {run_dir} --allow-pickle",
             file=sys.stderr,
         )
         raise
@@ -213,6 +223,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--observation", choices=("output", "state"), default="output", help="what the robots see (state: privileged)"
     )
     ap.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue a run from its latest checkpoint")
+    ap.add_argument(
+        "--allow-pickle",
+        action="store_true",
+        help="needed by --resume: a checkpoint is unpickled, which can run any code; only for run directories "
+        "you trust (yours)",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument(
         "--max-minutes", type=float, default=None, help="wall-clock budget: stop (and save) after this many minutes"
@@ -255,6 +271,7 @@ def main(argv: list[str] | None = None) -> int:
             env=dict(args.set),
             run_name=args.run_name,
             resume=args.resume,
+            allow_pickle=args.allow_pickle,
             progress=not args.no_progress,
             max_wall_time=None if args.max_minutes is None else 60.0 * args.max_minutes,
             observation=args.observation,

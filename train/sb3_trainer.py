@@ -16,7 +16,16 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-from agents.sb3_common import ALGOS, LAYOUTS, OFF_POLICY, Controller, frozen_vecnorm, make_featurizer
+from agents.sb3_common import (
+    ALGOS,
+    CHECKPOINT_NAME,
+    LAYOUTS,
+    OFF_POLICY,
+    Controller,
+    frozen_vecnorm,
+    make_featurizer,
+    save_obs_norm,
+)
 from hmrc_env.optimum import reference
 from hmrc_env.scenarios import make_params
 from train.common import atomic_dir, atomic_write
@@ -209,7 +218,10 @@ class Trainer:
     def _latest_checkpoint(self) -> Path | None:
         latest = self.run_dir / "checkpoints" / "latest"
         if latest.exists():
-            p = self.run_dir / "checkpoints" / latest.read_text().strip()
+            name = latest.read_text().strip()
+            if not CHECKPOINT_NAME.fullmatch(name):  # used as a path: a plain step_N name only
+                raise ValueError(f"{latest} names {name!r}: expected a checkpoint name step_<digits>")
+            p = self.run_dir / "checkpoints" / name
             if p.exists():
                 return p
         return None
@@ -235,6 +247,17 @@ class Trainer:
             "vecnormalize": [
                 f"vecnormalize_{i}.pkl" if self._vecnorm(i) is not None else None for i in range(len(self.models))
             ],
+            # What agents.sb3_agent needs to load without pickle (agents.sb3_common.load_policy):
+            # the policy's architecture in JSON, and the normalisation statistics as .npz.
+            "obs_norm": [
+                f"vecnormalize_{i}.npz" if self._vecnorm(i) is not None else None for i in range(len(self.models))
+            ],
+            "policy": {
+                "n_obs": [int(m.observation_space.shape[0]) for m in self.models],
+                "n_act": [int(m.action_space.shape[0]) for m in self.models],
+                "policy_kwargs": self.cfg["policy_kwargs"],
+                "use_sde": bool(self.cfg["hyperparams"].get("use_sde", False)),
+            },
         }
 
     def _vecnorm(self, index: int):
@@ -250,7 +273,8 @@ class Trainer:
                 m.save(str(tmp / f"model_{i}.zip"))
                 vn = self._vecnorm(i)
                 if vn is not None:
-                    vn.save(str(tmp / f"vecnormalize_{i}.pkl"))
+                    vn.save(str(tmp / f"vecnormalize_{i}.pkl"))  # for resume (a pickle)
+                    save_obs_norm(vn, tmp / f"vecnormalize_{i}.npz")  # for acting (plain arrays)
                 if replay and self.algo in OFF_POLICY and self.cfg["save_replay_buffer"]:
                     m.save_replay_buffer(str(tmp / f"replay_buffer_{i}.pkl"))
             (tmp / "meta.json").write_text(json.dumps(self.meta(), indent=1))
