@@ -43,6 +43,7 @@ COMMON_KEYS = (
     "eval_episodes",
     "eval_seed",
     "checkpoint_freq",
+    "checkpoint_minutes",
     "keep_checkpoints",
     "save_replay_buffer",
     "rounds",

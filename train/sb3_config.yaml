@@ -22,6 +22,7 @@ common:
   eval_episodes: 8         # episodes per evaluation (vectorised; all identical on `paper`)
   eval_seed: 100000        # evaluation episodes are drawn from this seed (fixed across runs)
   checkpoint_freq: 50000   # env steps between checkpoints
+  checkpoint_minutes: 3.0  # and every this many minutes of wall time (0: off); also one at the end
   keep_checkpoints: 2      # older checkpoints are deleted
   save_replay_buffer: true # off-policy checkpoints carry the replay buffer (exact resume)
   rounds: 4                # independent mode: alternating best-response rounds over all robots

@@ -103,9 +103,7 @@ def train(
             if int(timesteps) < 1:
                 raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
             run["timesteps"] = int(timesteps)
-        trainer = Trainer(run, run_dir, resume=True)
-        if trainer._latest_checkpoint() is None:
-            raise FileNotFoundError(f"--resume {run_dir}: no checkpoint in {run_dir / 'checkpoints'}")
+        trainer = Trainer(run, run_dir, resume=True)  # the newest checkpoint that loads, else FileNotFoundError
         # Only now that a checkpoint has loaded: a failed resume leaves config.yaml as it was.
         atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
     else:

@@ -5,11 +5,14 @@ checkpoints and the progress bar in simulator steps. Needs ``hmrc[sb3]``.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
 import json
 import random
 import shutil
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -70,11 +73,10 @@ class Trainer:
         )
         n_models = self.N if self.mode == "independent" else 1
         self.envs = [self._make_env(i) for i in range(n_models)]
-        ckpt = self._latest_checkpoint() if resume else None
+        ckpt = self._resume(n_models) if resume else None
         if ckpt is None:
             self.models = [self._make_model(i) for i in range(n_models)]
-        else:
-            self.models = [self._load_model(i, ckpt) for i in range(n_models)]
+        self.resumed_from = ckpt
         self._eval_refs: list[tuple[float, float]] | None = None
         self.start_wall = time.perf_counter()
         self.wall_offset = float(self._read_state(ckpt).get("wall_time", 0.0)) if ckpt else 0.0
@@ -154,6 +156,8 @@ class Trainer:
         rb = ckpt / f"replay_buffer_{index}.pkl"
         if self.algo in OFF_POLICY and rb.exists():
             m.load_replay_buffer(str(rb))
+        elif self.algo in OFF_POLICY and self.cfg["save_replay_buffer"]:
+            warnings.warn(f"{ckpt.name} has no {rb.name}: resuming with an empty replay buffer", stacklevel=3)
         return m
 
     # ------------------------------------------------------------------------------ acting
@@ -216,15 +220,45 @@ class Trainer:
         return json.loads((ckpt / "meta.json").read_text()) if ckpt else {}
 
     def _latest_checkpoint(self) -> Path | None:
+        """The checkpoint ``checkpoints/latest`` names, if it is a plain ``step_N`` name that exists."""
         latest = self.run_dir / "checkpoints" / "latest"
-        if latest.exists():
+        with contextlib.suppress(OSError, UnicodeDecodeError):
             name = latest.read_text().strip()
-            if not CHECKPOINT_NAME.fullmatch(name):  # used as a path: a plain step_N name only
-                raise ValueError(f"{latest} names {name!r}: expected a checkpoint name step_<digits>")
-            p = self.run_dir / "checkpoints" / name
-            if p.exists():
-                return p
+            if CHECKPOINT_NAME.fullmatch(name) and (self.run_dir / "checkpoints" / name).is_dir():
+                return self.run_dir / "checkpoints" / name
         return None
+
+    def _checkpoints(self) -> list[Path]:
+        """Every checkpoint to try on resume, best first: the one ``latest`` names, then the others
+        newest first (``step_N`` by N)."""
+        ck = self.run_dir / "checkpoints"
+        found = [p for p in ck.glob("step_*") if p.is_dir() and CHECKPOINT_NAME.fullmatch(p.name)]
+        found.sort(key=lambda p: int(p.name[5:]), reverse=True)
+        latest = self._latest_checkpoint()
+        return [latest, *(p for p in found if p != latest)] if latest else found
+
+    def _resume(self, n_models: int) -> Path:
+        """Load the newest checkpoint that loads and verifies (its meta.json, every model and replay
+        buffer); warn naming each damaged one skipped. Raises FileNotFoundError if none loads."""
+        skipped: list[str] = []
+        for ckpt in self._checkpoints():
+            try:
+                state = self._read_state(ckpt)
+                if len(state["sb3_timesteps"]) != n_models or int(state["env_steps"]) < 0:
+                    raise ValueError("meta.json does not match this run")
+                self.models = [self._load_model(i, ckpt) for i in range(n_models)]
+            except Exception as e:  # a damaged checkpoint fails in many ways (zip, pickle, JSON, torch)
+                skipped.append(f"{ckpt.name} ({type(e).__name__}: {' '.join(str(e).split())[:120]})")
+                self.envs = [self._make_env(i) for i in range(n_models)]  # undo a half-done load
+                continue
+            if skipped:
+                warnings.warn(
+                    f"{self.run_dir}: resuming from {ckpt.name}; skipped damaged checkpoint(s): {'; '.join(skipped)}",
+                    stacklevel=3,
+                )
+            return ckpt
+        what = f"none of them loads: {'; '.join(skipped)}" if skipped else "there is none"
+        raise FileNotFoundError(f"{self.run_dir / 'checkpoints'}: no checkpoint to resume from ({what})")
 
     def meta(self) -> dict[str, Any]:
         return {
@@ -276,9 +310,25 @@ class Trainer:
                     vn.save(str(tmp / f"vecnormalize_{i}.pkl"))  # for resume (a pickle)
                     save_obs_norm(vn, tmp / f"vecnormalize_{i}.npz")  # for acting (plain arrays)
                 if replay and self.algo in OFF_POLICY and self.cfg["save_replay_buffer"]:
-                    m.save_replay_buffer(str(tmp / f"replay_buffer_{i}.pkl"))
+                    self._save_replay_buffer(m, tmp / f"replay_buffer_{i}.pkl")
             (tmp / "meta.json").write_text(json.dumps(self.meta(), indent=1))
         return target
+
+    def _save_replay_buffer(self, model: Any, path: Path) -> None:
+        """Save the replay buffer; if the disk is full (ENOSPC, or EFBIG past a file-size limit),
+        warn and keep the checkpoint without it: a resume then refills the buffer, the run goes on."""
+        try:
+            model.save_replay_buffer(str(path))
+        except OSError as e:
+            if e.errno not in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT):
+                raise
+            with contextlib.suppress(OSError):
+                path.unlink()
+            warnings.warn(
+                f"{path.name} not written ({e.strerror}): the checkpoint keeps the model without its replay "
+                "buffer; a resume refills it",
+                stacklevel=3,
+            )
 
     def checkpoint(self) -> Path:
         ck = self.run_dir / "checkpoints"
@@ -364,6 +414,25 @@ class EveryCallback(BaseCallback):
         return True
 
 
+class TimedCallback(BaseCallback):
+    """Call ``fn(self)`` every ``seconds`` of wall time (checked at rollout start, like
+    :class:`EveryCallback`; ``seconds <= 0``: never). Checkpoints on time as well as on steps bound
+    what a crash (kill -9) loses on a slow machine, whatever ``checkpoint_freq`` is."""
+
+    def __init__(self, seconds: float, fn: Any) -> None:
+        super().__init__()
+        self.seconds, self.fn = float(seconds), fn
+        self.last = time.monotonic()
+
+    def _on_rollout_start(self) -> None:
+        if self.seconds > 0 and time.monotonic() - self.last >= self.seconds:
+            self.fn(self)
+            self.last = time.monotonic()
+
+    def _on_step(self) -> bool:
+        return True
+
+
 class ProgressCallback(BaseCallback):
     """Advance the progress bar (or None) to ``trainer``'s simulator steps; end ``learn()`` once
     the run's wall time reaches ``trainer.max_wall_time``."""
@@ -416,6 +485,7 @@ def make_callbacks(trainer: Trainer, total_env_steps: int, progress: bool) -> Ca
         [
             EveryCallback(trainer, trainer.cfg["eval_freq"], do_eval),
             EveryCallback(trainer, trainer.cfg["checkpoint_freq"], do_ckpt),
+            TimedCallback(60.0 * float(trainer.cfg.get("checkpoint_minutes", 0) or 0), do_ckpt),
             ProgressCallback(trainer, total_env_steps, bar),
         ]
     )

@@ -1,0 +1,120 @@
+"""``hmrc train --resume`` survives damaged checkpoints and a full disk (issue #13): it resumes from
+the newest checkpoint that loads, warning about the damaged ones, and rewrites config.yaml only
+after a checkpoint has loaded; a replay buffer that cannot be written does not end the run."""
+
+from __future__ import annotations
+
+import errno
+import json
+import shutil
+import warnings
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from train import sb3_trainer
+from train.sb3_train import train
+
+HP = [
+    "n_envs=4",
+    "hyperparams.learning_starts=100",
+    "hyperparams.train_freq=4",
+    "hyperparams.gradient_steps=1",
+    "hyperparams.buffer_size=2000",
+    "eval_freq=100000",
+    "eval_episodes=1",
+    "checkpoint_freq=200",
+    "keep_checkpoints=3",
+]
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs")
+    return train("td3", "centralised", "paper", 600, out=out, hp=HP, run_name="r")
+
+
+def _steps(ck: Path) -> list[int]:
+    return sorted(int(p.name[5:]) for p in ck.glob("step_*"))
+
+
+def _truncate(p: Path) -> None:
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+
+
+def _flip(p: Path) -> None:
+    b = bytearray(p.read_bytes())
+    b[len(b) // 2] ^= 0xFF
+    p.write_bytes(bytes(b))
+
+
+DAMAGE = {
+    "truncated_model": lambda ck: _truncate(ck / "model_0.zip"),
+    "empty_model": lambda ck: (ck / "model_0.zip").write_bytes(b""),
+    "bit_flipped_model": lambda ck: _flip(ck / "model_0.zip"),
+    "truncated_meta": lambda ck: _truncate(ck / "meta.json"),
+    "truncated_replay_buffer": lambda ck: _truncate(ck / "replay_buffer_0.pkl"),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [*DAMAGE, "deleted_latest", "garbage_latest"])
+def test_resume_skips_a_damaged_checkpoint(run_dir: Path, tmp_path: Path, case: str) -> None:
+    run = Path(shutil.copytree(run_dir, tmp_path / "r"))
+    ck = run / "checkpoints"
+    steps = _steps(ck)
+    assert len(steps) >= 2, steps
+    newest = ck / f"step_{steps[-1]:010d}"
+    config = (run / "config.yaml").read_text()
+    if case in DAMAGE:
+        DAMAGE[case](newest)
+    elif case == "deleted_latest":
+        (ck / "latest").unlink()
+    else:
+        (ck / "latest").write_bytes(b"\x00../../etc\xff")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        trainer = sb3_trainer.Trainer(json_safe_yaml(run), run, resume=True)
+    skipped = [str(x.message) for x in w if "skipped damaged" in str(x.message)]
+    if case in DAMAGE:
+        assert trainer.resumed_from.name == f"step_{steps[-2]:010d}"  # the previous intact one
+        assert skipped and newest.name in skipped[0]
+    else:  # latest is only a hint: the newest intact checkpoint is found without it
+        assert trainer.resumed_from == newest and not skipped
+    assert trainer.env_steps == json.loads((trainer.resumed_from / "meta.json").read_text())["env_steps"]
+    assert (run / "config.yaml").read_text() == config
+
+
+def json_safe_yaml(run: Path) -> dict:
+    import yaml
+
+    return yaml.safe_load((run / "config.yaml").read_text())
+
+
+def test_failed_resume_keeps_config(tmp_path: Path) -> None:
+    run = train("td3", "centralised", "paper", 200, out=tmp_path, hp=HP, run_name="r")
+    for p in (run / "checkpoints").glob("step_*"):
+        (p / "model_0.zip").write_bytes(b"")  # every checkpoint damaged
+    before = (run / "config.yaml").read_text()
+    with pytest.raises(FileNotFoundError, match="none of them loads"):
+        train("td3", "centralised", timesteps=400, resume=run, allow_pickle=True)
+    assert (run / "config.yaml").read_text() == before
+
+
+def test_full_disk_while_writing_replay_buffer_keeps_going(tmp_path: Path, monkeypatch) -> None:
+    from stable_baselines3 import TD3
+
+    def full(self, path):
+        Path(path).write_bytes(b"partial")
+        raise OSError(errno.ENOSPC, "No space left on device", path)
+
+    monkeypatch.setattr(TD3, "save_replay_buffer", full)
+    with pytest.warns(UserWarning, match="No space left"):
+        run = train("td3", "centralised", "paper", 400, out=tmp_path, hp=HP, run_name="r")
+    assert (run / "final" / "model_0.zip").exists()
+    ck = run / "checkpoints"
+    newest = ck / (ck / "latest").read_text().strip()
+    assert (newest / "model_0.zip").exists() and not (newest / "replay_buffer_0.pkl").exists()
+    assert json.loads((newest / "meta.json").read_text())["env_steps"] >= 400
