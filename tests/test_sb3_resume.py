@@ -118,3 +118,31 @@ def test_full_disk_while_writing_replay_buffer_keeps_going(tmp_path: Path, monke
     newest = ck / (ck / "latest").read_text().strip()
     assert (newest / "model_0.zip").exists() and not (newest / "replay_buffer_0.pkl").exists()
     assert json.loads((newest / "meta.json").read_text())["env_steps"] >= 400
+
+
+@pytest.mark.slow
+def test_kill_9_then_resume_from_a_time_based_checkpoint(tmp_path: Path) -> None:
+    """checkpoint_freq far beyond the run: only the wall-clock checkpoints (every 0.6 s here) exist
+    when the process is killed with SIGKILL; the resume continues from one of them."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from train.cli import main
+
+    hp = [*HP[:-2], "checkpoint_freq=100000000", "checkpoint_minutes=0.01"]
+    argv = ["train", "--algo", "td3", "--timesteps", "100000000", "--out", str(tmp_path), "--run-name", "k"]
+    cmd = [sys.executable, "-m", "train.cli", *argv, "--no-progress", *[x for h in hp for x in ("--hp", h)]]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ck = tmp_path / "k" / "checkpoints"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(ck.glob("step_*"))) < 2:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    steps = _steps(ck)
+    assert steps and steps[-1] > 0, "no time-based checkpoint before the kill"
+    assert main(["train", "--resume", str(tmp_path / "k"), "--allow-pickle", "--timesteps", str(steps[-1] + 200)]) == 0
+    meta = json.loads((tmp_path / "k" / "final" / "meta.json").read_text())
+    assert meta["env_steps"] >= steps[-1] + 200
