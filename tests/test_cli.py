@@ -51,6 +51,7 @@ def _one_line_error(capsys, argv: list[str], *needles: str) -> str:
         (["train", "--algo", "ppo", "--timesteps", "0"], ["--timesteps", ">= 1"]),
         (["train", "--algo", "ppo", "--run-name", "../../x"], ["--run-name", "'../../x'", "plain"]),
         (["train", "--algo", "ppo", "--run-name", "a/b"], ["--run-name", "plain"]),
+        (["train", "--algo", "ppo", "--max-minutes", "0"], ["--max-minutes", "> 0"]),
         (["evaluate", "--agent", "sb3"], ["--agent sb3 needs --agent-arg path="]),
         (["evaluate", "--agent", "zero", "--seeds", "0"], ["--seeds", ">= 1"]),
         (["evaluate", "--agent", "zero", "--agent-arg", "foo=1"], ["foo", "valid arguments are none"]),

@@ -82,7 +82,7 @@ def test_payload_in_model_folder_is_not_executed(algo: str, mode: str, extra: li
     agent = make_agent("sb3", path=run)  # the default: safe
     J = _episode_cost(agent)
     assert not marker.exists(), "the default load path executed a pickle"
-    assert J == pytest.approx(J_trusted, rel=1e-9)  # the trained policy, through the same pipeline
+    assert J == J_trusted  # bit for bit: the trained policy, through the same pipeline
     assert np.isfinite(J) and J > 0
 
     with pytest.raises(Exception):  # noqa: B017 - the opt-in path runs the payload (and then fails)

@@ -156,6 +156,16 @@ def train(
     return run_dir
 
 
+def _positive_minutes(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} is not positive: expected minutes > 0")
+    return value
+
+
 def _run_name(text: str) -> str:
     try:
         return plain_name(text, "--run-name")
@@ -229,7 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument(
-        "--max-minutes", type=float, default=None, help="wall-clock budget: stop (and save) after this many minutes"
+        "--max-minutes",
+        type=_positive_minutes,
+        default=None,
+        help="wall-clock budget: stop (and save) after this many minutes",
     )
     return ap
 
