@@ -109,3 +109,17 @@ def test_resume_needs_allow_pickle_and_keeps_config(capsys, tmp_path):
     (run / "config.yaml").write_text(text)
     _one_line_error(capsys, ["train", "--resume", str(run), "--timesteps", "4000"], "--allow-pickle")
     assert (run / "config.yaml").read_text() == text
+
+
+def test_benchmark_refuses_an_out_in_use(capsys, tmp_path):
+    from train.benchmark.cli import _lock_out
+
+    out = tmp_path / "results"
+    argv = ["benchmark", "--agents", "zero", "--scenarios", "paper", "--seeds", "1", "--episodes", "1"]
+    argv += ["--no-plots", "--workers", "1", "--out", str(out)]
+    with _lock_out(out):  # another benchmark holds --out
+        _one_line_error(capsys, argv, "another hmrc benchmark (pid", str(out))
+    assert not (out / "cells").exists(), "the refused run wrote nothing"
+    assert main(argv) == 0  # free again: it runs, and releases the lock when done
+    with _lock_out(out):
+        pass

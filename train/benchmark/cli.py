@@ -6,6 +6,7 @@ import argparse
 import contextlib
 import importlib.util
 import json
+import os
 import shlex
 import signal
 import sys
@@ -136,6 +137,38 @@ def main(argv: list[str] | None = None) -> int:
 
     with contextlib.suppress(ValueError):  # not in the main thread
         signal.signal(signal.SIGTERM, _term)
+    lock = _lock_out(args.out)  # one benchmark per --out: a second one would run every cell twice
+    if isinstance(lock, str):
+        ap.error(lock)
+    with lock:
+        return _run(args, argv, cells, preset, command, progress)
+
+
+def _lock_out(out: Path) -> contextlib.AbstractContextManager[Any] | str:
+    """An exclusive lock on ``out`` (``out/.hmrc_benchmark.lock``, released when this process ends,
+    however it ends), or the message naming the process that holds it. No-op where ``fcntl`` is absent."""
+    try:
+        import fcntl
+    except ImportError:  # Windows
+        return contextlib.nullcontext()
+    out.mkdir(parents=True, exist_ok=True)
+    f = open(out / ".hmrc_benchmark.lock", "a+")  # held open (and locked) for the whole run
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        f.seek(0)
+        holder = f.read().strip()
+        f.close()
+        pid = f" (pid {holder})" if holder.isdigit() else ""
+        return f"--out {out}: another hmrc benchmark{pid} is writing there; wait for it or choose another --out"
+    f.seek(0)
+    f.truncate()
+    f.write(f"{os.getpid()}\n")
+    f.flush()
+    return contextlib.closing(f)
+
+
+def _run(args: argparse.Namespace, argv: list[str], cells: list[Any], preset: str, command: str, progress: bool) -> int:
     print(
         f"[hmrc benchmark] {len(cells)} cells ({preset} preset) -> {args.out}, executor {args.executor}",
         file=sys.stderr,
