@@ -267,6 +267,7 @@ def main(argv: list[str] | None = None) -> int:
     def _term(signum, frame):  # SIGTERM behaves like Ctrl-C: checkpoint, then exit
         raise KeyboardInterrupt
 
+    previous = signal.getsignal(signal.SIGTERM)
     with contextlib.suppress(ValueError):  # not in the main thread
         signal.signal(signal.SIGTERM, _term)
     try:
@@ -289,6 +290,9 @@ def main(argv: list[str] | None = None) -> int:
         )
     except KeyboardInterrupt:
         return 130
+    finally:  # a caller (a test, a notebook) keeps its own SIGTERM handling
+        with contextlib.suppress(ValueError, TypeError):
+            signal.signal(signal.SIGTERM, previous)
     return 0
 
 
