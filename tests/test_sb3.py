@@ -14,7 +14,14 @@ pytest.importorskip("stable_baselines3")
 from agents import EnvConfig, make_agent
 from hmrc_env import parallel_env
 from train import sb3_train
-from train.sb3_train import main, train
+from train.cli import main as hmrc
+from train.sb3_train import train
+
+
+def main(argv: list[str]) -> int:
+    """``hmrc train argv`` through the dispatcher (which turns library errors into one line, exit 2)."""
+    return hmrc(["train", *argv])
+
 
 # Small budgets: rollouts of 8 envs x 32 steps, off-policy updates from step 200.
 FAST = {
@@ -196,7 +203,7 @@ def test_interrupt_checkpoints_and_resume_continues(algo: str, mode: str, tmp_pa
         assert (latest / "replay_buffer_0.pkl").exists()
     assert not list(run.glob("**/.*tmp*")), "temporary files left behind"
 
-    assert main(["--resume", str(run), "--timesteps", "2560", "--no-progress"]) == 0
+    assert main(["--resume", str(run), "--allow-pickle", "--timesteps", "2560", "--no-progress"]) == 0
     meta = json.loads((run / "final" / "meta.json").read_text())
     assert 2560 <= meta["env_steps"] < 2560 + 512
     steps = [int(r["step"]) for r in _rows(run)]

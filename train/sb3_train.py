@@ -14,7 +14,7 @@ Example::
     hmrc train --algo sac --mode shared --scenario paper --timesteps 200000 --seed 0 --out runs/
     hmrc train --algo td3 --mode independent --hp rounds=4 --hp hyperparams.learning_rate=3e-4
     hmrc train --algo ppo --set n_robots=4 --set horizon=4.0             # env overrides, as in evaluate
-    hmrc train --resume runs/paper_sac_shared_s0 --timesteps 300000   # continue to 300k env steps
+    hmrc train --resume runs/paper_sac_shared_s0 --allow-pickle --timesteps 300000   # continue to 300k
 
 Two kinds of override: ``--hp KEY=VALUE`` sets a learner key of ``train/sb3_config.yaml``
 (:func:`train.sb3_config.load_config`; YAML values, as in the file), ``--set KEY=VALUE`` an
@@ -24,7 +24,9 @@ Each run directory holds ``config.yaml`` (the resolved configuration), ``tb/`` (
 ``eval.csv`` (step, J, J/J*, score, wall time), ``checkpoints/`` (atomic, the newest named in
 ``checkpoints/latest``), ``best/`` (the best evaluation) and ``final/`` (the last model). A model
 directory (``final/``, ``best/`` or a checkpoint) loads as an agent: ``SB3Agent(path=run_dir)``.
-Ctrl-C (SIGINT) or SIGTERM saves a checkpoint before exiting; ``--resume`` continues its step count.
+Ctrl-C (SIGINT) or SIGTERM saves a checkpoint before exiting; ``--resume`` continues its step count
+(with ``--allow-pickle``: a checkpoint holds pickles, so resume only runs you trust). Loading a model
+as an agent unpickles nothing (:mod:`agents.sb3_agent`).
 
 The pieces: :mod:`train.sb3_config` (the learner configuration), :mod:`train.sb3_trainer` (the
 :class:`~train.sb3_trainer.Trainer` and its callbacks), :mod:`agents.sb3_common` (algorithms,
@@ -35,6 +37,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import re
 import signal
 import sys
 from pathlib import Path
@@ -43,7 +46,7 @@ from typing import Any
 import yaml
 
 from hmrc_env.scenarios import make_params, scenario_names
-from train.common import add_env_overrides, atomic_write, versions
+from train.common import add_env_overrides, atomic_write, output_dir, plain_name, positive_int, versions
 from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, load_config
 from train.sb3_trainer import Trainer
 
@@ -74,6 +77,7 @@ def train(
     env: dict[str, Any] | None = None,
     run_name: str | None = None,
     resume: str | Path | None = None,
+    allow_pickle: bool = False,
     progress: bool = False,
     max_wall_time: float | None = None,
     observation: str = "output",
@@ -82,22 +86,38 @@ def train(
 
     ``hp``: learner overrides, ``KEY=VALUE`` strings (``--hp``); ``env``: ``HMRCParams`` overrides
     of the scenario (``--set``); ``timesteps``: simulator steps in all (on resume: the new total).
+    ``resume`` unpickles the checkpoint, so it needs ``allow_pickle=True``: only for runs you trust.
     """
     if resume is not None:
         run_dir = Path(resume)
+        if not run_dir.is_dir() or not (run_dir / "config.yaml").is_file():
+            what = "is not a directory" if not run_dir.is_dir() else "has no config.yaml"
+            raise ValueError(f"--resume {str(run_dir)!r} {what}: expected a run directory made by hmrc train")
+        if not allow_pickle:
+            raise ValueError(
+                f"--resume {str(run_dir)!r} unpickles the checkpoint (SB3 model, replay buffer, VecNormalize), "
+                "which can run any code: add --allow-pickle (allow_pickle=True) if this run directory is yours"
+            )
         run = yaml.safe_load((run_dir / "config.yaml").read_text())
         if timesteps is not None:
+            if int(timesteps) < 1:
+                raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
             run["timesteps"] = int(timesteps)
+        trainer = Trainer(run, run_dir, resume=True)  # the newest checkpoint that loads, else FileNotFoundError
+        # Only now that a checkpoint has loaded: a failed resume leaves config.yaml as it was.
         atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
-        trainer = Trainer(run, run_dir, resume=True)
-        if trainer._latest_checkpoint() is None:
-            raise FileNotFoundError(f"--resume {run_dir}: no checkpoint in {run_dir / 'checkpoints'}")
     else:
         mode = MODE_ALIASES.get(mode, mode)
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}: valid modes are {list(MODES)}")
         if scenario not in scenario_names():
             raise ValueError(f"unknown scenario {scenario!r}: valid names are {scenario_names()}")
+        if timesteps is None or int(timesteps) < 1:
+            raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
+        if run_name is not None:
+            plain_name(run_name, "run_name")
+        if Path(out).exists() and not Path(out).is_dir():
+            raise ValueError(f"out={str(out)!r} is a file: expected a directory (or a new name)")
         learner = load_config(algo, config, hp)
         run = {
             "algo": algo,
@@ -119,7 +139,11 @@ def train(
         trainer.learn(int(run["timesteps"]), progress=progress, max_wall_time=max_wall_time)
     except KeyboardInterrupt:
         ck = trainer.checkpoint()
-        print(f"\n[hmrc train] interrupted at {trainer.env_steps} env steps: checkpoint {ck}", file=sys.stderr)
+        print(
+            f"\n[hmrc train] interrupted at {trainer.env_steps} env steps: checkpoint {ck}; "
+            f"continue with: hmrc train --resume {run_dir} --allow-pickle",
+            file=sys.stderr,
+        )
         raise
     trainer.checkpoint()
     res = trainer.evaluate()
@@ -132,18 +156,66 @@ def train(
     return run_dir
 
 
+def _positive_minutes(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} is not positive: expected minutes > 0")
+    return value
+
+
+def _run_name(text: str) -> str:
+    try:
+        return plain_name(text, "--run-name")
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def learner_options_help(config: str | Path = DEFAULT_CONFIG) -> str:
+    """The ``--hp`` keys and their defaults, read from the config file (so the help cannot go stale):
+    the ``common`` keys with their comments, then each algorithm's own keys."""
+    text = Path(config).read_text()
+    raw = yaml.safe_load(text)
+    block = re.search(r"^common:\n((?:[ \t]+.*\n|[ \t]*\n)*)", text, flags=re.M)
+    notes = dict(re.findall(r"^  (\w+):[^#\n]*#\s*(.*)$", block.group(1) if block else "", flags=re.M))
+    lines = [f"learner options (--hp KEY=VALUE; defaults from {Path(config).name}):", "  common (every algo):"]
+    for key, value in (raw.get("common") or {}).items():
+        lines.append(f"    {key}={value}".ljust(34) + notes.get(key, ""))
+    for algo in ALGOS:
+        section = dict(raw.get(algo) or {})
+        flat = [f"{k}={v}" for k, v in section.items() if k not in ("hyperparams", "policy_kwargs")]
+        for head in ("hyperparams", "policy_kwargs"):
+            flat += [f"{head}.{k}={v}" for k, v in (section.get(head) or {}).items()]
+        lines.append(f"  {algo}: " + ", ".join(flat))
+    return "\n".join(lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="hmrc train",
         description="Train a Stable-Baselines3 baseline on an HMRC scenario; scores J/J* against the exact optimum.",
+        epilog=learner_options_help(),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("--algo", choices=list(ALGOS), help="learning algorithm")
     ap.add_argument("--mode", choices=(*MODES, *MODE_ALIASES), default="centralised", help="multi-robot mode")
     ap.add_argument("--scenario", default="paper", help=f"one of {scenario_names()}")
-    ap.add_argument("--timesteps", type=int, default=None, help="total simulator steps (default 100000)")
+    ap.add_argument(
+        "--timesteps",
+        type=positive_int,
+        default=None,
+        help="total simulator steps (default 100000; on resume the new total)",
+    )
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="runs", help="parent directory of run directories")
-    ap.add_argument("--run-name", default=None, help="run directory name (default SCENARIO_ALGO_MODE_sSEED)")
+    ap.add_argument("--out", type=output_dir, default=Path("runs"), help="parent directory of run directories")
+    ap.add_argument(
+        "--run-name",
+        type=_run_name,
+        default=None,
+        help="run directory name, a plain name inside --out (default SCENARIO_ALGO_MODE_sSEED)",
+    )
     ap.add_argument("--config", default=None, help=f"YAML config (default {DEFAULT_CONFIG.name})")
     ap.add_argument(
         "--hp",
@@ -159,9 +231,18 @@ def build_parser() -> argparse.ArgumentParser:
         "--observation", choices=("output", "state"), default="output", help="what the robots see (state: privileged)"
     )
     ap.add_argument("--resume", default=None, metavar="RUN_DIR", help="continue a run from its latest checkpoint")
+    ap.add_argument(
+        "--allow-pickle",
+        action="store_true",
+        help="needed by --resume: a checkpoint is unpickled, which can run any code; only for run directories "
+        "you trust (yours)",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument(
-        "--max-minutes", type=float, default=None, help="wall-clock budget: stop (and save) after this many minutes"
+        "--max-minutes",
+        type=_positive_minutes,
+        default=None,
+        help="wall-clock budget: stop (and save) after this many minutes",
     )
     return ap
 
@@ -174,15 +255,19 @@ def main(argv: list[str] | None = None) -> int:
         return int(e.code or 0)
     if args.resume is None and args.algo is None:
         ap.print_usage(sys.stderr)
-        print(f"hmrc train: --algo is required (one of {list(ALGOS)})", file=sys.stderr)
+        print(f"hmrc train: error: --algo is required (one of {list(ALGOS)})", file=sys.stderr)
         return 2
     if args.scenario not in scenario_names():
-        print(f"hmrc train: unknown scenario {args.scenario!r}; valid names are {scenario_names()}", file=sys.stderr)
+        print(
+            f"hmrc train: error: unknown scenario {args.scenario!r}; valid names are {scenario_names()}",
+            file=sys.stderr,
+        )
         return 2
 
     def _term(signum, frame):  # SIGTERM behaves like Ctrl-C: checkpoint, then exit
         raise KeyboardInterrupt
 
+    previous = signal.getsignal(signal.SIGTERM)
     with contextlib.suppress(ValueError):  # not in the main thread
         signal.signal(signal.SIGTERM, _term)
     try:
@@ -198,17 +283,20 @@ def main(argv: list[str] | None = None) -> int:
             env=dict(args.set),
             run_name=args.run_name,
             resume=args.resume,
+            allow_pickle=args.allow_pickle,
             progress=not args.no_progress,
             max_wall_time=None if args.max_minutes is None else 60.0 * args.max_minutes,
             observation=args.observation,
         )
-    except (ValueError, TypeError, FileNotFoundError) as e:
-        print(f"hmrc train: {e}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         return 130
+    finally:  # a caller (a test, a notebook) keeps its own SIGTERM handling
+        with contextlib.suppress(ValueError, TypeError):
+            signal.signal(signal.SIGTERM, previous)
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # through the dispatcher: one-line errors, --debug
+    from train.cli import main as hmrc
+
+    sys.exit(hmrc(["train", *sys.argv[1:]]))

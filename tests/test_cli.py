@@ -1,0 +1,125 @@
+"""The ``hmrc`` command line: user mistakes give one line on stderr and exit code 2, never a
+traceback; result files respect the umask."""
+
+from __future__ import annotations
+
+import os
+import stat
+
+import pytest
+
+from train.cli import main
+from train.common import atomic_write
+
+
+def test_atomic_write_respects_umask(tmp_path):
+    old = os.umask(0o022)
+    try:
+        atomic_write(tmp_path / "a.txt", "x")
+        os.umask(0o077)
+        atomic_write(tmp_path / "b.txt", "x")
+    finally:
+        os.umask(old)
+    assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
+    assert stat.S_IMODE((tmp_path / "b.txt").stat().st_mode) == 0o600
+
+
+@pytest.fixture
+def afile(tmp_path):
+    f = tmp_path / "afile"
+    f.write_text("not a directory")
+    return f
+
+
+def _one_line_error(capsys, argv: list[str], *needles: str) -> str:
+    """Run ``hmrc argv``; assert exit code 2 and a last stderr line ``hmrc <cmd>: error: ...`` holding
+    every needle, with no traceback."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"hmrc {argv[0]}: error: "), err
+    for n in needles:
+        assert n in last, last
+    return last
+
+
+@pytest.mark.parametrize(
+    "argv, needles",
+    [
+        (["train", "--algo", "ppo", "--timesteps", "-5"], ["--timesteps", "-5", ">= 1"]),
+        (["train", "--algo", "ppo", "--timesteps", "0"], ["--timesteps", ">= 1"]),
+        (["train", "--algo", "ppo", "--run-name", "../../x"], ["--run-name", "'../../x'", "plain"]),
+        (["train", "--algo", "ppo", "--run-name", "a/b"], ["--run-name", "plain"]),
+        (["train", "--algo", "ppo", "--max-minutes", "0"], ["--max-minutes", "> 0"]),
+        (["evaluate", "--agent", "sb3"], ["--agent sb3 needs --agent-arg path="]),
+        (["evaluate", "--agent", "zero", "--seeds", "0"], ["--seeds", ">= 1"]),
+        (["evaluate", "--agent", "zero", "--agent-arg", "foo=1"], ["foo", "valid arguments are none"]),
+        (["evaluate", "--agent", "impedance", "--agent-arg", "foo=1"], ["foo", "valid arguments are ["]),
+        (["benchmark", "--sb3-timesteps", "-5"], ["--sb3-timesteps", ">= 1"]),
+        (["benchmark", "--episodes", "0"], ["--episodes", ">= 1"]),
+        (["reproduce", "--episodes", "0"], ["--episodes", ">= 1"]),
+    ],
+)
+def test_user_mistakes_are_one_line(capsys, argv, needles):
+    _one_line_error(capsys, argv, *needles)
+
+
+def test_sb3_missing_path_is_one_line(capsys, tmp_path):
+    _one_line_error(capsys, ["evaluate", "--agent", "sb3", "--agent-arg", f"path={tmp_path / 'nope'}"], "nope")
+
+
+@pytest.mark.parametrize("cmd", ["train", "evaluate", "benchmark", "reproduce"])
+def test_out_is_a_file(capsys, afile, cmd):
+    extra = {"train": ["--algo", "ppo"], "evaluate": ["--agent", "zero"], "benchmark": ["--agents", "zero"]}
+    extra["reproduce"] = ["--episodes", "1"]
+    _one_line_error(capsys, [cmd, *extra[cmd], "--out", str(afile)], str(afile))
+
+
+def test_resume_given_a_file(capsys, afile, tmp_path):
+    _one_line_error(capsys, ["train", "--resume", str(afile)], "--resume", "not a directory")
+    _one_line_error(capsys, ["train", "--resume", str(tmp_path)], "--resume", "no config.yaml")
+
+
+def test_debug_shows_the_traceback(afile):
+    with pytest.raises(ValueError, match="--resume"):
+        main(["--debug", "train", "--resume", str(afile)])
+
+
+def test_version_and_train_help(capsys):
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.startswith("hmrc ")
+    assert main(["train", "--help"]) == 0
+    out = capsys.readouterr().out
+    import yaml
+
+    from train.sb3_config import DEFAULT_CONFIG
+
+    raw = yaml.safe_load(DEFAULT_CONFIG.read_text())
+    for key, value in raw["common"].items():  # every common learner key with its default
+        assert f"{key}={value}" in out
+    assert f"hyperparams.learning_rate={raw['sac']['hyperparams']['learning_rate']}" in out
+
+
+def test_resume_needs_allow_pickle_and_keeps_config(capsys, tmp_path):
+    pytest.importorskip("stable_baselines3")
+    run = tmp_path / "r"
+    run.mkdir()
+    text = "algo: ppo\nmode: centralised\ntimesteps: 200000\n"
+    (run / "config.yaml").write_text(text)
+    _one_line_error(capsys, ["train", "--resume", str(run), "--timesteps", "4000"], "--allow-pickle")
+    assert (run / "config.yaml").read_text() == text
+
+
+def test_benchmark_refuses_an_out_in_use(capsys, tmp_path):
+    from train.benchmark.cli import _lock_out
+
+    out = tmp_path / "results"
+    argv = ["benchmark", "--agents", "zero", "--scenarios", "paper", "--seeds", "1", "--episodes", "1"]
+    argv += ["--no-plots", "--workers", "1", "--out", str(out)]
+    with _lock_out(out):  # another benchmark holds --out
+        _one_line_error(capsys, argv, "another hmrc benchmark (pid", str(out))
+    assert not (out / "cells").exists(), "the refused run wrote nothing"
+    assert main(argv) == 0  # free again: it runs, and releases the lock when done
+    with _lock_out(out):
+        pass
