@@ -18,7 +18,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["new_figure", "paper_figures", "plot_learning_curves", "plot_trajectories", "plot_trajectory"]
+__all__ = [
+    "log_ticks",
+    "new_figure",
+    "paper_figures",
+    "plot_learning_curves",
+    "plot_trajectories",
+    "plot_trajectory",
+    "reference_label",
+    "save_figure",
+]
 
 
 def new_figure(figsize: tuple[float, float], layout: str | None = "constrained") -> Any:
@@ -71,62 +80,233 @@ def plot_trajectory(traj: dict[str, Any], path: str | Path, title: str = "") -> 
     ax_f.plot(t, mag(fh), color="k", ls="--", lw=1.0, label="human")
     ax_f.set_ylabel("force [N]" if d == 1 else "|force| [N]")
     ax_f.legend(fontsize="small", ncol=4)
-    ax_c.plot(t, traj["running_cost"], label="running cost")
-    ax_c.axhline(traj["J_star"], color="k", ls=":", label="J* (episode optimum)")
-    ax_c.set_ylabel("cost")
+    ax_c.plot(t, traj["running_cost"], label="cumulative cost")
+    ax_c.axhline(traj["J_star"], color="k", ls=":", label="J* (episode reference)")
+    ax_c.set_ylabel("cumulative cost [cost units]")
     ax_c.set_xlabel("time [s]")
     ax_c.legend(fontsize="small")
     J = traj["running_cost"][-1]
     fig.suptitle(f"{title}: seed {traj.get('seed')}, J = {J:.6g}, J/J* = {J / traj['J_star']:.6f}")
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------------------------- benchmark
-def plot_learning_curves(path: str | Path, scenario: str, curves: dict[str, list[list[dict[str, float]]]]) -> None:
-    """J/J* against training env steps: ``curves[label]`` holds one curve per seed (a list of
-    ``{"env_steps", "J_ratio"}`` points), drawn thin; the mean over seeds bold."""
-    fig, (ax,) = _stacked(1, 4.5)
-    for k, (label, seeds) in enumerate(curves.items()):
-        color = f"C{k}"
-        for cv in seeds:
-            ax.plot([p["env_steps"] for p in cv], [p["J_ratio"] for p in cv], color=color, lw=0.6, alpha=0.4)
-        n = min(len(cv) for cv in seeds)
-        steps = [seeds[0][i]["env_steps"] for i in range(n)]
-        mean = [float(np.nanmean([cv[i]["J_ratio"] for cv in seeds])) for i in range(n)]
-        ax.plot(steps, mean, color=color, lw=2, marker="o", ms=3, label=f"{label} (mean of {len(seeds)} seeds)")
-    ax.axhline(1.0, color="k", ls=":", lw=1, label="optimum")
-    ax.set_yscale("log")
-    ax.set_xlabel("training env steps")
-    ax.set_ylabel("J / J*")
-    ax.set_title(f"Learning curves on {scenario}")
-    ax.legend(fontsize="small")
-    fig.savefig(path, dpi=100)
+def reference_label(kind: str) -> str:
+    """The legend label of the line J/J* = 1 for a :class:`hmrc_env.optimum.Reference` ``kind``."""
+    return "Nash equilibrium (J/J* = 1)" if kind == "Nash equilibrium" else "optimum (J/J* = 1)"
 
 
-def plot_trajectories(path: str | Path, scenario: str, trajectories: dict[str, dict[str, Any]], seed: int) -> None:
-    """Every agent's recorded episode (``trajectories[label]``, all of run seed ``seed``): position
-    with both references (of the first), the robots' total force, the running cost against J*."""
-    fig, (ax_x, ax_f, ax_c) = _stacked(3, 9)
-    ref = next(iter(trajectories.values()))
-    t = ref["t"]
-    mag = _magnitude(ref["x"].shape[1])
+def log_ticks(ax: Any, lo: float, hi: float, axis: str = "y") -> None:
+    """Readable ticks on a log axis spanning ``[lo, hi]``: the coarsest of the mantissa sets below
+    giving at least four ticks or, within a narrow range, evenly spaced "nice" values (1, 1.2,
+    1.4, ...), labelled as plain numbers."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter, NullLocator
+
+    lo, hi = max(lo, 1e-12), max(hi, lo * 1.0001)
+    decades = range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
+    ticks: list[float] = []
+    for subs in ((1,), (1, 3), (1, 2, 5)):
+        ticks = [v for v in (m * 10.0**e for e in decades for m in subs) if lo <= v <= hi]
+        if len(ticks) >= 4:
+            break
+    else:  # less than about a decade: linear nice ticks read better
+        ticks = [float(v) for v in MaxNLocator(nbins=6, steps=[1, 2, 2.5, 5, 10]).tick_values(lo, hi) if lo <= v <= hi]
+    if len(ticks) > 10:  # many decades
+        ticks = ticks[:: int(np.ceil(len(ticks) / 8))]
+    a = ax.yaxis if axis == "y" else ax.xaxis
+    a.set_major_locator(FixedLocator(ticks))
+    a.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.4g}"))
+    a.set_minor_locator(NullLocator())
+    a.set_minor_formatter(NullFormatter())
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int = 100, formats: Sequence[str] = ("png", "svg")) -> list[Path]:
+    """Write ``fig`` as ``path`` with each suffix of ``formats`` (PNG for screens, SVG for papers)."""
+    path = Path(path)
+    out = []
+    for fmt in formats:
+        p = path.with_suffix("." + fmt)
+        fig.savefig(p, dpi=dpi, metadata={"Date": None} if fmt == "svg" else None)
+        out.append(p)
+    return out
+
+
+def _quartiles(seeds: list[list[dict[str, float]]], key: str) -> tuple[np.ndarray, ...]:
+    """``x`` (median over seeds of ``key``) and the 25th, 50th and 75th percentiles of J/J* per
+    point index, over the seeds that have that point."""
+    n = max(len(cv) for cv in seeds)
+    x, q = [], []
+    for i in range(n):
+        pts = [cv[i] for cv in seeds if i < len(cv) and key in cv[i]]
+        if not pts:
+            continue
+        x.append(float(np.median([p[key] for p in pts])))
+        q.append(np.nanpercentile([p["J_ratio"] for p in pts], [25, 50, 75]))
+    qa = np.asarray(q).reshape(-1, 3)
+    return np.asarray(x), qa[:, 0], qa[:, 1], qa[:, 2]
+
+
+def plot_learning_curves(
+    path: str | Path,
+    scenario: str,
+    curves: dict[str, list[list[dict[str, float]]]],
+    *,
+    reference_kind: str = "team optimum",
+    sources: dict[str, str] | None = None,
+    final: dict[str, list[tuple[float, float]]] | None = None,
+) -> list[Path]:
+    """J/J* against training env steps (and against training wall clock when the points carry
+    ``wall_time``), one colour per learner: the median over seeds (every point marked) and the
+    interquartile band; J/J* = 1 is the reference (optimum, or Nash equilibrium as ``reference_kind``
+    says).
+
+    ``curves[label]``: one curve per seed, a list of ``{"env_steps", "J_ratio"[, "wall_time"]}``
+    points. ``sources[label]``: what the points are (``"frozen evaluation"``, the default, or
+    ``"online training episodes"``, drawn dashed). ``final[label]``: each seed's frozen evaluation
+    after training, ``(env_steps, J_ratio)``, drawn as diamonds (what the tables report).
+    Written as PNG and SVG; returns the paths.
+    """
+    sources, final = sources or {}, final or {}
+    clock = any("wall_time" in p for seeds in curves.values() for cv in seeds for p in cv)
+    fig = new_figure((12 if clock else 8, 4.8))
+    axes = fig.subplots(1, 2 if clock else 1, sharey=True, squeeze=False)[0]
+    values = [1.0]
+    for ax, key, xlabel in zip(
+        axes, ("env_steps", "wall_time"), ("training env steps", "training wall clock [s]"), strict=False
+    ):
+        for k, (label, seeds) in enumerate(curves.items()):
+            color, src = f"C{k % 10}", sources.get(label, "frozen evaluation")
+            x, q25, q50, q75 = _quartiles(seeds, key)
+            if not x.size:
+                continue
+            ls = "--" if src.startswith("online") else "-"
+            ax.fill_between(x, q25, q75, color=color, alpha=0.2, lw=0)
+            ax.plot(
+                x,
+                q50,
+                color=color,
+                ls=ls,
+                lw=1.5,
+                marker="o",
+                ms=3.5,
+                label=f"{label}: {src}, median and IQR of {len(seeds)} seeds",
+            )
+            values += [*q25, *q75]
+            if key == "env_steps" and final.get(label):
+                fx, fy = np.asarray(final[label], dtype=float).T
+                ax.plot(fx, fy, ls="none", marker="D", ms=5, mfc="none", color=color)
+                ax.plot(
+                    [np.median(fx)],
+                    [np.median(fy)],
+                    ls="none",
+                    marker="D",
+                    ms=8,
+                    color=color,
+                    mec="k",
+                    label=f"{label}: frozen evaluation after training (seeds hollow, median filled)",
+                )
+                values += list(fy)
+        ax.axhline(1.0, color="k", ls=":", lw=1.2, label=reference_label(reference_kind), zorder=5)
+        ax.set_xlabel(xlabel)
+        ax.grid(True, which="major", color="0.9", lw=0.6)
+    v = np.asarray([y for y in values if np.isfinite(y) and y > 0])
+    lo, hi = float(v.min()) / 1.05, float(v.max()) * 1.05
+    axes[0].set_yscale("log")
+    axes[0].set_ylim(lo, hi)
+    log_ticks(axes[0], lo, hi)
+    axes[0].set_ylabel("J / J*  (log scale; 1 is the reference)")
+    axes[0].legend(fontsize="x-small", loc="upper right")
+    fig.suptitle(f"Learning curves on {scenario}")
+    return save_figure(fig, path)
+
+
+def _robust_limits(
+    per_agent: Sequence[np.ndarray], include: Sequence[float] = (), q: float = 1.0
+) -> tuple[float, float]:
+    """Shared y-limits for one column of small multiples, robust to outliers and to an outlying
+    agent: each agent's ``q``-th to ``(100-q)``-th percentile range, the column's range their union, but no wider
+    than 3 times the median agent's extent (an agent beyond is clipped, and its panel says so).
+    ``include`` values are always inside; 8% padding."""
+    rng = []
+    for a in per_agent:
+        v = np.ravel(a)[np.isfinite(np.ravel(a))]
+        if v.size:
+            rng.append(np.percentile(v, [q, 100 - q]))
+    r = np.asarray(rng).reshape(-1, 2) if rng else np.zeros((1, 2))
+    cap = 3 * max(float(np.median(np.abs(r).max(axis=1))), 1e-12)
+    lo, hi = max(float(r[:, 0].min()), -cap), min(float(r[:, 1].max()), cap)
+    lo, hi = min([lo, *include]), max([hi, *include])
+    pad = 0.08 * (hi - lo or abs(hi) or 1.0)
+    return lo - pad, hi + pad
+
+
+def _mark_clipped(ax: Any, y: np.ndarray, lim: tuple[float, float], unit: str) -> None:
+    """Say in the panel when its data leave the (robust) limits, and by how much."""
+    y = y[np.isfinite(y)]
+    if y.size and (y.max() > lim[1] or y.min() < lim[0]):
+        ax.text(
+            0.99,
+            0.95,
+            f"clipped: range [{y.min():.3g}, {y.max():.3g}] {unit}",
+            transform=ax.transAxes,
+            ha="right",
+            va="top",
+            fontsize=7,
+            color="C3",
+        )
+
+
+def plot_trajectories(
+    path: str | Path,
+    scenario: str,
+    trajectories: dict[str, dict[str, Any]],
+    seed: int,
+    *,
+    reference_kind: str = "team optimum",
+) -> list[Path]:
+    """Small multiples of every agent's recorded episode (``trajectories[label]``, all of run seed
+    ``seed``): one row per agent, three columns sharing their axes: the position with the human's
+    reference ``x_d`` and the robots' ``x_d1`` drawn on top; the robots' total force and the human's;
+    the cumulative cost over the episode's ``J*`` (ending at J/J*). Axis limits are robust (1st to
+    99th percentile over every agent), clipped panels say so. Written as PNG and SVG."""
+    labels = list(trajectories)
+    ref = trajectories[labels[0]]
     d = ref["x"].shape[1]
-    ax_x.plot(t, mag(ref["x_d"]), color="k", ls="--", lw=1, label="x_d (human)")
-    ax_x.plot(t, mag(ref["x_d1"]), color="k", ls=":", lw=1, label="x_d1 (robots)")
-    for k, (label, tr) in enumerate(trajectories.items()):
-        color = f"C{k % 10}"
-        ax_x.plot(tr["t"], mag(tr["x"]), color=color, lw=1.2, label=label)
-        ax_f.step(tr["t"][:-1], mag(tr["forces"].sum(axis=1)), where="post", color=color, lw=1)
-        ax_c.plot(tr["t"], tr["running_cost"], color=color, lw=1.2)
-    ax_c.axhline(float(ref["J_star"]), color="k", ls=":", lw=1, label="J* (optimum)")
-    ax_x.set_ylabel("position [m]" if d == 1 else "|position| [m]")
-    ax_f.set_ylabel("total robot force [N]" if d == 1 else "|total robot force| [N]")
-    ax_c.set_ylabel("running cost")
-    ax_c.set_xlabel("time [s]")
-    ax_x.legend(fontsize="small", ncol=3)
-    ax_c.legend(fontsize="small")
-    ax_x.set_title(f"{scenario}: the last evaluation episode of seed {seed}, every agent")
-    fig.savefig(path, dpi=100)
+    mag = _magnitude(d)
+    bar = "" if d == 1 else "|"
+    fig = new_figure((11, 0.3 + 1.45 * len(labels)))
+    axes = fig.subplots(len(labels), 3, sharex=True, squeeze=False)
+    trs = list(trajectories.values())
+    pos = [np.concatenate([mag(tr[k]) for k in ("x", "x_d", "x_d1")]) for tr in trs]
+    frc = [np.concatenate([mag(tr["human_force"]), mag(tr["forces"].sum(axis=1))]) for tr in trs]
+    cost = [tr["running_cost"] / float(tr["J_star"]) for tr in trs]
+    lims = (_robust_limits(pos, q=0.0), _robust_limits(frc, (0.0,)), _robust_limits(cost, (0.0, 1.0)))
+    for r, (label, tr) in enumerate(trajectories.items()):
+        t = tr["t"]
+        ax_x, ax_f, ax_c = axes[r]
+        ax_x.plot(t, mag(tr["x"]), color="C0", lw=1.4, label=f"{bar}x{bar} (object)")
+        ax_x.plot(t, mag(tr["x_d"]), color="k", ls="--", lw=1.1, label=f"{bar}x_d{bar} (human's reference)", zorder=4)
+        ax_x.plot(t, mag(tr["x_d1"]), color="C3", ls=":", lw=1.6, label=f"{bar}x_d1{bar} (robots' reference)", zorder=5)
+        f = mag(tr["forces"].sum(axis=1))
+        ax_f.step(t[:-1], f, where="post", color="C1", lw=1.1, label="robots' total force")
+        ax_f.plot(t, mag(tr["human_force"]), color="0.25", ls="--", lw=0.9, label="human's force")
+        c = tr["running_cost"] / float(tr["J_star"])
+        ax_c.plot(t, c, color="C2", lw=1.4, label="cumulative cost / J*")
+        ax_c.axhline(1.0, color="k", ls=":", lw=1, label=reference_label(reference_kind))
+        for ax, y, lim, unit in ((ax_x, pos[r], lims[0], "m"), (ax_f, frc[r], lims[1], "N"), (ax_c, c, lims[2], "")):
+            ax.set_ylim(*lim)
+            _mark_clipped(ax, y, lim, unit)
+            ax.grid(True, color="0.92", lw=0.5)
+        ax_x.set_ylabel(f"{label}\n{bar}x{bar} [m]", fontsize=8)
+        ax_f.set_ylabel(f"{bar}force{bar} [N]", fontsize=8)
+        ax_c.set_ylabel("cum. cost / J* [1]", fontsize=8)
+        ax_c.text(0.02, 0.9, f"J/J* = {c[-1]:.4g}", transform=ax_c.transAxes, fontsize=8, va="top")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    for ax, loc in zip(axes[0], ("upper right", "upper right", "lower right"), strict=True):
+        ax.legend(fontsize=6.5, loc=loc, ncol=1)
+    fig.suptitle(f"{scenario}: the last evaluation episode of seed {seed}, one row per agent (shared axes)")
+    return save_figure(fig, path)
 
 
 # ----------------------------------------------------------------------------------------------- the paper
@@ -239,5 +419,4 @@ def _fig6(res: dict[str, Any], scenario: str, optimum: dict[str, np.ndarray] | N
 
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    return path
+    return save_figure(fig, path, dpi=110)[0]

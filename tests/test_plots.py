@@ -1,0 +1,72 @@
+"""The figures' guarantees: readable log ticks, the reference labelled by its kind, robust shared
+limits that keep the typical agents readable, and every figure as PNG and SVG."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from train.plots import (
+    _robust_limits,
+    log_ticks,
+    new_figure,
+    plot_learning_curves,
+    plot_trajectories,
+    reference_label,
+)
+
+
+@pytest.mark.parametrize(("lo", "hi"), [(0.95, 1.3), (0.9, 2.3), (0.5, 80.0), (1.0, 1e5)])
+def test_log_ticks_are_readable(lo: float, hi: float) -> None:
+    ax = new_figure((4, 3)).subplots()
+    ax.set_yscale("log")
+    ax.set_ylim(lo, hi)
+    log_ticks(ax, lo, hi)
+    ticks = [v for v in ax.get_yticks() if lo <= v <= hi]
+    assert 3 <= len(ticks) <= 10, ticks
+    labels = [ax.yaxis.get_major_formatter()(v, i) for i, v in enumerate(ticks)]
+    assert all(len(s) <= 6 for s in labels), labels  # plain numbers, not 1.2e+00 or 10^0
+
+
+def test_reference_label_follows_the_kind() -> None:
+    assert "Nash" in reference_label("Nash equilibrium")
+    assert "optimum" in reference_label("team optimum") and "Nash" not in reference_label("team optimum")
+
+
+def test_robust_limits_ignore_an_outlying_agent() -> None:
+    typical = [np.linspace(0, 10, 100) for _ in range(4)]
+    chatter = np.full(100, 200.0)
+    lo, hi = _robust_limits([*typical, chatter], (0.0,))
+    assert 10 <= hi < 40 and lo <= 0
+    _, hi2 = _robust_limits(typical, (0.0,))
+    assert hi2 >= 10 and hi2 <= 11  # without the outlier: the data's range, padded
+
+
+def _traj(rng: np.random.Generator, T: int = 50, N: int = 2) -> dict[str, np.ndarray | float]:
+    t = np.linspace(0, 5, T + 1)
+    x = 0.2 * np.exp(-t)[:, None]
+    return {
+        "t": t,
+        "x": x,
+        "x_d": 0.9 * x,
+        "x_d1": 1.1 * x,
+        "forces": rng.normal(size=(T, N, 1)),
+        "human_force": rng.normal(size=(T + 1, 1)),
+        "running_cost": np.cumsum(rng.random(T + 1)),
+        "J_star": 10.0,
+    }
+
+
+def test_figures_written_as_png_and_svg(tmp_path) -> None:
+    rng = np.random.default_rng(0)
+    curves = {"a": [[{"env_steps": 100 * i, "J_ratio": 3.0 / (i + 1) + s} for i in range(6)] for s in range(3)]}
+    paths = plot_learning_curves(
+        tmp_path / "learning_x.png", "x", curves, reference_kind="Nash equilibrium", final={"a": [(500, 1.2)]}
+    )
+    paths += plot_trajectories(tmp_path / "trajectory_x.png", "x", {"p": _traj(rng), "q": _traj(rng)}, 0)
+    assert sorted(p.name for p in paths) == sorted(
+        ["learning_x.png", "learning_x.svg", "trajectory_x.png", "trajectory_x.svg"]
+    )
+    for p in paths:
+        head = p.read_bytes()[:200]
+        assert head.startswith(b"\x89PNG") if p.suffix == ".png" else b"<svg" in p.read_bytes()[:2000]
