@@ -70,3 +70,26 @@ def test_figures_written_as_png_and_svg(tmp_path) -> None:
     for p in paths:
         head = p.read_bytes()[:200]
         assert head.startswith(b"\x89PNG") if p.suffix == ".png" else b"<svg" in p.read_bytes()[:2000]
+
+
+def _make_figures():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "make_figures.py"
+    spec = importlib.util.spec_from_file_location("make_figures", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_readme_pictures_are_small_pngs(tmp_path) -> None:
+    pytest.importorskip("pygame")
+    summary = tmp_path / "summary.csv"
+    rows = ["agent,scenario,J_ratio_mean", "zero,paper,2.27", "optimum,paper,1.0", "zero,individual_costs,2.1"]
+    summary.write_text("\n".join([*rows, "adp,paper,83.7", "optimum,individual_costs,"]) + "\n")
+    assert _make_figures().main(["--summary", str(summary), "--out", str(tmp_path / "img")]) == 0
+    for name in ("scene.png", "results.png"):
+        p = tmp_path / "img" / name
+        assert p.read_bytes()[:4] == b"\x89PNG" and p.stat().st_size <= 300 * 1024
+    assert _make_figures().main(["--summary", str(tmp_path / "none.csv"), "--only", "results"]) == 2
