@@ -7,6 +7,7 @@ learner defined here (the workers import this module by the registry's import pa
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import os
 import shutil
@@ -392,3 +393,18 @@ def test_sb3_cell(cells: list[bm.Cell], presets: Path, tmp_path: Path) -> None:
     assert (tmp_path / "models" / sb3[0].key / "run" / "final").is_dir()
     table = bm.render_tables(sb3, {sb3[0].key: res})["paper"]
     assert "| `sb3_tiny` |" in table and "PPO (centralised), a budget of 256 env steps" in table
+
+
+def test_expected_cost_orders_cells_and_weighs_the_progress_bar(tmp_path: Path, capsys) -> None:
+    """Cells run longest first, and the bar advances by expected cost (its postfix counts cells)."""
+    from train.benchmark.plan import SB3_STEPS_PER_EPISODE, expected_cost
+
+    base = bm.plan_cells("zero", "paper", 1, 2, overrides=HORIZON)[0]
+    online = dataclasses.replace(base, learner="online", train_episodes=5)
+    sb3 = dataclasses.replace(base, learner="sb3", sb3={"timesteps": 25_000})
+    assert expected_cost(base) == 2 and expected_cost(online) == 7
+    assert expected_cost(sb3) == pytest.approx(2 + 25_000 / SB3_STEPS_PER_EPISODE)
+    cells = bm.plan_cells("zero,impedance", "paper", 1, 1, overrides=HORIZON)
+    run = bm.run_benchmark(cells, tmp_path, executor="serial", progress=True)
+    assert sorted(run.ran) == sorted(c.key for c in cells)
+    assert "2/2 cells" in capsys.readouterr().err

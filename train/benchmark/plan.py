@@ -23,12 +23,13 @@ import yaml
 __all__ = [
     "CODE_COMMON",
     "CODE_SB3",
-    "COST",
     "LEARNERS",
     "PRESETS_FILE",
+    "SB3_STEPS_PER_EPISODE",
     "TRAIN_SEED_OFFSET",
     "Cell",
     "code_fingerprint",
+    "expected_cost",
     "load_presets",
     "plan_cells",
 ]
@@ -38,7 +39,9 @@ LEARNERS = ("none", "online", "sb3")
 #: Training episodes / SB3 runs of seed s are seeded from TRAIN_SEED_OFFSET + s (evaluation uses s).
 TRAIN_SEED_OFFSET = 10_000
 
-COST = {"none": 1, "online": 10, "sb3": 100}  # rough relative cost: long cells are submitted first
+#: SB3 training env steps that cost about as much wall time as one evaluation episode (measured on
+#: 2 shared cores: ~1 s per 800-step episode, ~3 ms per PPO training step; see expected_cost).
+SB3_STEPS_PER_EPISODE = 300
 
 
 def load_presets(path: str | Path | None = None) -> dict[str, Any]:
@@ -91,6 +94,14 @@ class Cell:
 
     def label(self) -> str:
         return f"{self.entry} @ {self.scenario} s{self.seed}"
+
+
+def expected_cost(cell: Cell) -> float:
+    """A cell's expected wall time in evaluation-episode units: its evaluation and online-training
+    episodes, plus its SB3 budget over :data:`SB3_STEPS_PER_EPISODE`. Only orders the cells (long
+    ones first) and weighs the progress bar, so that its ETA is sensible from the first cell on."""
+    sb3 = int((cell.sb3 or {}).get("timesteps", 0)) / SB3_STEPS_PER_EPISODE
+    return float(cell.episodes + cell.train_episodes + sb3)
 
 
 def _names(items: str | Iterable[str] | None) -> list[str]:

@@ -13,7 +13,7 @@ from typing import Any
 
 from train.benchmark import store
 from train.benchmark.executors import EXECUTORS
-from train.benchmark.plan import COST, Cell
+from train.benchmark.plan import Cell, expected_cost
 
 __all__ = ["BenchmarkRun", "run_benchmark"]
 
@@ -70,11 +70,17 @@ def run_benchmark(
             run.skipped.append(c.key)
         else:
             todo.append(c)
-    todo.sort(key=lambda c: -COST[c.learner])  # stable: plan order within a cost class
+    todo.sort(key=lambda c: -expected_cost(c))  # long cells first (stable: plan order among equals)
     if run.skipped:
         store.log(out, f"resume: {len(run.skipped)} cell(s) already done, {len(todo)} to run")
     t0 = time.perf_counter()
-    bar = tqdm(total=len(todo), desc="hmrc benchmark", unit="cell", disable=not progress)
+    # The bar advances by each cell's expected cost, not by 1: the long (SB3) cells run first, and
+    # counting cells would make the first estimate of the time left many times too long.
+    weights = {c.key: expected_cost(c) for c in todo}
+    total = sum(weights.values())
+    fmt = "{l_bar}{bar}| {postfix} [{elapsed}<{remaining}]"
+    bar = tqdm(total=total, desc="hmrc benchmark", bar_format=fmt, disable=not progress)
+    bar.set_postfix_str(f"0/{len(todo)} cells")
 
     def on_done(cell: Cell, result: dict[str, Any] | None, err: BaseException | None) -> None:
         if err is not None:
@@ -86,7 +92,8 @@ def run_benchmark(
             run.ran.append(cell.key)
             where = f"{result['host']}:{result['pid']}"
             store.log(out, f"ran {cell.key} {cell.label()} {result['wall_time']:.2f}s on {where}")
-        bar.update()
+        bar.update(weights[cell.key])
+        bar.set_postfix_str(f"{len(run.ran) + len(run.failed)}/{len(todo)} cells")
 
     try:
         if todo:
