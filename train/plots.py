@@ -382,18 +382,22 @@ def _fig5(res: dict[str, Any], scenario: str) -> Any:
     zh = tr["zhat"][:, 0]
     n, d = res["agent"].n, res["agent"].dim
     k = (n - 2 * d) // 2
-    names: Sequence[tuple[str, int, int]] = [
-        (r"$\dot x$ [m/s]", 0, 0),
-        (r"$x$ [m]", d, d),
-        (r"$w$ (human's reference, hidden) [m]", 2 * d, 2 * d),
-        (r"$w_1$ ($x_{d1}$ with $V_2 = 1$) [m]", 2 * d + k, z.shape[1] - k),
+    # Short y-labels (symbol and unit) so the four stacked labels do not overlap; what each state
+    # is goes in the panel's corner.
+    names: Sequence[tuple[str, str, int, int]] = [
+        (r"$\dot x$ [m/s]", "object velocity", 0, 0),
+        (r"$x$ [m]", "object position", d, d),
+        (r"$w$ [m]", "human's reference (hidden)", 2 * d, 2 * d),
+        (r"$w_1$ [m]", r"$x_{d1}$ with $V_2 = 1$", 2 * d + k, z.shape[1] - k),
     ]
     fig = new_figure((8, 8), layout=None)
     axes = fig.subplots(4, 1, sharex=True)
-    for ax, (label, i_hat, i_true) in zip(axes, names, strict=True):
+    for ax, (label, what, i_hat, i_true) in zip(axes, names, strict=True):
         ax.plot(t, z[:, i_true], label="true", lw=1.2)
         ax.plot(t, zh[:, i_hat], "--", label="estimate", lw=1.2)
         ax.set_ylabel(label)
+        ax.text(0.01, 0.92, what, transform=ax.transAxes, va="top", fontsize=8, color="0.3")
+    fig.align_ylabels(axes)
     axes[0].legend(loc="upper right")
     axes[-1].set_xlabel("t [s]")
     fig.suptitle(f"Fig. 5: states and observer estimates, last episode, {scenario}")

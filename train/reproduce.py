@@ -21,7 +21,9 @@ episodes (the env resets, the agent keeps its weights), then the script writes, 
 and ``OUT/metrics.json``: per scenario ``J`` (last episode), ``J_star``, ``J_zero``,
 ``J_ratio = J / J*``, ``score = (J_zero - J) / (J_zero - J*)``, the per-episode ``J`` and
 ``J_ratio`` over the training episodes, the final observer output error, the forces' RMS and peak
-and whether ``f1 < f2`` as the paper claims for ``R1 > R2`` (by RMS over the last episode),
+and whether ``f1 < f2`` as the paper claims for ``R1 > R2`` (by RMS over the last episode;
+``None``, printed "undetermined", when both RMS are below :data:`FORCE_RESOLUTION` newtons, where
+the comparison would only compare round-off),
 divergence, and wall time. ``J*`` and ``J_zero`` come from :func:`hmrc_env.optimum.reference`;
 episodes run through :func:`train.evaluate.run_episode` and the figures are drawn by
 :func:`train.plots.paper_figures`.
@@ -49,6 +51,17 @@ from train.evaluate import episode_reference, run_episode
 from train.plots import paper_figures
 
 DEFAULT_SCENARIOS = ("paper_printed", "paper")
+#: [N] Forces whose RMS are both below this are too small to compare (f1 < f2 is then undetermined):
+#: a robot pushing 1e-23 N is not pushing; the paper's forces are of order 1-10 N.
+FORCE_RESOLUTION = 1e-6
+
+
+def forces_ordered(rms: np.ndarray, resolution: float = FORCE_RESOLUTION) -> bool | None:
+    """Whether ``f1 < f2`` by RMS: ``None`` (undetermined) with fewer than two forces or when both
+    RMS are below ``resolution`` newtons."""
+    if rms.size < 2 or max(rms[0], rms[1]) < resolution:
+        return None
+    return bool(rms[0] < rms[1])
 
 
 def _optimal_rollout(scenario: str, seed: int) -> dict[str, np.ndarray]:
@@ -105,8 +118,8 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
         "mean_output_error_last_episode": float(np.nanmean(tr["ytilde_norm"])),
         "force_rms": rms.tolist(),
         "force_peak": peak.tolist(),
-        "f1_lt_f2": bool(rms[0] < rms[1]) if rms.size >= 2 else None,
-        "force_rms_ratio_f2_f1": float(rms[1] / rms[0]) if rms.size >= 2 and rms[0] > 0 else None,
+        "f1_lt_f2": forces_ordered(rms),
+        "force_rms_ratio_f2_f1": float(rms[1] / rms[0]) if forces_ordered(rms) is not None and rms[0] > 0 else None,
         "diverged": diag["diverged"],
         "divergence": diag["divergence"],
         "wall_time_s": wall,
@@ -225,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         print(
             f"{sc:14s} J/J* by episode ({picks}); last {m['J_ratio']:.4f}, score {m['score']:+.3f}, "
             f"observer error {m['final_output_error']:.2e}, gain error {m['gain_error']:.3f}, "
-            f"f1 < f2: {m['f1_lt_f2']}, "
+            f"f1 < f2: {'undetermined (forces < 1e-6 N)' if m['f1_lt_f2'] is None else m['f1_lt_f2']}, "
             f"diverged: {div_text}"
         )
     report["wall_time_s"] = time.perf_counter() - t0
