@@ -62,6 +62,16 @@ class SimulatorVecEnvBase(VecEnv):
         return [False for _ in self._get_indices(indices)]
 
 
+def _check_count_keyword(cls: str, kwargs: dict[str, Any]) -> None:
+    """``n_envs`` is the config key (and SB3's ``make_vec_env`` argument); the adapters take the
+    gymnasium / ``VecEnv.num_envs`` name. Say so instead of failing later as an unknown physics field."""
+    if "n_envs" in kwargs:
+        raise TypeError(
+            f"{cls}(..., n_envs={kwargs['n_envs']!r}): the number of copies is the keyword num_envs "
+            "(n_envs is the name of the config key and of SB3's make_vec_env argument)"
+        )
+
+
 class _HMRCVecEnv(SimulatorVecEnvBase):
     _per_env = 1  # sub-envs per simulated env
 
@@ -112,6 +122,7 @@ class JointVecEnv(_HMRCVecEnv):
     """B whole tasks; action ``(B, N dim)`` forces [N]; ``HMRCVectorEnv`` keyword arguments."""
 
     def __init__(self, scenario: str | HMRCParams = "paper", num_envs: int = 8, **kwargs: Any) -> None:
+        _check_count_keyword("JointVecEnv", kwargs)
         v = HMRCVectorEnv(scenario, 1, **kwargs)
         super().__init__(scenario, num_envs, v.single_observation_space, v.single_action_space, **kwargs)
 
@@ -129,6 +140,7 @@ class SharedVecEnv(_HMRCVecEnv):
     """B x N robot sub-envs; observation ``[common obs, one-hot robot id]``; action ``(B N, dim)``."""
 
     def __init__(self, scenario: str | HMRCParams = "paper", num_envs: int = 8, **kwargs: Any) -> None:
+        _check_count_keyword("SharedVecEnv", kwargs)
         v = HMRCVectorEnv(scenario, 1, **kwargs)
         self._per_env = N = v.n_robots
         obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (v.n_obs + N,), np.float32)
@@ -169,6 +181,7 @@ class RobotVecEnv(SimulatorVecEnvBase):
         others: list[CoPlayer | None] | None = None,
         **kwargs: Any,
     ) -> None:
+        _check_count_keyword("RobotVecEnv", kwargs)
         self.venv = HMRCVectorEnv(scenario, num_envs, **kwargs)
         self.params = p = self.venv.params
         if not 0 <= robot < p.n_robots:
