@@ -383,7 +383,7 @@ def _fig5(res: dict[str, Any], scenario: str) -> Any:
     n, d = res["agent"].n, res["agent"].dim
     k = (n - 2 * d) // 2
     # Short y-labels (symbol and unit) so the four stacked labels do not overlap; what each state
-    # is goes in the panel's corner.
+    # is goes in a small title above the panel.
     names: Sequence[tuple[str, str, int, int]] = [
         (r"$\dot x$ [m/s]", "object velocity", 0, 0),
         (r"$x$ [m]", "object position", d, d),
@@ -396,7 +396,7 @@ def _fig5(res: dict[str, Any], scenario: str) -> Any:
         ax.plot(t, z[:, i_true], label="true", lw=1.2)
         ax.plot(t, zh[:, i_hat], "--", label="estimate", lw=1.2)
         ax.set_ylabel(label)
-        ax.text(0.01, 0.92, what, transform=ax.transAxes, va="top", fontsize=8, color="0.3")
+        ax.set_title(what, loc="left", fontsize=8, color="0.3", pad=2)
     fig.align_ylabels(axes)
     axes[0].legend(loc="upper right")
     axes[-1].set_xlabel("t [s]")
