@@ -221,11 +221,11 @@ def plot_learning_curves(
 
 
 def _robust_limits(
-    per_agent: Sequence[np.ndarray], include: Sequence[float] = (), q: float = 1.0
+    per_agent: Sequence[np.ndarray], include: Sequence[float] = (), q: float = 0.0
 ) -> tuple[float, float]:
     """Shared y-limits for one column of small multiples, robust to outliers and to an outlying
     agent: each agent's ``q``-th to ``(100-q)``-th percentile range, the column's range their union, but no wider
-    than 3 times the median agent's extent (an agent beyond is clipped, and its panel says so).
+    than twice the median agent's extent (an agent beyond is clipped, and its panel says so).
     ``include`` values are always inside; 8% padding."""
     rng = []
     for a in per_agent:
@@ -233,7 +233,7 @@ def _robust_limits(
         if v.size:
             rng.append(np.percentile(v, [q, 100 - q]))
     r = np.asarray(rng).reshape(-1, 2) if rng else np.zeros((1, 2))
-    cap = 3 * max(float(np.median(np.abs(r).max(axis=1))), 1e-12)
+    cap = 2 * max(float(np.median(np.abs(r).max(axis=1))), 1e-12)
     lo, hi = max(float(r[:, 0].min()), -cap), min(float(r[:, 1].max()), cap)
     lo, hi = min([lo, *include]), max([hi, *include])
     pad = 0.08 * (hi - lo or abs(hi) or 1.0)
@@ -267,8 +267,8 @@ def plot_trajectories(
     """Small multiples of every agent's recorded episode (``trajectories[label]``, all of run seed
     ``seed``): one row per agent, three columns sharing their axes: the position with the human's
     reference ``x_d`` and the robots' ``x_d1`` drawn on top; the robots' total force and the human's;
-    the cumulative cost over the episode's ``J*`` (ending at J/J*). Axis limits are robust (1st to
-    99th percentile over every agent), clipped panels say so. Written as PNG and SVG."""
+    the cumulative cost over the episode's ``J*`` (ending at J/J*). Axis limits are shared and robust
+    to an outlying agent (:func:`_robust_limits`); clipped panels say so. Written as PNG and SVG."""
     labels = list(trajectories)
     ref = trajectories[labels[0]]
     d = ref["x"].shape[1]
@@ -280,7 +280,7 @@ def plot_trajectories(
     pos = [np.concatenate([mag(tr[k]) for k in ("x", "x_d", "x_d1")]) for tr in trs]
     frc = [np.concatenate([mag(tr["human_force"]), mag(tr["forces"].sum(axis=1))]) for tr in trs]
     cost = [tr["running_cost"] / float(tr["J_star"]) for tr in trs]
-    lims = (_robust_limits(pos, q=0.0), _robust_limits(frc, (0.0,)), _robust_limits(cost, (0.0, 1.0)))
+    lims = (_robust_limits(pos), _robust_limits(frc, (0.0,)), _robust_limits(cost, (0.0, 1.0)))
     for r, (label, tr) in enumerate(trajectories.items()):
         t = tr["t"]
         ax_x, ax_f, ax_c = axes[r]
