@@ -408,3 +408,29 @@ def test_expected_cost_orders_cells_and_weighs_the_progress_bar(tmp_path: Path, 
     run = bm.run_benchmark(cells, tmp_path, executor="serial", progress=True)
     assert sorted(run.ran) == sorted(c.key for c in cells)
     assert "2/2 cells" in capsys.readouterr().err
+
+
+def test_results_page_references_existing_images_and_renders(process_run: bm.BenchmarkRun, tmp_path: Path) -> None:
+    """index.html: no network, every image it shows exists, and headless Chromium renders it."""
+    import re
+
+    page = (process_run.out / "index.html").read_text()
+    assert "J/J* on every scenario" in page and "<table>" in page
+    assert "http://" not in page and "https://" not in page and "<script" not in page
+    refs = re.findall(r'(?:src|href)="([^"]+)"', page)
+    assert any(r.endswith(".png") for r in refs)
+    for r in refs:
+        assert (process_run.out / r).is_file(), r
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("no chromium on this machine")
+    shot = tmp_path / "page.png"
+    flags = ["--headless", "--no-sandbox", "--disable-gpu", "--no-first-run", "--disable-background-networking"]
+    url = (process_run.out / "index.html").resolve().as_uri()
+    subprocess.run(
+        [browser, *flags, f"--screenshot={shot}", "--window-size=1200,2000", url],
+        timeout=120,
+        check=True,
+        capture_output=True,
+    )
+    assert shot.read_bytes()[:4] == b"\x89PNG" and shot.stat().st_size > 20_000

@@ -1,5 +1,6 @@
 """The results folder's report: statistics per scenario and agent, the Markdown tables, the CSVs,
-``README_table.md``, ``config.yaml`` and ``versions.json`` (see :mod:`train.benchmark`)."""
+``README_table.md``, ``index.html`` (:mod:`train.benchmark.page`), ``config.yaml`` and
+``versions.json`` (see :mod:`train.benchmark`)."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from train.benchmark.page import write_page
 from train.benchmark.plan import TRAIN_SEED_OFFSET, Cell, hmrc_version
 from train.benchmark.plots import plot_all
 from train.benchmark.store import load_result
@@ -195,6 +197,7 @@ def write_report(
     atomic_write(out / "versions.json", json.dumps(versions(), indent=2) + "\n")
     if plots:
         plot_all(out / "plots", cells, results)
+    write_page(out, readme, list(tables))
     return readme
 
 
