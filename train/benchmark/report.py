@@ -69,7 +69,9 @@ def summarise(cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -> list
 def _num(x: float, digits: int) -> str:
     if x is None or not math.isfinite(x):
         return "—"
-    return f"{x:.{digits}f}" if abs(x) < 1e4 else f"{x:.3g}"
+    if abs(x) >= 1e4:
+        return f"{x:.3g}"
+    return f"{round(x, digits) + 0.0:.{digits}f}"  # + 0.0: a rounding-level -1e-14 prints as 0.000, not -0.000
 
 
 def _budget(c: Cell) -> str:
