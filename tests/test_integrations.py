@@ -18,7 +18,7 @@ def test_torchrl_check_env_specs_and_rollout(scenario, normalize):
     from torchrl.envs.utils import check_env_specs
 
     env = PettingZooWrapper(
-        parallel_env(scenario, max_cycles=6, normalize=normalize), return_state=True, use_mask=False
+        parallel_env(scenario, max_cycles=6, normalize=normalize, optimum_info=True), return_state=True, use_mask=False
     )
     check_env_specs(env, seed=0)
     td = env.rollout(10, break_when_any_done=False)  # crosses an episode end and the auto-reset
