@@ -215,6 +215,28 @@ def test_interrupt_checkpoints_and_resume_continues(algo: str, mode: str, tmp_pa
         assert m.num_timesteps == meta["env_steps"]
 
 
+def test_eval_csv_times_and_old_columns_on_resume(tmp_path: Path) -> None:
+    """eval.csv carries cumulative CPU and wall seconds; a resumed run whose file predates a column
+    keeps the columns it started with, so every row still lines up with its header."""
+    hp = [*FAST["ppo"], *SMALL]
+    run = train("ppo", "centralised", "paper", 768, seed=0, out=tmp_path, hp=hp, run_name="t")
+    rows = _rows(run)
+    cpu = [float(r["cpu_time"]) for r in rows]
+    assert cpu == sorted(cpu) and cpu[-1] > 0
+    lines = (run / "eval.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    i = head.index("cpu_time")
+    old = [",".join(c for j, c in enumerate(line.split(",")) if j != i) for line in lines]
+    (run / "eval.csv").write_text("\n".join(old) + "\n")  # a file written before cpu_time existed
+    assert main(["--resume", str(run), "--allow-pickle", "--timesteps", "1280", "--no-progress"]) == 0
+    with (run / "eval.csv").open() as f:
+        table = list(csv.reader(f))
+    assert "cpu_time" not in table[0] and len(table) > len(lines)
+    assert all(len(r) == len(table[0]) for r in table)
+    steps = [int(r[table[0].index("step")]) for r in table[1:]]
+    assert steps == sorted(steps) and steps[-1] >= 1280
+
+
 # ------------------------------------------------------------------------------------------------ learning
 @pytest.mark.slow
 def test_learning_improves_on_paper(tmp_path: Path) -> None:

@@ -38,7 +38,7 @@ from train.sb3_config import hyperparams, policy_kwargs
 __all__ = ["EVAL_FIELDS", "EveryCallback", "ProgressCallback", "Trainer", "make_callbacks"]
 
 #: The columns of a run's ``eval.csv``.
-EVAL_FIELDS = ("step", "J", "J_ratio", "score", "wall_time", "J_star", "J_zero", "sb3_timesteps")
+EVAL_FIELDS = ("step", "J", "J_ratio", "score", "wall_time", "J_star", "J_zero", "sb3_timesteps", "cpu_time")
 
 
 class Trainer:
@@ -78,8 +78,9 @@ class Trainer:
             self.models = [self._make_model(i) for i in range(n_models)]
         self.resumed_from = ckpt
         self._eval_refs: list[tuple[float, float]] | None = None
-        self.start_wall = time.perf_counter()
+        self.start_wall, self.start_cpu = time.perf_counter(), time.process_time()
         self.wall_offset = float(self._read_state(ckpt).get("wall_time", 0.0)) if ckpt else 0.0
+        self.cpu_offset = float(self._read_state(ckpt).get("cpu_time", 0.0)) if ckpt else 0.0
         self.best = float(self._read_state(ckpt).get("best_J_ratio") or np.inf) if ckpt else np.inf
         self.max_wall_time: float | None = None
         self.stopped = False
@@ -192,6 +193,11 @@ class Trainer:
     def wall_time(self) -> float:
         return self.wall_offset + time.perf_counter() - self.start_wall
 
+    def cpu_time(self) -> float:
+        """CPU seconds of this process's training so far (earlier sessions included): unlike the
+        wall time, it does not grow when other jobs share the machine."""
+        return self.cpu_offset + time.process_time() - self.start_cpu
+
     def evaluate(self) -> dict[str, float]:
         if self._eval_refs is None:
             from hmrc_env.vector import HMRCVectorEnv
@@ -202,15 +208,18 @@ class Trainer:
         pol = self.policy()
         n, seed = int(self.cfg["eval_episodes"]), int(self.cfg["eval_seed"])
         res = run_batch(pol, self.params, n, seed, self._eval_refs, self.run.get("observation", "output"))
-        res.update(step=self.env_steps, wall_time=round(self.wall_time(), 3))
+        res.update(step=self.env_steps, wall_time=round(self.wall_time(), 3), cpu_time=round(self.cpu_time(), 3))
         res["sb3_timesteps"] = int(sum(m.num_timesteps for m in self.models))
         path = self.run_dir / "eval.csv"
-        new = not path.exists()
+        fields = list(EVAL_FIELDS)
+        if path.exists():  # a resumed run keeps the columns its file started with
+            with path.open(newline="") as f:
+                fields = next(csv.reader(f), None) or fields
         with path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=EVAL_FIELDS)
-            if new:
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
+            if f.tell() == 0:
                 w.writeheader()
-            w.writerow({k: res[k] for k in EVAL_FIELDS})
+            w.writerow({k: res.get(k, "") for k in fields})
         if res["J_ratio"] < self.best:
             self.best = res["J_ratio"]
             self.save(self.run_dir / "best", replay=False)
@@ -276,6 +285,7 @@ class Trainer:
             "env_steps": self.env_steps,
             "sb3_timesteps": [int(m.num_timesteps) for m in self.models],
             "wall_time": round(self.wall_time(), 3),
+            "cpu_time": round(self.cpu_time(), 3),
             "best_J_ratio": None if not np.isfinite(self.best) else self.best,
             "models": [f"model_{i}.zip" for i in range(len(self.models))],
             "vecnormalize": [
