@@ -107,17 +107,16 @@ def main(argv: list[str] | None = None) -> int:
         fig = new_figure((6.4, 4.0))
         ax = fig.add_subplot()
         lo, hi = 1.0, 1.0
-        for name, runs in curves.items():
-            for i, rows in enumerate(runs):
-                y = [r["J_ratio"] for r in rows]
-                lo, hi = min(lo, *y), max(hi, *y)
+        for name, runs in curves.items():  # median over seeds at each evaluation, seeds faint
+            n = min(len(r) for r in runs)
+            x = [statistics.median(r[k]["cpu_time"] for r in runs) for k in range(n)]
+            y = [statistics.median(r[k]["J_ratio"] for r in runs) for k in range(n)]
+            (line,) = ax.plot(x, y, marker=".", label=f"{name} (median of {len(runs)})" if len(runs) > 1 else name)
+            for r in runs if len(runs) > 1 else []:
                 ax.plot(
-                    [r["cpu_time"] for r in rows],
-                    y,
-                    marker=".",
-                    label=name if i == 0 else None,
-                    color=ax.lines[-1].get_color() if i else None,
+                    [p["cpu_time"] for p in r], [p["J_ratio"] for p in r], color=line.get_color(), lw=0.6, alpha=0.3
                 )
+            lo, hi = min(lo, *y), max(hi, *y)
         ax.axhline(1.0, color="k", lw=0.8, ls="--", label="optimum (J*)")
         ax.set_yscale("log")
         log_ticks(ax, lo, hi)
