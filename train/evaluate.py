@@ -270,6 +270,7 @@ def evaluate(
     *,
     agent_kwargs: dict[str, Any] | None = None,
     plot: bool = True,
+    on_episode: Callable[[Agent, dict[str, Any]], None] | None = None,
 ) -> EvalResult:
     """Run ``agent`` on ``scenario`` for every seed x episode and score it against the optimum.
 
@@ -286,6 +287,9 @@ def evaluate(
     out_dir : if given, :meth:`EvalResult.save` writes the CSV, JSON and trajectory PNG there.
     progress : show a tqdm bar over the episodes.
     plot : record the first run's last episode and (with ``out_dir``) plot it.
+    on_episode : called as ``on_episode(agent, row)`` after every episode, with the run's agent and
+        the episode's row (e.g. to evaluate a frozen copy of a learner: ``hmrc benchmark``'s learning
+        curves). It must leave the agent alone for the run to be unchanged.
 
     Returns an :class:`EvalResult`. Invalid input raises ``ValueError``/``TypeError`` naming the
     field and the valid values.
@@ -324,6 +328,8 @@ def evaluate(
                     if isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool):
                         row[f"diag_{k}"] = float(v)
                 rows.append(row)
+                if on_episode is not None:
+                    on_episode(ag, row)
                 if record:
                     trajectory = {**ep["trajectory"], "J_star": ref.J_star, "seed": int(seed), "episode": e}
                 bar.update()
