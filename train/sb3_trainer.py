@@ -37,12 +37,16 @@ from train.sb3_config import hyperparams, policy_kwargs
 
 __all__ = ["EVAL_FIELDS", "EveryCallback", "ProgressCallback", "Trainer", "make_callbacks"]
 
-#: The columns of a run's ``eval.csv``.
-EVAL_FIELDS = ("step", "J", "J_ratio", "score", "wall_time", "J_star", "J_zero", "sb3_timesteps")
+#: The columns of a run's ``eval.csv``: ``wall_time`` is the run's wall clock after the evaluation,
+#: ``train_wall_time`` before it, less the time of this session's earlier evaluations (learning curves).
+EVAL_FIELDS = ("step", "J", "J_ratio", "score", "wall_time", "J_star", "J_zero", "sb3_timesteps", "train_wall_time")
 
 
 class Trainer:
     """One run: builds the env stacks and models of a mode, trains, evaluates, checkpoints."""
+
+    #: Wall time [s] this session has spent in :meth:`evaluate`.
+    eval_wall_time: float = 0.0
 
     def __init__(self, run: dict[str, Any], run_dir: Path, resume: bool = False) -> None:
         import torch
@@ -193,6 +197,8 @@ class Trainer:
         return self.wall_offset + time.perf_counter() - self.start_wall
 
     def evaluate(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        train_wall = self.wall_time() - self.eval_wall_time
         if self._eval_refs is None:
             from hmrc_env.vector import HMRCVectorEnv
 
@@ -204,16 +210,22 @@ class Trainer:
         res = run_batch(pol, self.params, n, seed, self._eval_refs, self.run.get("observation", "output"))
         res.update(step=self.env_steps, wall_time=round(self.wall_time(), 3))
         res["sb3_timesteps"] = int(sum(m.num_timesteps for m in self.models))
+        res["train_wall_time"] = round(train_wall, 3)
         path = self.run_dir / "eval.csv"
         new = not path.exists()
+        fields = EVAL_FIELDS
+        if not new:  # a run resumed from an older version keeps its columns
+            with path.open(newline="") as f:
+                fields = tuple(next(csv.reader(f), EVAL_FIELDS))
         with path.open("a", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=EVAL_FIELDS)
+            w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
             if new:
                 w.writeheader()
-            w.writerow({k: res[k] for k in EVAL_FIELDS})
+            w.writerow({k: res.get(k, "") for k in fields})
         if res["J_ratio"] < self.best:
             self.best = res["J_ratio"]
             self.save(self.run_dir / "best", replay=False)
+        self.eval_wall_time += time.perf_counter() - t0
         return res
 
     def _read_state(self, ckpt: Path | None) -> dict[str, Any]:
