@@ -154,6 +154,24 @@ def test_plan_of_the_real_presets() -> None:
     assert max(c.sb3["timesteps"] for c in full if c.sb3) > max(c.sb3["timesteps"] for c in short if c.sb3)
 
 
+def test_learning_curve_spacing_follows_curve_points() -> None:
+    """About `curve_points` frozen evaluations along training: online learners every
+    ceil(train_episodes / points) episodes, SB3 an eval_freq of ceil(timesteps / points)."""
+    from train.benchmark.plan import curve_evaluations
+
+    short = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0])}
+    assert short["adp"].eval_every == 1 and curve_evaluations(short["adp"]) == short["adp"].train_episodes + 1
+    steps = short["sb3_ppo"].sb3["timesteps"]
+    assert f"eval_freq={-(-steps // 10)}" in short["sb3_ppo"].sb3["hp"] and short["sb3_ppo"].eval_every == 0
+    cs = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0], train_episodes=7, curve_points=3)}
+    assert cs["adp"].eval_every == 3 and curve_evaluations(cs["adp"]) == 1 + 2 + 1  # before, after 3 and 6, and 7
+    assert f"eval_freq={-(-steps // 3)}" in cs["sb3_ppo"].sb3["hp"]
+    none = bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0], curve_points=0)
+    assert [c.eval_every for c in none] == [0, 0] and not any("eval_freq" in h for h in none[1].sb3["hp"])
+    with pytest.raises(ValueError, match="curve_points=-1 is invalid"):
+        bm.plan_cells(["adp"], ["paper"], [0], curve_points=-1)
+
+
 def test_keys_follow_configuration_and_code(presets: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """A finished cell is reused only for the same resolved configuration and the same source code."""
     base = bm.plan_cells(["standin"], ["paper"], [0], 1, presets_file=presets)[0]
@@ -224,14 +242,44 @@ def test_table_matches_the_evaluator(process_run: bm.BenchmarkRun, cells: list[b
     assert [r["J"] for r in got["rows"] if r["phase"] == "train"] == [r["J"] for r in train.episodes]
     assert [r["J"] for r in got["rows"] if r["phase"] == "eval"] == [r["J"] for r in ev.episodes]
     assert got["train_env_steps"] == train.summary["total_env_steps"] == 3 * 50
-    assert [p["J_ratio"] for p in got["learning_curve"]] == [r["J_ratio"] for r in train.episodes]
+    curve = got["learning_curve"]
+    assert [p["J_ratio"] for p in curve if p["phase"] == "train"] == [r["J_ratio"] for r in train.episodes]
+    frozen = [p for p in curve if p["phase"] == "frozen"]
+    assert [p["env_steps"] for p in frozen] == [0, 50, 100, 150]  # before training and after every episode
+    first_eval = next(r for r in got["rows"] if r["phase"] == "eval")
+    assert frozen[-1]["J_ratio"] == first_eval["J_ratio"]  # the same seed and policy: the same number
+    wall = [p["wall_time"] for p in curve]
+    assert np.all(np.diff(wall) > 0) and wall[-1] <= got["train_wall_time"]
     assert got["diagnostics"]["gain"] == pytest.approx(20.0 * 1.5**2)  # grown at the 2nd and 3rd training reset
+
+
+@pytest.mark.parametrize("entry", ["adp", "adp_q"])
+def test_learning_curve_leaves_training_unchanged(entry: str) -> None:
+    """The frozen evaluations play deep copies: with or without them the learner trains on the same
+    episodes and random streams (probing included), so every training and evaluation episode is
+    bit-identical, and the curve's last frozen point is the tables' first evaluation episode."""
+    from train.benchmark.cell import run_cell
+
+    cell = bm.plan_cells([entry], ["randomized_human"], [1], 2, train_episodes=3, overrides=HORIZON)[0]
+    assert cell.eval_every == 1
+    with_curve = run_cell(cell)
+    without = run_cell(dataclasses.replace(cell, eval_every=0))
+    assert [(r["phase"], r["J"]) for r in with_curve["rows"]] == [(r["phase"], r["J"]) for r in without["rows"]]
+    assert with_curve["diagnostics"] == without["diagnostics"]
+    frozen = [p for p in with_curve["learning_curve"] if p["phase"] == "frozen"]
+    assert len(frozen) == 4 and [p for p in without["learning_curve"] if p["phase"] == "frozen"] == []
+    assert frozen[-1]["J_ratio"] == next(r["J_ratio"] for r in with_curve["rows"] if r["phase"] == "eval")
+    assert with_curve["curve_wall_time"] > 0 and without["curve_wall_time"] == 0
 
 
 def test_results_folder(process_run: bm.BenchmarkRun, cells: list[bm.Cell]) -> None:
     out = process_run.out
     for name in ("episodes.csv", "learning_curves.csv", "summary.csv", "README_table.md", "config.yaml"):
         assert (out / name).stat().st_size > 0, name
+    with (out / "learning_curves.csv").open() as f:
+        points = list(csv.DictReader(f))
+    assert {"cell", "phase", "env_steps", "wall_time", "J_ratio"} <= set(points[0])
+    assert {p["phase"] for p in points} == {"frozen", "train"}
     for sc in ("paper", "randomized_human"):
         assert (out / "tables" / f"{sc}.md").exists()
         assert (out / "plots" / f"learning_{sc}.png").stat().st_size > 1000
@@ -390,6 +438,10 @@ def test_sb3_cell(cells: list[bm.Cell], presets: Path, tmp_path: Path) -> None:
     assert not run.failed, run.failed
     res = _results(tmp_path, sb3)[sb3[0].key]
     assert res["train_env_steps"] >= 256 and len(res["learning_curve"]) >= 2
+    curve = res["learning_curve"]
+    assert {p["phase"] for p in curve} == {"frozen"} and curve[0]["env_steps"] == 0
+    wall = [p["wall_time"] for p in curve]
+    assert np.all(np.diff(wall) > 0) and wall[-1] <= res["train_wall_time"]
     assert (tmp_path / "models" / sb3[0].key / "run" / "final").is_dir()
     table = bm.render_tables(sb3, {sb3[0].key: res})["paper"]
     assert "| `sb3_tiny` |" in table and "PPO (centralised), a budget of 256 env steps" in table
@@ -403,6 +455,7 @@ def test_expected_cost_orders_cells_and_weighs_the_progress_bar(tmp_path: Path, 
     online = dataclasses.replace(base, learner="online", train_episodes=5)
     sb3 = dataclasses.replace(base, learner="sb3", sb3={"timesteps": 25_000})
     assert expected_cost(base) == 2 and expected_cost(online) == 7
+    assert expected_cost(dataclasses.replace(online, eval_every=2)) == 7 + 4  # frozen at 0, 2, 4 and 5 episodes
     assert expected_cost(sb3) == pytest.approx(2 + 25_000 / SB3_STEPS_PER_EPISODE)
     cells = bm.plan_cells("zero,impedance", "paper", 1, 1, overrides=HORIZON)
     run = bm.run_benchmark(cells, tmp_path, executor="serial", progress=True)

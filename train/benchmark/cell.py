@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import copy
 import csv
 import datetime
 import io
@@ -19,6 +20,9 @@ import numpy as np
 from train.benchmark.plan import Cell
 
 __all__ = ["run_cell"]
+
+#: The measures a learning-curve point keeps of its episode row.
+KEEP = ("J_ratio", "score")
 
 
 def _scalars(d: dict[str, Any]) -> dict[str, Any]:
@@ -72,6 +76,71 @@ def _train_sb3(cell: Cell, models_dir: str | None) -> tuple[Path, list[dict[str,
     return Path(run_dir), curve, curve[-1]["env_steps"] if curve else int(sb3["timesteps"])
 
 
+def _prepared(agent: Any, freeze: bool) -> Any:
+    """``agent`` made ready for the evaluation the tables report: learning (and probing) off when
+    the cell freezes it (``freeze: false`` keeps it learning)."""
+    if freeze and hasattr(agent, "learning"):
+        agent.learning = False
+    return agent
+
+
+def _train_online(c: Cell, t0: float) -> tuple[Any, list[dict[str, Any]], list[dict[str, Any]], float]:
+    """Train the cell's online learner for ``c.train_episodes`` episodes on its training seed; returns
+    the agent, the training rows, the learning curve and the wall time spent on the curve.
+
+    The curve has two kinds of point (``phase``): ``"train"``, every training episode as the learner
+    played it (learning and probing on), and ``"frozen"``, before training and every ``c.eval_every``
+    training episodes (and after the last): one episode on the cell's evaluation seed of a deep copy
+    of the agent, prepared as the final evaluation prepares it (:func:`_prepared`), so the last frozen
+    point is the first episode the tables report. The copy is played in its own env, so the agent
+    being trained sees exactly the episodes and random streams it would without the curve.
+    ``wall_time`` is the training wall clock since ``t0``, the curve's own evaluations excluded.
+    """
+    from agents import make_agent
+    from train.evaluate import evaluate
+
+    agent = make_agent(c.agent, **c.kwargs)
+    curve: list[dict[str, Any]] = []
+    spent = 0.0  # wall time of the frozen evaluations, not counted as training
+
+    def point(phase: str, steps: int, row: dict[str, Any], wall: float) -> None:
+        curve.append({"phase": phase, "env_steps": int(steps), "wall_time": wall, **{k: row[k] for k in KEEP}})
+
+    def frozen(ag: Any, steps: int) -> None:
+        nonlocal spent
+        t = time.perf_counter()
+        ev = evaluate(_prepared(copy.deepcopy(ag), c.freeze), c.scenario, [c.seed], 1, c.overrides, plot=False)
+        point("frozen", steps, ev.episodes[0], t - t0 - spent)
+        spent += time.perf_counter() - t
+
+    def on_episode(ag: Any, row: dict[str, Any]) -> None:
+        point("train", row["total_env_steps"], row, time.perf_counter() - t0 - spent)
+        k = row["episode"] + 1
+        if c.eval_every and (k % c.eval_every == 0 or k == c.train_episodes):
+            frozen(ag, row["total_env_steps"])
+
+    if c.eval_every:
+        frozen(agent, 0)
+    tr = evaluate(
+        agent, c.scenario, [int(c.train_seed or 0)], c.train_episodes, c.overrides, plot=False, on_episode=on_episode
+    )
+    return agent, [{**r, "phase": "train"} for r in tr.episodes], curve, spent
+
+
+def _sb3_curve(run_dir: Path) -> list[dict[str, Any]]:
+    """An SB3 run's learning curve from its ``eval.csv``: every evaluation of the frozen policy
+    (``phase`` ``"frozen"``), with the training wall clock (evaluations excluded) when recorded."""
+    with (Path(run_dir) / "eval.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    curve = []
+    for r in rows:
+        p = {"phase": "frozen", "env_steps": int(r["step"]), "J_ratio": float(r["J_ratio"]), "score": float(r["score"])}
+        if r.get("train_wall_time"):
+            p["wall_time"] = float(r["train_wall_time"])
+        curve.append(p)
+    return curve
+
+
 def run_cell(cell: Cell | dict[str, Any], models_dir: str | None = None) -> dict[str, Any]:
     """Run one cell (train if a learner, then evaluate) and return its result (JSON-friendly, plus
     the recorded trajectory as arrays under ``"trajectory"`` when ``cell.record``).
@@ -87,22 +156,19 @@ def run_cell(cell: Cell | dict[str, Any], models_dir: str | None = None) -> dict
     t0 = time.perf_counter()
     rows: list[dict[str, Any]] = []
     curve: list[dict[str, float]] = []
-    train_steps, diagnostics = 0, {}
+    train_steps, diagnostics, curve_time = 0, {}, 0.0
     agent: Any = None
     if c.learner == "online":
-        agent = make_agent(c.agent, **c.kwargs)
-        tr = evaluate(agent, c.scenario, [int(c.train_seed or 0)], c.train_episodes, c.overrides, plot=False)
-        rows += [{**r, "phase": "train"} for r in tr.episodes]
-        curve = [{"env_steps": r["total_env_steps"], "J_ratio": r["J_ratio"], "score": r["score"]} for r in tr.episodes]
-        train_steps = int(tr.summary["total_env_steps"])
-        if c.freeze and hasattr(agent, "learning"):
-            agent.learning = False
+        agent, rows, curve, curve_time = _train_online(c, t0)
+        train_steps = int(sum(r["env_steps"] for r in rows))
+        agent = _prepared(agent, c.freeze)
     elif c.learner == "sb3":
         run_dir, curve, train_steps = _train_sb3(c, models_dir)
+        curve = _sb3_curve(run_dir)  # with the training wall clock
         agent = make_agent(c.agent, path=run_dir)  # loads the model into memory
         if not models_dir:
             shutil.rmtree(run_dir.parent, ignore_errors=True)
-    t_train = time.perf_counter() - t0
+    t_train = time.perf_counter() - t0 - curve_time
     spec = agent if agent is not None else c.agent
     ev = evaluate(
         spec,
@@ -125,6 +191,7 @@ def run_cell(cell: Cell | dict[str, Any], models_dir: str | None = None) -> dict
         "learning_curve": curve,
         "train_env_steps": int(train_steps),
         "train_wall_time": t_train,
+        "curve_wall_time": curve_time,
         "wall_time": time.perf_counter() - t0,
         "diagnostics": diagnostics,
         "host": platform.node(),

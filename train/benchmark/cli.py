@@ -44,6 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--train-episodes", type=positive_int, metavar="K", help="online-learning episodes before evaluation (ADP)"
     )
     ap.add_argument("--sb3-timesteps", type=positive_int, metavar="T", help="training env steps of every SB3 cell")
+    ap.add_argument(
+        "--curve-points",
+        type=int,
+        metavar="P",
+        help="about P frozen evaluations along each learner's training, its learning curve (0: ADP none)",
+    )
     add_env_overrides(ap, " for every scenario", "--set horizon=2.0")
     ap.add_argument(
         "--out", type=output_dir, default=Path("results"), metavar="DIR", help="results folder (default results)"
@@ -123,6 +129,7 @@ def main(argv: list[str] | None = None) -> int:
             args.episodes,
             train_episodes=args.train_episodes,
             sb3_timesteps=args.sb3_timesteps,
+            curve_points=args.curve_points,
             overrides=dict(args.set),
             preset=preset,
             presets_file=args.config,

@@ -23,12 +23,14 @@ import yaml
 __all__ = [
     "CODE_COMMON",
     "CODE_SB3",
+    "DEFAULT_CURVE_POINTS",
     "LEARNERS",
     "PRESETS_FILE",
     "SB3_STEPS_PER_EPISODE",
     "TRAIN_SEED_OFFSET",
     "Cell",
     "code_fingerprint",
+    "curve_evaluations",
     "expected_cost",
     "load_presets",
     "plan_cells",
@@ -43,6 +45,9 @@ TRAIN_SEED_OFFSET = 10_000
 #: 2 shared cores: ~1 s per 800-step episode, ~3 ms per PPO training step; see expected_cost).
 SB3_STEPS_PER_EPISODE = 300
 
+#: Frozen evaluations along a learner's training (its learning curve) when the preset does not say.
+DEFAULT_CURVE_POINTS = 10
+
 
 def load_presets(path: str | Path | None = None) -> dict[str, Any]:
     """The ``entries`` and ``presets`` of a presets YAML (default :data:`PRESETS_FILE`)."""
@@ -55,6 +60,9 @@ def load_presets(path: str | Path | None = None) -> dict[str, Any]:
 @dataclass(frozen=True)
 class Cell:
     """One independent unit of work: an agent entry on one scenario with one seed, fully resolved.
+
+    An online learner's learning curve evaluates a frozen copy of it every ``eval_every`` training
+    episodes (0: never); an SB3 learner's is its trainer's ``eval_freq`` (in ``sb3["hp"]``).
 
     ``target`` and ``defaults`` are the registry's (``agents.AGENTS[agent]``), so a worker in a fresh
     process can rebuild an agent registered at run time. ``code`` fingerprints the source the cell's
@@ -74,6 +82,7 @@ class Cell:
     episodes: int
     train_episodes: int = 0
     train_seed: int | None = None
+    eval_every: int = 0
     freeze: bool = True
     sb3: dict[str, Any] | None = None
     record: bool = False
@@ -98,10 +107,25 @@ class Cell:
 
 def expected_cost(cell: Cell) -> float:
     """A cell's expected wall time in evaluation-episode units: its evaluation and online-training
-    episodes, plus its SB3 budget over :data:`SB3_STEPS_PER_EPISODE`. Only orders the cells (long
-    ones first) and weighs the progress bar, so that its ETA is sensible from the first cell on."""
+    episodes and its learning curve's frozen evaluations, plus its SB3 budget over
+    :data:`SB3_STEPS_PER_EPISODE`. Only orders the cells (long ones first) and weighs the progress
+    bar, so that its ETA is sensible from the first cell on."""
     sb3 = int((cell.sb3 or {}).get("timesteps", 0)) / SB3_STEPS_PER_EPISODE
-    return float(cell.episodes + cell.train_episodes + sb3)
+    return float(cell.episodes + cell.train_episodes + curve_evaluations(cell) + sb3)
+
+
+def curve_evaluations(cell: Cell) -> int:
+    """The frozen evaluation episodes of an online learner's learning curve: one before training,
+    one every ``eval_every`` training episodes and one after the last (0 without a curve)."""
+    if cell.learner != "online" or not cell.eval_every:
+        return 0
+    k, every = cell.train_episodes, cell.eval_every
+    return 1 + k // every + (k % every != 0)
+
+
+def _curve_spacing(budget: int, points: int) -> int:
+    """Training between two points of a learning curve of about ``points`` evaluations (0: none)."""
+    return 0 if points < 1 else max(1, -(-budget // points))
 
 
 def _names(items: str | Iterable[str] | None) -> list[str]:
@@ -157,6 +181,7 @@ def plan_cells(
     *,
     train_episodes: int | None = None,
     sb3_timesteps: int | dict[str, int] | None = None,
+    curve_points: int | None = None,
     overrides: dict[str, Any] | None = None,
     preset: str = "short",
     presets_file: str | Path | None = None,
@@ -166,7 +191,10 @@ def plan_cells(
     ``agents``: entry labels of the presets file or any registry name (``agents.AGENTS``, except
     ``sb3``, which needs a model: use an ``sb3_*`` entry); ``scenarios``: names or ``"all"``;
     ``seeds``: a count n (seeds 0..n-1) or a sequence of seeds; ``sb3_timesteps``: the training
-    budget of every SB3 entry (a preset may give ``{entry: steps, default: steps}``). Every name,
+    budget of every SB3 entry (a preset may give ``{entry: steps, default: steps}``); ``curve_points``:
+    about how many frozen evaluations each learner's learning curve has along its training (every
+    ``ceil(train_episodes / curve_points)`` episodes, or SB3's ``eval_freq = ceil(timesteps /
+    curve_points)`` unless the entry's ``hp`` sets it; 0: online learners get none). Every name,
     override and agent argument is checked here, before any work: an invalid one raises
     ``ValueError`` (or ``TypeError``) listing the valid values.
     """
@@ -192,6 +220,9 @@ def plan_cells(
     episodes = int(pre["episodes"] if episodes is None else episodes)
     train_episodes = int(pre.get("train_episodes", 0) if train_episodes is None else train_episodes)
     budgets = pre.get("sb3_timesteps", 0) if sb3_timesteps is None else sb3_timesteps
+    points = pre.get("curve_points", DEFAULT_CURVE_POINTS) if curve_points is None else curve_points
+    if isinstance(points, bool) or not isinstance(points, int | np.integer) or points < 0:
+        raise ValueError(f"curve_points={points!r} is invalid: expected an integer >= 0")
     if not isinstance(budgets, dict):  # one budget for every SB3 entry, or {entry: steps, default: steps}
         budgets = {"default": budgets}
     if not seed_list or episodes < 1:
@@ -202,7 +233,7 @@ def plan_cells(
     version = hmrc_version()
     cells: list[Cell] = []
     for name in dict.fromkeys(agent_names):  # de-duplicated, in order
-        e = _resolve_entry(name, entries.get(name) or {"agent": name}, budgets, train_episodes)
+        e = _resolve_entry(name, entries.get(name) or {"agent": name}, budgets, train_episodes, int(points))
         for sc in scen:
             for k, seed in enumerate(seed_list):
                 cells.append(
@@ -219,6 +250,7 @@ def plan_cells(
                         episodes=episodes,
                         train_episodes=train_episodes if e["learner"] == "online" else 0,
                         train_seed=TRAIN_SEED_OFFSET + int(seed) if e["learner"] != "none" else None,
+                        eval_every=_curve_spacing(train_episodes, int(points)) if e["learner"] == "online" else 0,
                         freeze=e["freeze"],
                         sb3=e["sb3"],
                         record=k == 0,
@@ -229,7 +261,9 @@ def plan_cells(
     return cells
 
 
-def _resolve_entry(name: str, spec: dict[str, Any], budgets: dict[str, int], train_episodes: int) -> dict[str, Any]:
+def _resolve_entry(
+    name: str, spec: dict[str, Any], budgets: dict[str, int], train_episodes: int, curve_points: int
+) -> dict[str, Any]:
     """An entry of the presets file, checked and resolved: the registry agent (``agent``,
     ``target``, ``defaults``), its ``kwargs``, ``learner``, ``freeze``, ``sb3`` spec and ``code``."""
     from agents import AGENTS, make_agent
@@ -245,7 +279,7 @@ def _resolve_entry(name: str, spec: dict[str, Any], budgets: dict[str, int], tra
     freeze = bool(spec.pop("freeze", True))
     sb3 = None
     if learner == "sb3":
-        sb3 = _sb3_spec(name, spec, int(budgets.get(name, budgets.get("default", 0))))
+        sb3 = _sb3_spec(name, spec, int(budgets.get(name, budgets.get("default", 0))), curve_points)
         spec = {}
     kwargs = dict(spec.pop("kwargs", {}) or {})
     if spec:
@@ -268,9 +302,10 @@ def _resolve_entry(name: str, spec: dict[str, Any], budgets: dict[str, int], tra
     }
 
 
-def _sb3_spec(name: str, spec: dict[str, Any], timesteps: int) -> dict[str, Any]:
+def _sb3_spec(name: str, spec: dict[str, Any], timesteps: int, curve_points: int = 0) -> dict[str, Any]:
     """An SB3 entry's training spec: ``algo``, ``mode``, ``timesteps`` and ``hp``, the learner
-    overrides (``hmrc train --hp KEY=VALUE``) of ``train/sb3_config.yaml``."""
+    overrides (``hmrc train --hp KEY=VALUE``) of ``train/sb3_config.yaml``, with ``eval_freq`` set
+    for ``curve_points`` evaluations along the budget unless ``hp`` sets it."""
     if importlib.util.find_spec("stable_baselines3") is None:
         raise ValueError(f"entry {name!r} needs Stable-Baselines3: pip install 'hmrc[sb3]' (or leave {name} out)")
     from train.sb3_config import ALGOS, MODES, load_config
@@ -286,5 +321,7 @@ def _sb3_spec(name: str, spec: dict[str, Any], timesteps: int) -> dict[str, Any]
     if spec:
         valid = "agent, learner, algo, mode, hp"
         raise ValueError(f"entry {name!r}: unknown key(s) {sorted(spec)}: valid keys are {valid}")
+    if curve_points > 0 and not any(h.split("=", 1)[0].strip() == "eval_freq" for h in hp):
+        hp.append(f"eval_freq={_curve_spacing(timesteps, curve_points)}")
     load_config(algo, None, hp)  # validates the learner overrides
     return {"algo": algo, "mode": mode, "timesteps": int(timesteps), "hp": hp}

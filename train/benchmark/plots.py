@@ -23,9 +23,10 @@ def reference_kind(cell: Cell) -> str:
 
 
 def plot_all(plots: Path, cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -> None:
-    """Per scenario: ``learning_<scenario>.png/.svg`` (every learner: its curve, median and IQR
-    over seeds, and the frozen evaluation the tables report) and ``trajectory_<scenario>.png/.svg``
-    (every agent's recorded episode of the first seed, one row per agent)."""
+    """Per scenario: ``learning_<scenario>.png/.svg`` (every learner: its frozen evaluations along
+    training against env steps and wall clock, median and IQR over seeds, the online learners'
+    training episodes faintly, and the frozen evaluation the tables report) and
+    ``trajectory_<scenario>.png/.svg`` (every agent's recorded episode of the first seed, one row per agent)."""
     plots.mkdir(parents=True, exist_ok=True)
     for sc in dict.fromkeys(c.scenario for c in cells):
         sc_cells = [c for c in cells if c.scenario == sc and c.key in results]
@@ -33,20 +34,25 @@ def plot_all(plots: Path, cells: Sequence[Cell], results: dict[str, dict[str, An
             continue
         kind = reference_kind(sc_cells[0])
         curves: dict[str, list[Any]] = {}
-        sources: dict[str, str] = {}
+        learning: dict[str, list[Any]] = {}
         final: dict[str, list[tuple[float, float]]] = {}
         for c in sc_cells:
             res = results[c.key]
             if not res["learning_curve"]:
                 continue
-            curves.setdefault(c.entry, []).append(res["learning_curve"])
-            # Online learners' curves are their training episodes; SB3's are its frozen evaluations.
-            sources[c.entry] = "online training episodes" if c.learner == "online" else "frozen evaluation"
+            # A point's phase: "frozen" (the policy evaluated as the tables evaluate it) or "train"
+            # (an online learner's own training episode, played while learning).
+            frozen = [p for p in res["learning_curve"] if p["phase"] == "frozen"]
+            train = [p for p in res["learning_curve"] if p["phase"] == "train"]
+            if frozen:
+                curves.setdefault(c.entry, []).append(frozen)
+            if train:
+                learning.setdefault(c.entry, []).append(train)
             evals = [r["J_ratio"] for r in res["rows"] if r["phase"] == "eval"]
             final.setdefault(c.entry, []).extend((res["train_env_steps"], j) for j in evals)
-        if curves:
+        if curves or learning:
             plot_learning_curves(
-                plots / f"learning_{sc}.png", sc, curves, reference_kind=kind, sources=sources, final=final
+                plots / f"learning_{sc}.png", sc, curves, reference_kind=kind, learning=learning, final=final
             )
         recorded = [c for c in sc_cells if "trajectory" in results[c.key]]
         if recorded:

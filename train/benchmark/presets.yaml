@@ -10,6 +10,12 @@
 #                    of KEY=VALUE) are `hmrc train --hp` learner overrides of train/sb3_config.yaml
 #                    (env overrides are the benchmark's own `--set`, for every entry)
 # Any registry name that is not an entry can be passed to --agents too (learner: none).
+#
+# A preset's `curve_points` is about how many frozen evaluations each learner's learning curve has
+# along its training (plots/learning_<scenario>.png, learning_curves.csv): an online learner's copy
+# is evaluated frozen, one episode on the evaluation seed, before training and every
+# ceil(train_episodes / curve_points) episodes; an SB3 run evaluates every
+# ceil(sb3_timesteps / curve_points) env steps (its eval_freq, unless the entry's hp sets one).
 
 entries:
   zero: {agent: zero}
@@ -43,6 +49,7 @@ presets:
     episodes: 2
     train_episodes: 5
     sb3_timesteps: 25000
+    curve_points: 10  # ADP: every episode (6 points); PPO: every 2,500 steps (12 points, ~1 s each)
   # `--full`: the published table. About 4 hours of CPU on 2 cores (SAC is bound by gradient steps,
   # ~40/s on this kind of CPU, hence its smaller budget); meant for `--executor ray --address ...`.
   full:
@@ -53,3 +60,4 @@ presets:
     episodes: 5
     train_episodes: 50
     sb3_timesteps: {default: 500000, sb3_sac: 100000}
+    curve_points: 25
