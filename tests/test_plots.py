@@ -63,6 +63,7 @@ def test_figures_written_as_png_and_svg(tmp_path) -> None:
     paths = plot_learning_curves(
         tmp_path / "learning_x.png", "x", curves, reference_kind="Nash equilibrium", final={"a": [(500, 1.2)]}
     )
+    assert [p.name for p in paths] == ["learning_x.png", "learning_x.svg"]
     paths += plot_trajectories(tmp_path / "trajectory_x.png", "x", {"p": _traj(rng), "q": _traj(rng)}, 0)
     assert sorted(p.name for p in paths) == sorted(
         ["learning_x.png", "learning_x.svg", "trajectory_x.png", "trajectory_x.svg"]
@@ -70,6 +71,32 @@ def test_figures_written_as_png_and_svg(tmp_path) -> None:
     for p in paths:
         head = p.read_bytes()[:200]
         assert head.startswith(b"\x89PNG") if p.suffix == ".png" else b"<svg" in p.read_bytes()[:2000]
+
+
+def test_learning_curves_against_steps_and_wall_clock(tmp_path, monkeypatch) -> None:
+    """With wall_time on the points: two panels (env steps, wall clock) sharing a log J/J* axis with
+    readable ticks, each with every learner's frozen median (every point marked), its IQR band, the
+    faint while-learning trace and the reference line labelled by its kind."""
+    import train.plots as tp
+
+    figs = []
+    monkeypatch.setattr(tp, "save_figure", lambda fig, path: figs.append(fig) or [])
+    pt = lambda i, s: {"env_steps": 800 * i, "wall_time": 2.0 * i + s, "J_ratio": 1 + 2 / (i + 1 + s)}  # noqa: E731
+    frozen = {"adp": [[pt(i, s) for i in range(6)] for s in range(3)]}
+    train = {"adp": [[{"env_steps": 800 * i, "wall_time": 2.0 * i, "J_ratio": 2.5} for i in range(1, 6)]] * 3}
+    tp.plot_learning_curves(tmp_path / "l.png", "x", frozen, reference_kind="Nash equilibrium", learning=train)
+    (fig,) = figs
+    axes = fig.get_axes()
+    assert [ax.get_xlabel().split(" [")[0] for ax in axes] == ["training env steps", "training wall clock"]
+    for ax in axes:
+        assert ax.get_yscale() == "log"
+        lines = {ln.get_label(): ln for ln in ax.get_lines()}
+        med = next(ln for lab, ln in lines.items() if lab.startswith("adp: frozen evaluation, median and IQR of 3"))
+        assert len(med.get_xdata()) == 6 and med.get_marker() == "o"
+        assert any("while learning (probing on)" in lab for lab in lines)
+        assert list(lines[reference_label("Nash equilibrium")].get_ydata()) == [1.0, 1.0]
+        assert len(ax.collections) == 1  # the IQR band
+    assert len([t for t in axes[0].get_yticks() if axes[0].get_ylim()[0] <= t <= axes[0].get_ylim()[1]]) >= 3
 
 
 def _make_figures():

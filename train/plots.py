@@ -152,44 +152,62 @@ def plot_learning_curves(
     curves: dict[str, list[list[dict[str, float]]]],
     *,
     reference_kind: str = "team optimum",
-    sources: dict[str, str] | None = None,
+    learning: dict[str, list[list[dict[str, float]]]] | None = None,
     final: dict[str, list[tuple[float, float]]] | None = None,
 ) -> list[Path]:
-    """J/J* against training env steps (and against training wall clock when the points carry
-    ``wall_time``), one colour per learner: the median over seeds (every point marked) and the
-    interquartile band; J/J* = 1 is the reference (optimum, or Nash equilibrium as ``reference_kind``
-    says).
+    """The frozen-evaluation J/J* of every learner against training env steps and, when the points
+    carry ``wall_time``, against training wall clock (a second panel): per learner one colour, the
+    median over seeds (every point marked) and the interquartile band; J/J* = 1 is the reference
+    (optimum, or Nash equilibrium as ``reference_kind`` says), on a log axis with plain-number ticks.
 
     ``curves[label]``: one curve per seed, a list of ``{"env_steps", "J_ratio"[, "wall_time"]}``
-    points. ``sources[label]``: what the points are (``"frozen evaluation"``, the default, or
-    ``"online training episodes"``, drawn dashed). ``final[label]``: each seed's frozen evaluation
-    after training, ``(env_steps, J_ratio)``, drawn as diamonds (what the tables report).
+    points of the frozen policy. ``learning[label]``: the same for the episodes the learner played
+    while learning (probing on), drawn as a faint dashed median. ``final[label]``: each seed's frozen
+    evaluation after training, ``(env_steps, J_ratio)``, drawn as diamonds (what the tables report).
     Written as PNG and SVG; returns the paths.
     """
-    sources, final = sources or {}, final or {}
-    clock = any("wall_time" in p for seeds in curves.values() for cv in seeds for p in cv)
-    fig = new_figure((12 if clock else 8, 4.8))
+    learning, final = learning or {}, final or {}
+    points = [p for group in (curves, learning) for seeds in group.values() for cv in seeds for p in cv]
+    clock = any("wall_time" in p for p in points)
+    fig = new_figure((13 if clock else 8, 5.6))
     axes = fig.subplots(1, 2 if clock else 1, sharey=True, squeeze=False)[0]
+    colors = {label: f"C{k % 10}" for k, label in enumerate(dict.fromkeys([*curves, *learning]))}
     values = [1.0]
     for ax, key, xlabel in zip(
-        axes, ("env_steps", "wall_time"), ("training env steps", "training wall clock [s]"), strict=False
+        axes,
+        ("env_steps", "wall_time"),
+        ("training env steps", "training wall clock [s] (evaluations excluded)"),
+        strict=False,
     ):
-        for k, (label, seeds) in enumerate(curves.items()):
-            color, src = f"C{k % 10}", sources.get(label, "frozen evaluation")
+        for label, seeds in learning.items():
+            x, _, q50, _ = _quartiles(seeds, key)
+            if x.size:
+                ax.plot(
+                    x,
+                    q50,
+                    color=colors[label],
+                    ls="--",
+                    lw=0.9,
+                    alpha=0.5,
+                    marker=".",
+                    ms=3,
+                    label=f"{label}: episodes while learning (probing on), median",
+                )
+                values += list(q50)
+        for label, seeds in curves.items():
+            color = colors[label]
             x, q25, q50, q75 = _quartiles(seeds, key)
             if not x.size:
                 continue
-            ls = "--" if src.startswith("online") else "-"
             ax.fill_between(x, q25, q75, color=color, alpha=0.2, lw=0)
             ax.plot(
                 x,
                 q50,
                 color=color,
-                ls=ls,
-                lw=1.5,
+                lw=1.8,
                 marker="o",
-                ms=3.5,
-                label=f"{label}: {src}, median and IQR of {len(seeds)} seeds",
+                ms=4,
+                label=f"{label}: frozen evaluation, median and IQR of {len(seeds)} seeds",
             )
             values += [*q25, *q75]
             if key == "env_steps" and final.get(label):
@@ -203,11 +221,12 @@ def plot_learning_curves(
                     ms=8,
                     color=color,
                     mec="k",
-                    label=f"{label}: frozen evaluation after training (seeds hollow, median filled)",
+                    label=f"{label}: the tables' evaluation episodes (seeds hollow, median filled)",
                 )
                 values += list(fy)
         ax.axhline(1.0, color="k", ls=":", lw=1.2, label=reference_label(reference_kind), zorder=5)
         ax.set_xlabel(xlabel)
+        ax.set_xlim(left=0)
         ax.grid(True, which="major", color="0.9", lw=0.6)
     v = np.asarray([y for y in values if np.isfinite(y) and y > 0])
     lo, hi = float(v.min()) / 1.05, float(v.max()) * 1.05
@@ -215,8 +234,9 @@ def plot_learning_curves(
     axes[0].set_ylim(lo, hi)
     log_ticks(axes[0], lo, hi)
     axes[0].set_ylabel("J / J*  (log scale; 1 is the reference)")
-    axes[0].legend(fontsize="x-small", loc="upper right")
-    fig.suptitle(f"Learning curves on {scenario}")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=2 if clock else 1, fontsize="small")
+    fig.suptitle(f"Learning curves on {scenario}: the frozen policy's J/J* along training")
     return save_figure(fig, path)
 
 
