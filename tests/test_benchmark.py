@@ -213,7 +213,7 @@ def test_help_documents_every_option() -> None:
     text = bm.build_parser().format_help()
     for opt in ("--agents", "--scenarios", "--seeds", "--episodes", "--out", "--workers", "--full", "--executor"):
         assert opt in text
-    for opt in ("--address", "--resume", "--fresh", "--train-episodes", "--sb3-timesteps", "--set", "--list"):
+    for opt in ("--address", "--resume", "--fresh", "--train-episodes", "--sb3-timesteps", "--curve-points", "--set"):
         assert opt in text
 
 
@@ -443,6 +443,11 @@ def test_sb3_cell(cells: list[bm.Cell], presets: Path, tmp_path: Path) -> None:
     wall = [p["wall_time"] for p in curve]
     assert np.all(np.diff(wall) > 0) and wall[-1] <= res["train_wall_time"]
     assert (tmp_path / "models" / sb3[0].key / "run" / "final").is_dir()
+    with (tmp_path / "models" / sb3[0].key / "run" / "eval.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    # the training clock stops during evaluations: after n of them it trails the run's clock by their time
+    lag = [float(r["wall_time"]) - float(r["train_wall_time"]) for r in rows]
+    assert np.all(np.diff(lag) > 0) and [p["wall_time"] for p in curve] == [float(r["train_wall_time"]) for r in rows]
     table = bm.render_tables(sb3, {sb3[0].key: res})["paper"]
     assert "| `sb3_tiny` |" in table and "PPO (centralised), a budget of 256 env steps" in table
 

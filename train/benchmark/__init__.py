@@ -14,10 +14,15 @@ source code it runs (so an edited agent or env is never served from an old resul
 a worker (a local process pool by default, or a Ray task) and does:
 
 1. *training*, for learners: an online learner (ADP) runs ``train_episodes`` episodes through the
-   evaluator (:func:`train.evaluate.evaluate`, the agent kept across episodes: its learning curve);
-   an SB3 entry trains a model with :func:`train.sb3_train.train` for ``sb3_timesteps`` env steps
-   (its ``eval.csv`` is the learning curve). Training episodes are seeded from
-   ``TRAIN_SEED_OFFSET + seed``, so they never replay the evaluation episodes.
+   evaluator (:func:`train.evaluate.evaluate`, the agent kept across episodes); an SB3 entry trains
+   a model with :func:`train.sb3_train.train` for ``sb3_timesteps`` env steps. Training episodes are
+   seeded from ``TRAIN_SEED_OFFSET + seed``, so they never replay the evaluation episodes. The
+   learning curve is the frozen policy's J/J* along training, about ``curve_points`` times (a preset
+   setting): a deep copy of the online learner, frozen, plays one episode on the evaluation seed
+   before training and every ``eval_every`` episodes (the agent being trained is untouched, so the
+   numbers are those without a curve); an SB3 run evaluates every ``eval_freq`` steps (its
+   ``eval.csv``). Each point has the env steps and the training wall clock so far (evaluations
+   excluded).
 2. *evaluation*: :func:`train.evaluate.evaluate` on run seed ``seed`` for ``episodes`` episodes
    (a learner with learning frozen), which gives per-episode J, J*, J/J*, score, peak forces,
    env steps and wall time.
@@ -27,7 +32,8 @@ The driver writes each finished cell at once and atomically (``cells/<...>__<key
 not run again (``--fresh`` starts over). Then it writes, into ``--out`` (default ``results/``)::
 
     episodes.csv         every episode (training and evaluation rows), labelled by cell
-    learning_curves.csv  J/J* against training env steps, every learner cell
+    learning_curves.csv  every learner cell's curve: env_steps, wall_time, J_ratio, score and phase
+                         (frozen: the frozen policy; train: an online learner's own training episode)
     summary.csv          one row per scenario x agent (the numbers behind the tables)
     tables/<scenario>.md the Markdown table of one scenario
     README_table.md      all tables, under a header line: exact command, date, machine
