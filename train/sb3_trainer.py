@@ -39,7 +39,18 @@ __all__ = ["EVAL_FIELDS", "EveryCallback", "ProgressCallback", "Trainer", "make_
 
 #: The columns of a run's ``eval.csv``: ``wall_time`` is the run's wall clock after the evaluation,
 #: ``train_wall_time`` before it, less the time of this session's earlier evaluations (learning curves).
-EVAL_FIELDS = ("step", "J", "J_ratio", "score", "wall_time", "J_star", "J_zero", "sb3_timesteps", "train_wall_time")
+EVAL_FIELDS = (
+    "step",
+    "J",
+    "J_ratio",
+    "score",
+    "wall_time",
+    "J_star",
+    "J_zero",
+    "sb3_timesteps",
+    "cpu_time",
+    "train_wall_time",
+)
 
 
 class Trainer:
@@ -82,8 +93,9 @@ class Trainer:
             self.models = [self._make_model(i) for i in range(n_models)]
         self.resumed_from = ckpt
         self._eval_refs: list[tuple[float, float]] | None = None
-        self.start_wall = time.perf_counter()
+        self.start_wall, self.start_cpu = time.perf_counter(), time.process_time()
         self.wall_offset = float(self._read_state(ckpt).get("wall_time", 0.0)) if ckpt else 0.0
+        self.cpu_offset = float(self._read_state(ckpt).get("cpu_time", 0.0)) if ckpt else 0.0
         self.best = float(self._read_state(ckpt).get("best_J_ratio") or np.inf) if ckpt else np.inf
         self.max_wall_time: float | None = None
         self.stopped = False
@@ -196,6 +208,11 @@ class Trainer:
     def wall_time(self) -> float:
         return self.wall_offset + time.perf_counter() - self.start_wall
 
+    def cpu_time(self) -> float:
+        """CPU seconds of this process's training so far (earlier sessions included): unlike the
+        wall time, it does not grow when other jobs share the machine."""
+        return self.cpu_offset + time.process_time() - self.start_cpu
+
     def evaluate(self) -> dict[str, float]:
         t0 = time.perf_counter()
         train_wall = self.wall_time() - self.eval_wall_time
@@ -208,18 +225,17 @@ class Trainer:
         pol = self.policy()
         n, seed = int(self.cfg["eval_episodes"]), int(self.cfg["eval_seed"])
         res = run_batch(pol, self.params, n, seed, self._eval_refs, self.run.get("observation", "output"))
-        res.update(step=self.env_steps, wall_time=round(self.wall_time(), 3))
+        res.update(step=self.env_steps, wall_time=round(self.wall_time(), 3), cpu_time=round(self.cpu_time(), 3))
         res["sb3_timesteps"] = int(sum(m.num_timesteps for m in self.models))
         res["train_wall_time"] = round(train_wall, 3)
         path = self.run_dir / "eval.csv"
-        new = not path.exists()
-        fields = EVAL_FIELDS
-        if not new:  # a run resumed from an older version keeps its columns
+        fields = list(EVAL_FIELDS)
+        if path.exists():  # a resumed run keeps the columns its file started with
             with path.open(newline="") as f:
-                fields = tuple(next(csv.reader(f), EVAL_FIELDS))
+                fields = next(csv.reader(f), None) or fields
         with path.open("a", newline="") as f:
             w = csv.DictWriter(f, fieldnames=fields, extrasaction="ignore")
-            if new:
+            if f.tell() == 0:
                 w.writeheader()
             w.writerow({k: res.get(k, "") for k in fields})
         if res["J_ratio"] < self.best:
@@ -288,6 +304,7 @@ class Trainer:
             "env_steps": self.env_steps,
             "sb3_timesteps": [int(m.num_timesteps) for m in self.models],
             "wall_time": round(self.wall_time(), 3),
+            "cpu_time": round(self.cpu_time(), 3),
             "best_J_ratio": None if not np.isfinite(self.best) else self.best,
             "models": [f"model_{i}.zip" for i in range(len(self.models))],
             "vecnormalize": [
