@@ -91,7 +91,7 @@ def test_learning_curves_against_steps_and_wall_clock(tmp_path, monkeypatch) -> 
     for ax in axes:
         assert ax.get_yscale() == "log"
         lines = {ln.get_label(): ln for ln in ax.get_lines()}
-        med = next(ln for lab, ln in lines.items() if lab.startswith("adp: frozen evaluation, median and IQR of 3"))
+        med = next(ln for lab, ln in lines.items() if lab == "adp: frozen policy, median and IQR of 3 seeds")
         assert len(med.get_xdata()) == 6 and med.get_marker() == "o"
         assert any("while learning (probing on)" in lab for lab in lines)
         assert list(lines[reference_label("Nash equilibrium")].get_ydata()) == [1.0, 1.0]

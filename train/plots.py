@@ -179,50 +179,32 @@ def plot_learning_curves(
         ("training env steps", "training wall clock [s] (evaluations excluded)"),
         strict=False,
     ):
-        for label, seeds in learning.items():
-            x, _, q50, _ = _quartiles(seeds, key)
+        for label, color in colors.items():  # per learner: frozen curve, training episodes, the tables' episodes
+            seeds = curves.get(label, [])
+            x, q25, q50, q75 = _quartiles(seeds, key) if seeds else (np.zeros(0),) * 4
             if x.size:
+                n = f"{len(seeds)} seed{'s' if len(seeds) > 1 else ''}"
+                ax.fill_between(x, q25, q75, color=color, alpha=0.2, lw=0)
                 ax.plot(
                     x,
                     q50,
-                    color=colors[label],
-                    ls="--",
-                    lw=0.9,
-                    alpha=0.5,
-                    marker=".",
-                    ms=3,
-                    label=f"{label}: episodes while learning (probing on), median",
+                    color=color,
+                    lw=1.8,
+                    marker="o",
+                    ms=4,
+                    label=f"{label}: frozen policy, median and IQR of {n}",
                 )
-                values += list(q50)
-        for label, seeds in curves.items():
-            color = colors[label]
-            x, q25, q50, q75 = _quartiles(seeds, key)
-            if not x.size:
-                continue
-            ax.fill_between(x, q25, q75, color=color, alpha=0.2, lw=0)
-            ax.plot(
-                x,
-                q50,
-                color=color,
-                lw=1.8,
-                marker="o",
-                ms=4,
-                label=f"{label}: frozen evaluation, median and IQR of {len(seeds)} seeds",
-            )
-            values += [*q25, *q75]
+                values += [*q25, *q75]
+            lx, _, l50, _ = _quartiles(learning[label], key) if learning.get(label) else (np.zeros(0),) * 4
+            if lx.size:
+                lab = f"{label}: its episodes while learning (probing on), median"
+                ax.plot(lx, l50, color=color, ls="--", lw=0.9, alpha=0.5, marker=".", ms=3, label=lab)
+                values += list(l50)
             if key == "env_steps" and final.get(label):
                 fx, fy = np.asarray(final[label], dtype=float).T
                 ax.plot(fx, fy, ls="none", marker="D", ms=5, mfc="none", color=color)
-                ax.plot(
-                    [np.median(fx)],
-                    [np.median(fy)],
-                    ls="none",
-                    marker="D",
-                    ms=8,
-                    color=color,
-                    mec="k",
-                    label=f"{label}: the tables' evaluation episodes (seeds hollow, median filled)",
-                )
+                lab = f"{label}: the tables' evaluation episodes (seeds hollow, median filled)"
+                ax.plot([np.median(fx)], [np.median(fy)], ls="none", marker="D", ms=8, color=color, mec="k", label=lab)
                 values += list(fy)
         ax.axhline(1.0, color="k", ls=":", lw=1.2, label=reference_label(reference_kind), zorder=5)
         ax.set_xlabel(xlabel)
