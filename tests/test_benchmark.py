@@ -162,7 +162,8 @@ def test_learning_curve_spacing_follows_curve_points() -> None:
     short = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0])}
     assert short["adp"].eval_every == 1 and curve_evaluations(short["adp"]) == short["adp"].train_episodes + 1
     steps = short["sb3_ppo"].sb3["timesteps"]
-    assert f"eval_freq={-(-steps // 10)}" in short["sb3_ppo"].sb3["hp"] and short["sb3_ppo"].eval_every == 0
+    assert f"eval_freq={-(-steps // 8)}" in short["sb3_ppo"].sb3["hp"] and short["sb3_ppo"].eval_every == 0
+    assert curve_evaluations(short["sb3_ppo"]) == 2 + 8  # before, every 3,125 steps of 25,000, and at the end
     cs = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0], train_episodes=7, curve_points=3)}
     assert cs["adp"].eval_every == 3 and curve_evaluations(cs["adp"]) == 1 + 2 + 1  # before, after 3 and 6, and 7
     assert f"eval_freq={-(-steps // 3)}" in cs["sb3_ppo"].sb3["hp"]

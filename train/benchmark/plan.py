@@ -115,12 +115,17 @@ def expected_cost(cell: Cell) -> float:
 
 
 def curve_evaluations(cell: Cell) -> int:
-    """The frozen evaluation episodes of an online learner's learning curve: one before training,
-    one every ``eval_every`` training episodes and one after the last (0 without a curve)."""
-    if cell.learner != "online" or not cell.eval_every:
-        return 0
-    k, every = cell.train_episodes, cell.eval_every
-    return 1 + k // every + (k % every != 0)
+    """The frozen evaluations of a learner's learning curve: online, one episode before training,
+    one every ``eval_every`` training episodes and one after the last; SB3, with ``eval_freq`` in its
+    ``hp``, one before, about one per ``eval_freq`` steps and one at the end (each a batch of a few
+    episodes, costing about one ParallelEnv episode). 0 without a curve."""
+    if cell.learner == "online" and cell.eval_every:
+        k, every = cell.train_episodes, cell.eval_every
+        return 1 + k // every + (k % every != 0)
+    hp = dict(h.split("=", 1) for h in (cell.sb3 or {}).get("hp", []) if "=" in h)
+    if cell.learner == "sb3" and "eval_freq" in hp:
+        return 2 + int(cell.sb3["timesteps"]) // max(1, int(hp["eval_freq"]))
+    return 0
 
 
 def _curve_spacing(budget: int, points: int) -> int:

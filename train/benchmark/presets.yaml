@@ -49,7 +49,7 @@ presets:
     episodes: 2
     train_episodes: 5
     sb3_timesteps: 25000
-    curve_points: 10  # ADP: every episode (6 points); PPO: every 2,500 steps (12 points, ~1 s each)
+    curve_points: 8  # ADP: every episode (6 points); PPO: every 3,125 steps (9 points, ~1 CPU s each)
   # `--full`: the published table. About 4 hours of CPU on 2 cores (SAC is bound by gradient steps,
   # ~40/s on this kind of CPU, hence its smaller budget); meant for `--executor ray --address ...`.
   full:
