@@ -449,6 +449,7 @@ def test_sb3_cell(cells: list[bm.Cell], presets: Path, tmp_path: Path) -> None:
     # the training clock stops during evaluations: after n of them it trails the run's clock by their time
     lag = [float(r["wall_time"]) - float(r["train_wall_time"]) for r in rows]
     assert np.all(np.diff(lag) > 0) and [p["wall_time"] for p in curve] == [float(r["train_wall_time"]) for r in rows]
+    assert res["curve_wall_time"] == pytest.approx(lag[-1])  # not counted in train_wall_time
     table = bm.render_tables(sb3, {sb3[0].key: res})["paper"]
     assert "| `sb3_tiny` |" in table and "PPO (centralised), a budget of 256 env steps" in table
 

@@ -127,9 +127,10 @@ def _train_online(c: Cell, t0: float) -> tuple[Any, list[dict[str, Any]], list[d
     return agent, [{**r, "phase": "train"} for r in tr.episodes], curve, spent
 
 
-def _sb3_curve(run_dir: Path) -> list[dict[str, Any]]:
-    """An SB3 run's learning curve from its ``eval.csv``: every evaluation of the frozen policy
-    (``phase`` ``"frozen"``), with the training wall clock (evaluations excluded) when recorded."""
+def _sb3_curve(run_dir: Path) -> tuple[list[dict[str, Any]], float]:
+    """An SB3 run's learning curve from its ``eval.csv`` (every evaluation of the frozen policy,
+    ``phase`` ``"frozen"``, with the training wall clock, evaluations excluded) and the wall time
+    its evaluations took."""
     with (Path(run_dir) / "eval.csv").open() as f:
         rows = list(csv.DictReader(f))
     curve = []
@@ -138,7 +139,9 @@ def _sb3_curve(run_dir: Path) -> list[dict[str, Any]]:
         if r.get("train_wall_time"):
             p["wall_time"] = float(r["train_wall_time"])
         curve.append(p)
-    return curve
+    last = rows[-1] if rows else {}
+    spent = float(last["wall_time"]) - float(last["train_wall_time"]) if last.get("train_wall_time") else 0.0
+    return curve, spent
 
 
 def run_cell(cell: Cell | dict[str, Any], models_dir: str | None = None) -> dict[str, Any]:
@@ -164,7 +167,7 @@ def run_cell(cell: Cell | dict[str, Any], models_dir: str | None = None) -> dict
         agent = _prepared(agent, c.freeze)
     elif c.learner == "sb3":
         run_dir, curve, train_steps = _train_sb3(c, models_dir)
-        curve = _sb3_curve(run_dir)  # with the training wall clock
+        curve, curve_time = _sb3_curve(run_dir)  # with the training wall clock
         agent = make_agent(c.agent, path=run_dir)  # loads the model into memory
         if not models_dir:
             shutil.rmtree(run_dir.parent, ignore_errors=True)
