@@ -16,7 +16,7 @@ from train.plots import (
 )
 
 
-@pytest.mark.parametrize(("lo", "hi"), [(0.95, 1.3), (0.9, 2.3), (0.5, 80.0), (1.0, 1e5)])
+@pytest.mark.parametrize(("lo", "hi"), [(0.95, 1.3), (0.9, 2.3), (0.5, 80.0), (1.0, 1e5), (0.75, 6.8), (0.3, 2.0)])
 def test_log_ticks_are_readable(lo: float, hi: float) -> None:
     ax = new_figure((4, 3)).subplots()
     ax.set_yscale("log")
@@ -26,6 +26,7 @@ def test_log_ticks_are_readable(lo: float, hi: float) -> None:
     assert 3 <= len(ticks) <= 10, ticks
     labels = [ax.yaxis.get_major_formatter()(v, i) for i, v in enumerate(ticks)]
     assert all(len(s) <= 6 for s in labels), labels  # plain numbers, not 1.2e+00 or 10^0
+    assert hi < 3 * lo or 1.0 in ticks or not lo <= 1 <= hi, ticks  # the reference, when the range is wide
 
 
 def test_reference_label_follows_the_kind() -> None:

@@ -98,14 +98,14 @@ def reference_label(kind: str) -> str:
 
 def log_ticks(ax: Any, lo: float, hi: float, axis: str = "y") -> None:
     """Readable ticks on a log axis spanning ``[lo, hi]``: the coarsest of the mantissa sets below
-    giving at least four ticks or, within a narrow range, evenly spaced "nice" values (1, 1.2,
-    1.4, ...), labelled as plain numbers."""
+    giving at least four ticks (so 1, the reference, is one whenever it is in range) or, within a
+    narrow range, evenly spaced "nice" values (1, 1.2, 1.4, ...), labelled as plain numbers."""
     from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter, NullLocator
 
     lo, hi = max(lo, 1e-12), max(hi, lo * 1.0001)
     decades = range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
     ticks: list[float] = []
-    for subs in ((1,), (1, 3), (1, 2, 5)):
+    for subs in ((1,), (1, 3), (1, 2, 5), (1, 1.5, 2, 3, 5, 7)):
         ticks = [v for v in (m * 10.0**e for e in decades for m in subs) if lo <= v <= hi]
         if len(ticks) >= 4:
             break
