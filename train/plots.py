@@ -98,14 +98,14 @@ def reference_label(kind: str) -> str:
 
 def log_ticks(ax: Any, lo: float, hi: float, axis: str = "y") -> None:
     """Readable ticks on a log axis spanning ``[lo, hi]``: the coarsest of the mantissa sets below
-    giving at least four ticks or, within a narrow range, evenly spaced "nice" values (1, 1.2,
-    1.4, ...), labelled as plain numbers."""
+    giving at least four ticks (so 1, the reference, is one whenever it is in range) or, within a
+    narrow range, evenly spaced "nice" values (1, 1.2, 1.4, ...), labelled as plain numbers."""
     from matplotlib.ticker import FixedLocator, FuncFormatter, MaxNLocator, NullFormatter, NullLocator
 
     lo, hi = max(lo, 1e-12), max(hi, lo * 1.0001)
     decades = range(int(np.floor(np.log10(lo))), int(np.ceil(np.log10(hi))) + 1)
     ticks: list[float] = []
-    for subs in ((1,), (1, 3), (1, 2, 5)):
+    for subs in ((1,), (1, 3), (1, 2, 5), (1, 1.5, 2, 3, 5, 7)):
         ticks = [v for v in (m * 10.0**e for e in decades for m in subs) if lo <= v <= hi]
         if len(ticks) >= 4:
             break
@@ -152,62 +152,63 @@ def plot_learning_curves(
     curves: dict[str, list[list[dict[str, float]]]],
     *,
     reference_kind: str = "team optimum",
-    sources: dict[str, str] | None = None,
+    learning: dict[str, list[list[dict[str, float]]]] | None = None,
     final: dict[str, list[tuple[float, float]]] | None = None,
 ) -> list[Path]:
-    """J/J* against training env steps (and against training wall clock when the points carry
-    ``wall_time``), one colour per learner: the median over seeds (every point marked) and the
-    interquartile band; J/J* = 1 is the reference (optimum, or Nash equilibrium as ``reference_kind``
-    says).
+    """The frozen-evaluation J/J* of every learner against training env steps and, when the points
+    carry ``wall_time``, against training wall clock (a second panel): per learner one colour, the
+    median over seeds (every point marked) and the interquartile band; J/J* = 1 is the reference
+    (optimum, or Nash equilibrium as ``reference_kind`` says), on a log axis with plain-number ticks.
 
     ``curves[label]``: one curve per seed, a list of ``{"env_steps", "J_ratio"[, "wall_time"]}``
-    points. ``sources[label]``: what the points are (``"frozen evaluation"``, the default, or
-    ``"online training episodes"``, drawn dashed). ``final[label]``: each seed's frozen evaluation
-    after training, ``(env_steps, J_ratio)``, drawn as diamonds (what the tables report).
+    points of the frozen policy. ``learning[label]``: the same for the episodes the learner played
+    while learning (probing on), drawn as a faint dashed median. ``final[label]``: each seed's frozen
+    evaluation after training, ``(env_steps, J_ratio)``, drawn as diamonds (what the tables report).
     Written as PNG and SVG; returns the paths.
     """
-    sources, final = sources or {}, final or {}
-    clock = any("wall_time" in p for seeds in curves.values() for cv in seeds for p in cv)
-    fig = new_figure((12 if clock else 8, 4.8))
+    learning, final = learning or {}, final or {}
+    points = [p for group in (curves, learning) for seeds in group.values() for cv in seeds for p in cv]
+    clock = any("wall_time" in p for p in points)
+    fig = new_figure((13 if clock else 8, 5.6))
     axes = fig.subplots(1, 2 if clock else 1, sharey=True, squeeze=False)[0]
+    colors = {label: f"C{k % 10}" for k, label in enumerate(dict.fromkeys([*curves, *learning]))}
     values = [1.0]
     for ax, key, xlabel in zip(
-        axes, ("env_steps", "wall_time"), ("training env steps", "training wall clock [s]"), strict=False
+        axes,
+        ("env_steps", "wall_time"),
+        ("training env steps", "training wall clock [s] (evaluations excluded)"),
+        strict=False,
     ):
-        for k, (label, seeds) in enumerate(curves.items()):
-            color, src = f"C{k % 10}", sources.get(label, "frozen evaluation")
-            x, q25, q50, q75 = _quartiles(seeds, key)
-            if not x.size:
-                continue
-            ls = "--" if src.startswith("online") else "-"
-            ax.fill_between(x, q25, q75, color=color, alpha=0.2, lw=0)
-            ax.plot(
-                x,
-                q50,
-                color=color,
-                ls=ls,
-                lw=1.5,
-                marker="o",
-                ms=3.5,
-                label=f"{label}: {src}, median and IQR of {len(seeds)} seeds",
-            )
-            values += [*q25, *q75]
+        for label, color in colors.items():  # per learner: frozen curve, training episodes, the tables' episodes
+            seeds = curves.get(label, [])
+            x, q25, q50, q75 = _quartiles(seeds, key) if seeds else (np.zeros(0),) * 4
+            if x.size:
+                n = f"{len(seeds)} seed{'s' if len(seeds) > 1 else ''}"
+                ax.fill_between(x, q25, q75, color=color, alpha=0.2, lw=0)
+                ax.plot(
+                    x,
+                    q50,
+                    color=color,
+                    lw=1.8,
+                    marker="o",
+                    ms=4,
+                    label=f"{label}: frozen policy, median and IQR of {n}",
+                )
+                values += [*q25, *q75]
+            lx, _, l50, _ = _quartiles(learning[label], key) if learning.get(label) else (np.zeros(0),) * 4
+            if lx.size:
+                lab = f"{label}: its episodes while learning (probing on), median"
+                ax.plot(lx, l50, color=color, ls="--", lw=0.9, alpha=0.5, marker=".", ms=3, label=lab)
+                values += list(l50)
             if key == "env_steps" and final.get(label):
                 fx, fy = np.asarray(final[label], dtype=float).T
                 ax.plot(fx, fy, ls="none", marker="D", ms=5, mfc="none", color=color)
-                ax.plot(
-                    [np.median(fx)],
-                    [np.median(fy)],
-                    ls="none",
-                    marker="D",
-                    ms=8,
-                    color=color,
-                    mec="k",
-                    label=f"{label}: frozen evaluation after training (seeds hollow, median filled)",
-                )
+                lab = f"{label}: the tables' evaluation episodes (seeds hollow, median filled)"
+                ax.plot([np.median(fx)], [np.median(fy)], ls="none", marker="D", ms=8, color=color, mec="k", label=lab)
                 values += list(fy)
         ax.axhline(1.0, color="k", ls=":", lw=1.2, label=reference_label(reference_kind), zorder=5)
         ax.set_xlabel(xlabel)
+        ax.set_xlim(left=0)
         ax.grid(True, which="major", color="0.9", lw=0.6)
     v = np.asarray([y for y in values if np.isfinite(y) and y > 0])
     lo, hi = float(v.min()) / 1.05, float(v.max()) * 1.05
@@ -215,8 +216,9 @@ def plot_learning_curves(
     axes[0].set_ylim(lo, hi)
     log_ticks(axes[0], lo, hi)
     axes[0].set_ylabel("J / J*  (log scale; 1 is the reference)")
-    axes[0].legend(fontsize="x-small", loc="upper right")
-    fig.suptitle(f"Learning curves on {scenario}")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=2 if clock else 1, fontsize="small")
+    fig.suptitle(f"Learning curves on {scenario}: the frozen policy's J/J* along training")
     return save_figure(fig, path)
 
 

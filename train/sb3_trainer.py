@@ -37,12 +37,27 @@ from train.sb3_config import hyperparams, policy_kwargs
 
 __all__ = ["EVAL_FIELDS", "EveryCallback", "ProgressCallback", "Trainer", "make_callbacks"]
 
-#: The columns of a run's ``eval.csv``.
-EVAL_FIELDS = ("step", "J", "J_ratio", "score", "wall_time", "J_star", "J_zero", "sb3_timesteps", "cpu_time")
+#: The columns of a run's ``eval.csv``: ``wall_time`` is the run's wall clock after the evaluation,
+#: ``train_wall_time`` before it, less the time of this session's earlier evaluations (learning curves).
+EVAL_FIELDS = (
+    "step",
+    "J",
+    "J_ratio",
+    "score",
+    "wall_time",
+    "J_star",
+    "J_zero",
+    "sb3_timesteps",
+    "cpu_time",
+    "train_wall_time",
+)
 
 
 class Trainer:
     """One run: builds the env stacks and models of a mode, trains, evaluates, checkpoints."""
+
+    #: Wall time [s] this session has spent in :meth:`evaluate`.
+    eval_wall_time: float = 0.0
 
     def __init__(self, run: dict[str, Any], run_dir: Path, resume: bool = False) -> None:
         import torch
@@ -199,6 +214,8 @@ class Trainer:
         return self.cpu_offset + time.process_time() - self.start_cpu
 
     def evaluate(self) -> dict[str, float]:
+        t0 = time.perf_counter()
+        train_wall = self.wall_time() - self.eval_wall_time
         if self._eval_refs is None:
             from hmrc_env.vector import HMRCVectorEnv
 
@@ -210,6 +227,7 @@ class Trainer:
         res = run_batch(pol, self.params, n, seed, self._eval_refs, self.run.get("observation", "output"))
         res.update(step=self.env_steps, wall_time=round(self.wall_time(), 3), cpu_time=round(self.cpu_time(), 3))
         res["sb3_timesteps"] = int(sum(m.num_timesteps for m in self.models))
+        res["train_wall_time"] = round(train_wall, 3)
         path = self.run_dir / "eval.csv"
         fields = list(EVAL_FIELDS)
         if path.exists():  # a resumed run keeps the columns its file started with
@@ -223,6 +241,7 @@ class Trainer:
         if res["J_ratio"] < self.best:
             self.best = res["J_ratio"]
             self.save(self.run_dir / "best", replay=False)
+        self.eval_wall_time += time.perf_counter() - t0
         return res
 
     def _read_state(self, ckpt: Path | None) -> dict[str, Any]:
