@@ -383,6 +383,38 @@ def test_cli_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 
 
 @pytest.mark.slow
+def test_sb3_cell_trains_in_a_temporary_folder(presets: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failure mid-training leaves neither models/<key> nor its temporary folder; the rerun trains in
+    .tmp-<key>-<pid>, removes a dead attempt's leftovers and renames its folder into place."""
+    pytest.importorskip("stable_baselines3")
+    from train import sb3_trainer
+
+    sb3 = bm.plan_cells(["sb3_tiny"], ["paper"], [0], 1, overrides=HORIZON, presets_file=presets)
+    key, models = sb3[0].key, tmp_path / "models"
+    real_evaluate, seen = sb3_trainer.Trainer.evaluate, []
+
+    def evaluate_then_crash(self: Any) -> Any:  # the second evaluation (step 128 of 256) fails
+        if self.env_steps > 0:
+            seen.extend(p.name for p in models.iterdir())
+            raise RuntimeError("injected failure mid-training")
+        return real_evaluate(self)
+
+    monkeypatch.setattr(sb3_trainer.Trainer, "evaluate", evaluate_then_crash)
+    run = bm.run_benchmark(sb3, tmp_path, executor="serial")
+    assert "injected failure" in run.failed[key]
+    assert seen == [f".tmp-{key}-{os.getpid()}"], "training ran in the temporary folder"
+    assert list(models.iterdir()) == [], "a crashed attempt leaves nothing behind"
+    monkeypatch.setattr(sb3_trainer.Trainer, "evaluate", real_evaluate)
+    dead = models / f".tmp-{key}-999999999"  # a killed attempt's leftovers, and a half folder of older code
+    (dead / "run").mkdir(parents=True)
+    (models / key / "run").mkdir(parents=True)
+    run = bm.run_benchmark(sb3, tmp_path, executor="serial")
+    assert run.ran == [key] and not run.failed
+    assert [p.name for p in models.iterdir()] == [key]
+    assert (models / key / "run" / "final" / "meta.json").is_file() and (models / key / "train.log").is_file()
+
+
+@pytest.mark.slow
 def test_sb3_cell(cells: list[bm.Cell], presets: Path, tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     sb3 = bm.plan_cells(["sb3_tiny"], ["paper"], [0], 1, overrides=HORIZON, presets_file=presets)

@@ -43,33 +43,52 @@ def _ensure_registered(cell: Cell) -> None:
 
 
 def _train_sb3(cell: Cell, models_dir: str | None) -> tuple[Path, list[dict[str, float]], int]:
-    """Train the cell's SB3 model; returns its run directory, learning curve and env steps trained."""
+    """Train the cell's SB3 model; returns its run directory, learning curve and env steps trained.
+
+    Under ``models_dir`` it trains in ``.tmp-<key>-<pid>`` and renames that to ``<key>`` only once
+    training and the final save succeeded, so a crashed attempt never leaves a half folder under the
+    real name. A cell runs in one worker at a time (the benchmark locks its ``--out``), so any other
+    ``.tmp-<key>-*`` is a dead attempt's and is removed first.
+    """
     from train.sb3_train import train
 
     sb3 = cell.sb3 or {}
-    parent = Path(models_dir) / cell.key if models_dir else Path(tempfile.mkdtemp(prefix="hmrc_sb3_"))
-    shutil.rmtree(parent, ignore_errors=True)  # a previous, interrupted attempt
-    parent.mkdir(parents=True)
+    if models_dir:
+        final = Path(models_dir) / cell.key
+        final.parent.mkdir(parents=True, exist_ok=True)
+        for old in final.parent.glob(f".tmp-{cell.key}-*"):
+            shutil.rmtree(old, ignore_errors=True)
+        parent = final.parent / f".tmp-{cell.key}-{os.getpid()}"
+        parent.mkdir()
+    else:
+        final = parent = Path(tempfile.mkdtemp(prefix="hmrc_sb3_"))
     env = {k: v for k, v in cell.overrides.items() if k != "observation"}
     log = io.StringIO()
-    with contextlib.redirect_stdout(log):  # keep the driver's output for the tables
-        run_dir = train(
-            sb3["algo"],
-            sb3["mode"],
-            cell.scenario,
-            int(sb3["timesteps"]),
-            int(cell.train_seed or 0),
-            parent,
-            hp=list(sb3.get("hp", [])),
-            env=env,
-            run_name="run",
-            progress=False,
-        )
-    (parent / "train.log").write_text(log.getvalue())
-    with (Path(run_dir) / "eval.csv").open() as f:
-        rows = list(csv.DictReader(f))
+    try:
+        with contextlib.redirect_stdout(log):  # keep the driver's output for the tables
+            run_dir = train(
+                sb3["algo"],
+                sb3["mode"],
+                cell.scenario,
+                int(sb3["timesteps"]),
+                int(cell.train_seed or 0),
+                parent,
+                hp=list(sb3.get("hp", [])),
+                env=env,
+                run_name="run",
+                progress=False,
+            )
+        (parent / "train.log").write_text(log.getvalue())
+        with (Path(run_dir) / "eval.csv").open() as f:
+            rows = list(csv.DictReader(f))
+    except BaseException:
+        shutil.rmtree(parent, ignore_errors=True)
+        raise
+    if parent != final:
+        shutil.rmtree(final, ignore_errors=True)  # an earlier run of this cell whose result was not kept
+        os.replace(parent, final)
     curve = [{"env_steps": int(r["step"]), "J_ratio": float(r["J_ratio"]), "score": float(r["score"])} for r in rows]
-    return Path(run_dir), curve, curve[-1]["env_steps"] if curve else int(sb3["timesteps"])
+    return final / Path(run_dir).name, curve, curve[-1]["env_steps"] if curve else int(sb3["timesteps"])
 
 
 def run_cell(cell: Cell | dict[str, Any], models_dir: str | None = None) -> dict[str, Any]:
