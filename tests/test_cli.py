@@ -118,8 +118,37 @@ def test_benchmark_refuses_an_out_in_use(capsys, tmp_path):
     argv = ["benchmark", "--agents", "zero", "--scenarios", "paper", "--seeds", "1", "--episodes", "1"]
     argv += ["--no-plots", "--workers", "1", "--out", str(out)]
     with _lock_out(out):  # another benchmark holds --out
-        _one_line_error(capsys, argv, "another hmrc benchmark (pid", str(out))
+        _one_line_error(capsys, argv, f"another hmrc benchmark (pid {os.getpid()})", str(out), "--wait")
+        _one_line_error(capsys, [*argv, "--wait", "0.3"], f"(pid {os.getpid()})", "did not finish within --wait 0.3 s")
     assert not (out / "cells").exists(), "the refused run wrote nothing"
     assert main(argv) == 0  # free again: it runs, and releases the lock when done
     with _lock_out(out):
         pass
+
+
+def test_benchmark_waits_for_an_out_in_use(tmp_path):
+    """--wait: says once whom it waits for, starts only when the lock is free, then runs."""
+    import subprocess
+    import sys
+    import time
+
+    from train.benchmark.cli import _lock_out
+
+    out, log = tmp_path / "results", tmp_path / "stderr.txt"
+    argv = ["benchmark", "--agents", "zero", "--scenarios", "paper", "--seeds", "1", "--episodes", "1"]
+    argv += ["--no-plots", "--executor", "serial", "--out", str(out), "--wait"]
+    with _lock_out(out), log.open("w") as err:
+        p = subprocess.Popen([sys.executable, "-m", "train.cli", *argv], stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            deadline = time.monotonic() + 120
+            while "waiting for" not in log.read_text() and p.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.2)
+            time.sleep(1.0)  # still waiting a while later, having written nothing
+            assert p.poll() is None and not (out / "cells").exists(), log.read_text()
+        except BaseException:
+            p.kill()
+            raise
+    assert p.wait(timeout=120) == 0, log.read_text()
+    text = log.read_text()
+    assert text.count(f"[hmrc benchmark] waiting for the benchmark running in {out} (pid {os.getpid()}) to finish") == 1
+    assert "ran 1, skipped 0" in text and (out / "README_table.md").is_file()

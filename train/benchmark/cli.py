@@ -10,6 +10,7 @@ import os
 import shlex
 import signal
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +75,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     mode.add_argument("--fresh", dest="resume", action="store_false", help="delete finished cells and run all again")
     ap.add_argument(
+        "--wait",
+        nargs="?",
+        type=_positive_seconds,
+        const=float("inf"),
+        default=None,
+        metavar="SECONDS",
+        help="if another hmrc benchmark is writing to --out, wait for it to finish (at most SECONDS; default "
+        "without a number: as long as it takes), then resume after its cells; without --wait: refuse (exit 2)",
+    )
+    ap.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -82,6 +93,16 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-plots", action="store_true", help="write no plots")
     ap.add_argument("--list", action="store_true", help="list the entries, scenarios and presets, then exit")
     return ap
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"{value} is not positive: expected seconds > 0")
+    return value
 
 
 def _list(presets_file: Path | None) -> str:
@@ -137,30 +158,49 @@ def main(argv: list[str] | None = None) -> int:
 
     with contextlib.suppress(ValueError):  # not in the main thread
         signal.signal(signal.SIGTERM, _term)
-    lock = _lock_out(args.out)  # one benchmark per --out: a second one would run every cell twice
+    lock = _lock_out(args.out, args.wait)  # one benchmark per --out: a second one would run every cell twice
     if isinstance(lock, str):
         ap.error(lock)
     with lock:
         return _run(args, argv, cells, preset, command, progress)
 
 
-def _lock_out(out: Path) -> contextlib.AbstractContextManager[Any] | str:
+def _lock_out(out: Path, wait: float | None = None) -> contextlib.AbstractContextManager[Any] | str:
     """An exclusive lock on ``out`` (``out/.hmrc_benchmark.lock``, released when this process ends,
-    however it ends), or the message naming the process that holds it. No-op where ``fcntl`` is absent."""
+    however it ends), or the message naming the process that holds it. With ``wait`` (seconds, may be
+    ``inf``) it waits that long for the lock, saying once on stderr whom it waits for. No-op where
+    ``fcntl`` is absent."""
     try:
         import fcntl
     except ImportError:  # Windows
         return contextlib.nullcontext()
     out.mkdir(parents=True, exist_ok=True)
     f = open(out / ".hmrc_benchmark.lock", "a+")  # held open (and locked) for the whole run
-    try:
-        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        f.seek(0)
-        holder = f.read().strip()
-        f.close()
-        pid = f" (pid {holder})" if holder.isdigit() else ""
-        return f"--out {out}: another hmrc benchmark{pid} is writing there; wait for it or choose another --out"
+    deadline, said = time.monotonic() + (wait or 0.0), False
+    while True:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            break
+        except BlockingIOError:
+            f.seek(0)
+            holder = f.read().strip()
+            pid = f" (pid {holder})" if holder.isdigit() else ""
+            if wait is None or time.monotonic() >= deadline:
+                f.close()
+                if wait is not None:
+                    return f"--out {out}: the hmrc benchmark{pid} writing there did not finish within --wait {wait:g} s"
+                return (
+                    f"--out {out}: another hmrc benchmark{pid} is writing there; "
+                    "wait for it (--wait), or choose another --out"
+                )
+            if not said:
+                print(
+                    f"[hmrc benchmark] waiting for the benchmark running in {out}{pid} to finish",
+                    file=sys.stderr,
+                    flush=True,
+                )
+                said = True
+            time.sleep(0.5)
     f.seek(0)
     f.truncate()
     f.write(f"{os.getpid()}\n")
