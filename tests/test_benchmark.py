@@ -6,13 +6,16 @@ learner defined here (the workers import this module by the registry's import pa
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -466,3 +469,195 @@ def test_results_page_references_existing_images_and_renders(process_run: bm.Ben
         capture_output=True,
     )
     assert shot.read_bytes()[:4] == b"\x89PNG" and shot.stat().st_size > 20_000
+
+
+# ------------------------------------------------------------------------------------------------ the driver's life
+FAULTS = """
+import os, time
+from pathlib import Path
+import numpy as np
+from agents import Agent
+
+MARKS = Path(os.environ["HMRC_TEST_MARKS"])
+
+class Sleeper(Agent):
+    name = "sleeper"
+    def reset(self, seed, config, env=None):
+        (MARKS / f"sleeping-{os.getpid()}").touch()
+        time.sleep(600)
+    def act(self, observations):
+        raise AssertionError("never reached")
+
+class Crasher(Agent):
+    name = "crasher"
+    def reset(self, seed, config, env=None):
+        self.config = config
+        with (MARKS / "attempts").open("a") as f:
+            f.write(f"{os.getpid()}\\n")
+        if not (MARKS / "crashed").exists():
+            (MARKS / "crashed").touch()
+            os._exit(3)  # the worker process dies, as if killed: no Python exception
+    def act(self, observations):
+        return {a: np.zeros(self.config.dim, np.float32) for a in self.config.agents}
+
+class Napper(Crasher):
+    name = "napper"
+    def reset(self, seed, config, env=None):
+        self.config = config
+        time.sleep(5.0)  # long enough for a second benchmark to start meanwhile
+
+class Raiser(Crasher):
+    name = "raiser"
+    def reset(self, seed, config, env=None):
+        with (MARKS / "raised").open("a") as f:
+            f.write(f"{os.getpid()}\\n")
+        raise RuntimeError("raiser raised")
+"""
+DRIVER = """
+import sys
+from agents import register_agent
+for name in ("sleeper", "crasher", "raiser", "napper"):
+    register_agent(name, f"hmrc_test_faults:{name.capitalize()}")
+from train.cli import main
+if __name__ == "__main__":
+    sys.exit(main(["benchmark", *sys.argv[1:]]))
+"""
+
+
+@pytest.fixture
+def faults(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A module of misbehaving agents (importable by spawned and Ray workers through PYTHONPATH), a
+    driver script that registers them, and ``marks/`` where they leave traces; returns ``marks/``."""
+    mod = tmp_path / "mod"
+    mod.mkdir()
+    (mod / "hmrc_test_faults.py").write_text(FAULTS)
+    (mod / "drive.py").write_text(DRIVER)
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    monkeypatch.setenv("HMRC_TEST_MARKS", str(marks))
+    repo = str(Path(__file__).resolve().parents[1])
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(mod), repo, os.environ.get("PYTHONPATH", "")]))
+    monkeypatch.syspath_prepend(str(mod))
+    return marks
+
+
+def _start_benchmark(marks: Path, out: Path, *argv: str) -> subprocess.Popen:
+    cmd = [sys.executable, str(marks.parent / "mod" / "drive.py"), "--scenarios", "paper", "--episodes", "1"]
+    cmd += ["--set", "horizon=0.5", "--out", str(out), "--no-plots", "--no-progress", *argv]
+    # its own session: a signal to its process group reaches it and its workers, as Ctrl-C in a terminal does
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _wait_for(cond: Any, what: str, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.2)
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live descendant of ``pid`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            with contextlib.suppress(OSError):
+                ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
+                children.setdefault(ppid, []).append(int(d))
+    out, todo = set(), [pid]
+    while todo:
+        kids = children.get(todo.pop(), [])
+        out.update(kids)
+        todo += kids
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """Running (not gone, not a zombie waiting for its reaper)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
+def test_no_process_outlives_a_killed_driver(faults: Path, tmp_path: Path) -> None:
+    """kill -9 of the driver while its workers run cells: every worker, and the multiprocessing
+    resource tracker, exits within seconds."""
+    p = _start_benchmark(faults, tmp_path / "out", "--agents", "sleeper", "--seeds", "2", "--workers", "2")
+    try:
+        _wait_for(lambda: len(list(faults.glob("sleeping-*"))) == 2, "both workers in their cell")
+        family = _descendants(p.pid)
+        assert len(family) >= 3, family  # two workers and the resource tracker
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while any(map(_alive, family)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not [q for q in family if _alive(q)], "processes outlived the killed driver"
+    finally:
+        for q in _descendants(p.pid) | {p.pid}:
+            with contextlib.suppress(OSError):
+                os.kill(q, signal.SIGKILL)
+        p.communicate(timeout=30)
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_the_benchmark_is_one_clean_line(faults: Path, tmp_path: Path) -> None:
+    """SIGINT to the whole process group (Ctrl-C in a terminal) while one worker runs a cell and the
+    other is idle: one line saying what finished and how to resume; no traceback, no resource
+    tracker warning; the rerun of the same command skips the finished cell."""
+    out = tmp_path / "out"
+    argv = ("--agents", "sleeper", "zero", "--seeds", "1", "--workers", "2")
+    p = _start_benchmark(faults, out, *argv)
+    try:
+        _wait_for(lambda: list(faults.glob("sleeping-*")), "the sleeper in its cell")
+        _wait_for(
+            lambda: " ran " in ((out / "benchmark.log").read_text() if (out / "benchmark.log").exists() else ""),
+            "the zero cell to finish",
+        )
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(OSError):
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert lines[-1] == (
+        "[hmrc benchmark] interrupted: 1 cell(s) finished now, 0 before; rerun the same command to resume"
+    ), err
+    assert len(lines) == 2, err  # the start line and that one
+    for bad in ("Traceback", "leaked", "resource_tracker", "KeyboardInterrupt", "Warning"):
+        assert bad not in err, err
+
+
+@pytest.mark.slow
+def test_two_benchmarks_on_one_out(faults: Path, tmp_path: Path) -> None:
+    """A second benchmark started while the first writes to the same --out: without --wait it refuses
+    (exit 2, naming the pid); with --wait it waits, then finds every cell done. Each cell ran once,
+    nothing is missing, and the one report is whole."""
+    out = tmp_path / "out"
+    argv = ("--agents", "napper", "zero", "--seeds", "2", "--workers", "2", "--wait")
+    first = _start_benchmark(faults, out, *argv)
+    try:
+        lock = out / ".hmrc_benchmark.lock"
+        _wait_for(lambda: lock.exists() and lock.read_text().strip() == str(first.pid), "the first to take the lock")
+        refused = _start_benchmark(faults, out, *argv[:-1])
+        second = _start_benchmark(faults, out, *argv)
+        _, err_refused = refused.communicate(timeout=120)
+        _, err1 = first.communicate(timeout=300)
+        readme, err2 = second.communicate(timeout=300)
+    finally:
+        for p in (first, locals().get("refused"), locals().get("second")):
+            if p is not None and p.poll() is None:
+                p.kill()
+    assert refused.returncode == 2 and f"another hmrc benchmark (pid {first.pid})" in err_refused, err_refused
+    assert "Traceback" not in err_refused
+    assert first.returncode == 0 and second.returncode == 0, err1 + err2
+    assert f"waiting for the benchmark running in {out} (pid {first.pid}) to finish" in err2
+    assert "ran 4, skipped 0" in err1 and "ran 0, skipped 4" in err2
+    log = (out / "benchmark.log").read_text().splitlines()
+    ran = [ln.split()[2] for ln in log if " ran " in ln]
+    assert len(ran) == 4 == len(set(ran)), log  # every cell once
+    assert readme.strip() == (out / "README_table.md").read_text().strip()
+    assert "| `napper` |" in readme and "| `zero` |" in readme and "missing" not in readme

@@ -16,6 +16,9 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import os
+import signal
+import threading
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -42,6 +45,34 @@ def _single_threaded_env() -> Iterator[None]:
                 os.environ.pop(n, None)
             else:
                 os.environ[n] = v
+
+
+def _stop_worker(signum: int, frame: Any) -> None:
+    """SIGTERM in a pool worker (the driver stopping its cells): exit now, but release this process's
+    multiprocessing locks first (a tqdm bar makes one), else the resource tracker reports them as
+    leaked semaphores when the driver exits. ``_exit_function`` is what a worker's normal exit runs."""
+    import multiprocessing.util
+
+    with contextlib.suppress(Exception):
+        multiprocessing.util._exit_function()
+    os._exit(128 + signum)
+
+
+def _worker_init(driver: int) -> None:
+    """Start of every pool worker: ignore Ctrl-C (the driver gets it too and stops its workers, so a
+    worker prints no traceback of its own) and exit as soon as the driver is gone, even after a
+    ``kill -9`` that gave it no chance to stop them: a daemon thread watches the parent pid (a POSIX
+    orphan is re-parented; on Windows the parent pid never changes, and this watch never fires)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _stop_worker)
+    parent = driver if os.name == "posix" else os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)  # no cleanup to wait for: the driver, which owns the results, is dead
+
+    threading.Thread(target=watch, name="hmrc-watch-driver", daemon=True).start()
 
 
 OnDone = Callable[[Cell, dict[str, Any] | None, BaseException | None], None]
@@ -76,7 +107,8 @@ def run_process(
 
     # spawn: a clean interpreter per worker (no forked threads, locks or torch state)
     ctx = multiprocessing.get_context("spawn")
-    ex = ProcessPoolExecutor(max_workers=max(1, min(workers, len(cells))), mp_context=ctx)
+    n = max(1, min(workers, len(cells)))
+    ex = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
     try:
         with _single_threaded_env():  # workers start at submit and inherit the environment
             futures: dict[Future, Cell] = {ex.submit(run_cell, c.to_dict(), models_dir): c for c in cells}
@@ -93,6 +125,14 @@ def run_process(
         ex.shutdown(wait=False, cancel_futures=True)
         for p in procs:  # stop the running cells now rather than wait for them
             p.terminate()
+        for p in procs:
+            p.join(timeout=10)
+            if p.is_alive():  # stuck in C code that never returns to the SIGTERM handler
+                p.kill()
+                p.join(timeout=10)
+        # the pool's manager thread now sees its workers gone and releases the pool's queues and
+        # locks, so the resource tracker has no "leaked semaphore" to report when the driver exits
+        ex.shutdown(wait=True)
         raise
     ex.shutdown(wait=True)
 
