@@ -661,3 +661,58 @@ def test_two_benchmarks_on_one_out(faults: Path, tmp_path: Path) -> None:
     assert len(ran) == 4 == len(set(ran)), log  # every cell once
     assert readme.strip() == (out / "README_table.md").read_text().strip()
     assert "| `napper` |" in readme and "| `zero` |" in readme and "missing" not in readme
+
+
+def _listening(pids: set[int]) -> list[Any]:
+    """The addresses (``ipaddress`` objects) on which the processes ``pids`` listen for TCP (from /proc)."""
+    import ipaddress
+
+    inodes = set()
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                with contextlib.suppress(OSError):
+                    link = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    if link.startswith("socket:["):
+                        inodes.add(link[8:-1])
+    found = []
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            f = line.split()
+            if f[3] == "0A" and f[9] in inodes:  # state LISTEN
+                raw = bytes.fromhex(f[1].split(":")[0])
+                raw = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))  # little-endian words
+                found.append(ipaddress.ip_address(raw))
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads the sockets from /proc")
+def test_ray_retries_a_crashed_worker_once_and_listens_on_loopback(faults: Path, tmp_path: Path) -> None:
+    """On a local Ray instance: a cell whose worker process dies (os._exit) on its first attempt runs
+    again and gives its result; a cell that raises is reported failed after one attempt; and every
+    Ray process listens on the loopback interface only."""
+    ray = pytest.importorskip("ray")
+    from train.benchmark.executors import run_ray
+
+    register_agent("crasher", "hmrc_test_faults:Crasher")
+    register_agent("raiser", "hmrc_test_faults:Raiser")
+    cells = bm.plan_cells(["crasher", "raiser"], ["paper"], [0], 1, overrides=HORIZON)
+    done: dict[str, Any] = {}
+    addresses: list[Any] = []
+
+    def on_done(cell: bm.Cell, result: Any, err: BaseException | None) -> None:
+        addresses.extend(_listening(_descendants(os.getpid())))  # while the instance still runs
+        done[cell.entry] = (result, err)
+
+    run_ray(cells, str(tmp_path / "models"), on_done, workers=1)
+    assert not ray.is_initialized()
+    result, err = done["crasher"]
+    assert err is None and result["key"] == _cell(cells, "crasher", "paper", 0).key
+    attempts = (faults / "attempts").read_text().split()
+    assert len(attempts) == 2 and len(set(attempts)) == 2, attempts  # retried once, in a new worker
+    result, err = done["raiser"]
+    assert result is None and "raiser raised" in str(err)
+    assert len((faults / "raised").read_text().split()) == 1, "an exception is not retried"
+    loopback = [(getattr(a, "ipv4_mapped", None) or a).is_loopback for a in addresses]
+    assert addresses and all(loopback), addresses

@@ -137,6 +137,32 @@ def run_process(
     ex.shutdown(wait=True)
 
 
+@contextlib.contextmanager
+def _loopback_only() -> Iterator[None]:
+    """Make the local Ray instance that ``ray.init`` starts listen on 127.0.0.1 only.
+
+    ``ray.init(_node_ip_address="127.0.0.1")`` alone does not: on Linux Ray 2.61 replaces a loopback
+    node address by the machine's routable one unless its constant ``ENABLE_RAY_CLUSTER`` is off
+    (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, read when ray is imported), and its GCS and raylet then
+    listen on every interface. So that constant is off while ``ray.init`` runs (and the variable set
+    for the processes it starts); with the node address 127.0.0.1 every Ray server binds to it.
+    """
+    from ray._private import ray_constants
+
+    name = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+    old_env, old_flag = os.environ.get(name), getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
+    os.environ[name] = "0"
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = old_flag
+        if old_env is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = old_env
+
+
 def run_ray(
     cells: list[Cell], models_dir: str, on_done: OnDone, *, workers: int = 1, address: str | None = None
 ) -> None:
@@ -150,8 +176,9 @@ def run_ray(
     started = not ray.is_initialized()
     if started:
         kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-        if address is None:
-            kw["num_cpus"] = workers  # a local instance on this machine
+        if address is None:  # a local instance on this machine, reachable from it only
+            kw["num_cpus"] = workers
+            kw["_node_ip_address"] = "127.0.0.1"
         else:  # a cluster: ship this checkout's packages (the nodes need the dependencies only)
             import agents
             import hmrc_env
@@ -159,9 +186,12 @@ def run_ray(
 
             mods = [str(Path(m.__file__).parent) for m in (hmrc_env, agents, train)]
             kw["runtime_env"] = {"py_modules": mods}
-        ray.init(address=address, **kw)
+        with _loopback_only() if address is None else contextlib.nullcontext():
+            ray.init(address=address, **kw)
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
+        # a crashed worker (killed, out of memory, os._exit) gets its cell a second try; an exception
+        # raised by the cell is its result and is not retried (Ray's default retry_exceptions=False)
+        task = ray.remote(num_cpus=1, max_retries=1)(run_cell)
         refs = {task.remote(c.to_dict(), models_dir): c for c in cells}
         pending = list(refs)
         try:
