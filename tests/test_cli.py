@@ -9,7 +9,7 @@ import stat
 import pytest
 
 from train.cli import main
-from train.common import atomic_write
+from train.common import atomic_dir, atomic_write, remove_stale_temps
 
 
 def test_atomic_write_respects_umask(tmp_path):
@@ -22,6 +22,21 @@ def test_atomic_write_respects_umask(tmp_path):
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "b.txt").stat().st_mode) == 0o600
+
+
+def test_remove_stale_temps_removes_only_what_atomic_writes_leave(tmp_path):
+    """What a killed atomic_dir / atomic_write leaves is removed; a checkpoint and other names stay."""
+    keep = ["step_0000000400", ".hidden", "latest", ".step_1.tmpx", "a.tmp"]
+    for name in keep:
+        (tmp_path / name).mkdir() if name.startswith("step") else (tmp_path / name).write_text("x")
+    with pytest.raises(RuntimeError), atomic_dir(tmp_path / "step_0000000800") as d:
+        (d / "meta.json").write_text("{}")
+        raise RuntimeError  # an exception: atomic_dir removes its own copy; a kill -9 leaves these:
+    stale = [".step_0000000800.tmp4242", ".step_0000000800.old4242", ".latest.abc123.tmp"]
+    for name in stale:
+        (tmp_path / name).mkdir() if name.startswith(".step") else (tmp_path / name).write_text("step_0000000800")
+    assert sorted(remove_stale_temps(tmp_path)) == sorted(stale)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(keep)
 
 
 @pytest.fixture

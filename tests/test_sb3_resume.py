@@ -146,3 +146,57 @@ def test_kill_9_then_resume_from_a_time_based_checkpoint(tmp_path: Path) -> None
     assert main(["train", "--resume", str(tmp_path / "k"), "--allow-pickle", "--timesteps", str(steps[-1] + 200)]) == 0
     meta = json.loads((tmp_path / "k" / "final" / "meta.json").read_text())
     assert meta["env_steps"] >= steps[-1] + 200
+
+
+@pytest.mark.slow
+def test_stale_temporary_checkpoints_are_removed_never_read(run_dir: Path, tmp_path: Path) -> None:
+    """What a checkpoint killed mid-write leaves (.step_N.tmpPID, .step_N.oldPID, .latest.*.tmp) is
+    never taken for a checkpoint, even a complete-looking newer one, and is removed at resume and at
+    the next checkpoint."""
+    run = Path(shutil.copytree(run_dir, tmp_path / "r"))
+    ck = run / "checkpoints"
+    newest = ck / f"step_{_steps(ck)[-1]:010d}"
+    planted = [ck / ".step_9999999999.tmp4242", ck / ".step_0000000001.old4242", run / ".final.tmp4242"]
+    for p in planted:
+        shutil.copytree(newest, p)  # complete and loadable: only the name says it is not a checkpoint
+    meta = json.loads((planted[0] / "meta.json").read_text())
+    (planted[0] / "meta.json").write_text(json.dumps({**meta, "env_steps": 9999999999}))
+    planted.append(ck / ".latest.x1y2z3.tmp")
+    planted[-1].write_text("step_9999999999\n")
+    trainer = sb3_trainer.Trainer(json_safe_yaml(run), run, resume=True)
+    assert trainer.resumed_from == newest
+    assert not [p for p in planted if p.exists()]
+    shutil.copytree(newest, planted[0])
+    trainer.checkpoint()
+    assert not planted[0].exists() and [p.name for p in ck.iterdir() if p.name.startswith(".")] == []
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_train_says_how_to_resume(tmp_path: Path) -> None:
+    """SIGINT mid-training: a checkpoint, then one line naming it and the --resume command; exit 130,
+    no traceback."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    argv = ["train", "--algo", "td3", "--timesteps", "100000000", "--out", str(tmp_path), "--run-name", "c"]
+    cmd = [sys.executable, "-m", "train.cli", *argv, "--no-progress", *[x for h in HP for x in ("--hp", h)]]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        ck = tmp_path / "c" / "checkpoints"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not list(ck.glob("step_*")):  # well into training
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    newest = (ck / "latest").read_text().strip()
+    assert lines[-1].startswith("[hmrc train] interrupted at "), err
+    assert f"checkpoint {ck / newest}" in lines[-1]
+    assert lines[-1].endswith(f"continue with: hmrc train --resume {tmp_path / 'c'} --allow-pickle"), err

@@ -11,6 +11,7 @@ import io
 import math
 import os
 import platform
+import re
 import shutil
 import tempfile
 from collections.abc import Iterable, Iterator
@@ -31,6 +32,7 @@ __all__ = [
     "parse_value",
     "plain_name",
     "positive_int",
+    "remove_stale_temps",
     "versions",
     "write_csv",
 ]
@@ -96,6 +98,27 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
         os.replace(target, old)
     os.replace(tmp, target)
     shutil.rmtree(old, ignore_errors=True)
+
+
+#: What an interrupted :func:`atomic_dir` (``.<name>.tmp<pid>``, ``.<name>.old<pid>``) or
+#: :func:`atomic_write` (``.<name>.<random>.tmp``) leaves behind.
+_STALE_TEMP = re.compile(r"\..+\.(?:tmp|old)\d+|\..+\.tmp")
+
+
+def remove_stale_temps(folder: str | Path) -> list[str]:
+    """Delete the temporary siblings that interrupted :func:`atomic_write` / :func:`atomic_dir`
+    calls left in ``folder`` (a kill -9 mid-write); returns their names. Only for a folder no other
+    process is writing to at the time (a run directory is written by its one training process)."""
+    removed = []
+    for p in sorted(Path(folder).glob(".*")):
+        if _STALE_TEMP.fullmatch(p.name):
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
+            removed.append(p.name)
+    return removed
 
 
 def versions(packages: Iterable[str] = PACKAGES) -> dict[str, Any]:

@@ -31,7 +31,7 @@ from agents.sb3_common import (
 )
 from hmrc_env.optimum import reference
 from hmrc_env.scenarios import make_params
-from train.common import atomic_dir, atomic_write
+from train.common import atomic_dir, atomic_write, remove_stale_temps
 from train.evaluate import run_batch
 from train.sb3_config import hyperparams, policy_kwargs
 
@@ -241,6 +241,9 @@ class Trainer:
         """Load the newest checkpoint that loads and verifies (its meta.json, every model and replay
         buffer); warn naming each damaged one skipped. Raises FileNotFoundError if none loads."""
         skipped: list[str] = []
+        for folder in (self.run_dir, self.run_dir / "checkpoints"):  # a killed save's half-written copies
+            if folder.is_dir():
+                remove_stale_temps(folder)
         for ckpt in self._checkpoints():
             try:
                 state = self._read_state(ckpt)
@@ -333,6 +336,7 @@ class Trainer:
     def checkpoint(self) -> Path:
         ck = self.run_dir / "checkpoints"
         ck.mkdir(exist_ok=True)
+        remove_stale_temps(ck)  # left by a checkpoint that was interrupted (never read as one)
         name = f"step_{self.env_steps:010d}"
         self.save(ck / name, replay=True)
         atomic_write(ck / "latest", name + "\n")
