@@ -37,6 +37,14 @@ not run again (``--fresh`` starts over). Then it writes, into ``--out`` (default
     benchmark.log        one line per cell execution (ran / failed / interrupted)
     models/<key>/        the SB3 run directories (on the node that ran the cell)
 
+The benchmark owns its ``--out``: it holds a lock on it (``.hmrc_benchmark.lock``) for the whole run,
+so a second ``hmrc benchmark`` on the same folder refuses with one line naming the pid that holds it,
+or with ``--wait [SECONDS]`` waits for it and then resumes after its cells (no cell runs twice). An
+SB3 cell trains in ``models/.tmp-<key>-<pid>``, renamed to ``models/<key>`` once it finished. The
+pool's workers exit when the driver dies (even by ``kill -9``); Ctrl-C stops them and keeps every
+finished cell. On Ray, a cell whose worker crashed is retried once (an exception raised by the cell
+is its failure, not retried), and a local Ray instance listens on 127.0.0.1 only.
+
 Table columns, per scenario and agent: ``J/J*`` is the mean over every evaluation episode of every
 seed; ``score`` is the mean with its 95% Student-t interval over seeds (each seed's mean over its
 episodes: seeds are the independent replications; no interval with one seed); ``train steps`` and
