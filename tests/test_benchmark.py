@@ -6,13 +6,16 @@ learner defined here (the workers import this module by the registry's import pa
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -432,6 +435,38 @@ def test_cli_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> N
 
 
 @pytest.mark.slow
+def test_sb3_cell_trains_in_a_temporary_folder(presets: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A failure mid-training leaves neither models/<key> nor its temporary folder; the rerun trains in
+    .tmp-<key>-<pid>, removes a dead attempt's leftovers and renames its folder into place."""
+    pytest.importorskip("stable_baselines3")
+    from train import sb3_trainer
+
+    sb3 = bm.plan_cells(["sb3_tiny"], ["paper"], [0], 1, overrides=HORIZON, presets_file=presets)
+    key, models = sb3[0].key, tmp_path / "models"
+    real_evaluate, seen = sb3_trainer.Trainer.evaluate, []
+
+    def evaluate_then_crash(self: Any) -> Any:  # the second evaluation (step 128 of 256) fails
+        if self.env_steps > 0:
+            seen.extend(p.name for p in models.iterdir())
+            raise RuntimeError("injected failure mid-training")
+        return real_evaluate(self)
+
+    monkeypatch.setattr(sb3_trainer.Trainer, "evaluate", evaluate_then_crash)
+    run = bm.run_benchmark(sb3, tmp_path, executor="serial")
+    assert "injected failure" in run.failed[key]
+    assert seen == [f".tmp-{key}-{os.getpid()}"], "training ran in the temporary folder"
+    assert list(models.iterdir()) == [], "a crashed attempt leaves nothing behind"
+    monkeypatch.setattr(sb3_trainer.Trainer, "evaluate", real_evaluate)
+    dead = models / f".tmp-{key}-999999999"  # a killed attempt's leftovers, and a half folder of older code
+    (dead / "run").mkdir(parents=True)
+    (models / key / "run").mkdir(parents=True)
+    run = bm.run_benchmark(sb3, tmp_path, executor="serial")
+    assert run.ran == [key] and not run.failed
+    assert [p.name for p in models.iterdir()] == [key]
+    assert (models / key / "run" / "final" / "meta.json").is_file() and (models / key / "train.log").is_file()
+
+
+@pytest.mark.slow
 def test_sb3_cell(cells: list[bm.Cell], presets: Path, tmp_path: Path) -> None:
     pytest.importorskip("stable_baselines3")
     sb3 = bm.plan_cells(["sb3_tiny"], ["paper"], [0], 1, overrides=HORIZON, presets_file=presets)
@@ -494,3 +529,250 @@ def test_results_page_references_existing_images_and_renders(process_run: bm.Ben
         capture_output=True,
     )
     assert shot.read_bytes()[:4] == b"\x89PNG" and shot.stat().st_size > 20_000
+
+
+# ------------------------------------------------------------------------------------------------ the driver's life
+FAULTS = """
+import os, time
+from pathlib import Path
+import numpy as np
+from agents import Agent
+
+MARKS = Path(os.environ["HMRC_TEST_MARKS"])
+
+class Sleeper(Agent):
+    name = "sleeper"
+    def reset(self, seed, config, env=None):
+        (MARKS / f"sleeping-{os.getpid()}").touch()
+        time.sleep(600)
+    def act(self, observations):
+        raise AssertionError("never reached")
+
+class Crasher(Agent):
+    name = "crasher"
+    def reset(self, seed, config, env=None):
+        self.config = config
+        with (MARKS / "attempts").open("a") as f:
+            f.write(f"{os.getpid()}\\n")
+        if not (MARKS / "crashed").exists():
+            (MARKS / "crashed").touch()
+            os._exit(3)  # the worker process dies, as if killed: no Python exception
+    def act(self, observations):
+        return {a: np.zeros(self.config.dim, np.float32) for a in self.config.agents}
+
+class Napper(Crasher):
+    name = "napper"
+    def reset(self, seed, config, env=None):
+        self.config = config
+        time.sleep(5.0)  # long enough for a second benchmark to start meanwhile
+
+class Raiser(Crasher):
+    name = "raiser"
+    def reset(self, seed, config, env=None):
+        with (MARKS / "raised").open("a") as f:
+            f.write(f"{os.getpid()}\\n")
+        raise RuntimeError("raiser raised")
+"""
+DRIVER = """
+import sys
+from agents import register_agent
+for name in ("sleeper", "crasher", "raiser", "napper"):
+    register_agent(name, f"hmrc_test_faults:{name.capitalize()}")
+from train.cli import main
+if __name__ == "__main__":
+    sys.exit(main(["benchmark", *sys.argv[1:]]))
+"""
+
+
+@pytest.fixture
+def faults(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A module of misbehaving agents (importable by spawned and Ray workers through PYTHONPATH), a
+    driver script that registers them, and ``marks/`` where they leave traces; returns ``marks/``."""
+    mod = tmp_path / "mod"
+    mod.mkdir()
+    (mod / "hmrc_test_faults.py").write_text(FAULTS)
+    (mod / "drive.py").write_text(DRIVER)
+    marks = tmp_path / "marks"
+    marks.mkdir()
+    monkeypatch.setenv("HMRC_TEST_MARKS", str(marks))
+    repo = str(Path(__file__).resolve().parents[1])
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(mod), repo, os.environ.get("PYTHONPATH", "")]))
+    monkeypatch.syspath_prepend(str(mod))
+    return marks
+
+
+def _start_benchmark(marks: Path, out: Path, *argv: str) -> subprocess.Popen:
+    cmd = [sys.executable, str(marks.parent / "mod" / "drive.py"), "--scenarios", "paper", "--episodes", "1"]
+    cmd += ["--set", "horizon=0.5", "--out", str(out), "--no-plots", "--no-progress", *argv]
+    # its own session: a signal to its process group reaches it and its workers, as Ctrl-C in a terminal does
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+
+
+def _wait_for(cond: Any, what: str, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.2)
+
+
+def _descendants(pid: int) -> set[int]:
+    """Every live descendant of ``pid`` (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            with contextlib.suppress(OSError):
+                ppid = int(Path(f"/proc/{d}/stat").read_text().rsplit(")", 1)[1].split()[1])
+                children.setdefault(ppid, []).append(int(d))
+    out, todo = set(), [pid]
+    while todo:
+        kids = children.get(todo.pop(), [])
+        out.update(kids)
+        todo += kids
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """Running (not gone, not a zombie waiting for its reaper)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
+def test_no_process_outlives_a_killed_driver(faults: Path, tmp_path: Path) -> None:
+    """kill -9 of the driver while its workers run cells: every worker, and the multiprocessing
+    resource tracker, exits within seconds."""
+    p = _start_benchmark(faults, tmp_path / "out", "--agents", "sleeper", "--seeds", "2", "--workers", "2")
+    try:
+        _wait_for(lambda: len(list(faults.glob("sleeping-*"))) == 2, "both workers in their cell")
+        family = _descendants(p.pid)
+        assert len(family) >= 3, family  # two workers and the resource tracker
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=30)
+        deadline = time.monotonic() + 10
+        while any(map(_alive, family)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not [q for q in family if _alive(q)], "processes outlived the killed driver"
+    finally:
+        for q in _descendants(p.pid) | {p.pid}:
+            with contextlib.suppress(OSError):
+                os.kill(q, signal.SIGKILL)
+        p.communicate(timeout=30)
+
+
+@pytest.mark.slow
+def test_ctrl_c_of_the_benchmark_is_one_clean_line(faults: Path, tmp_path: Path) -> None:
+    """SIGINT to the whole process group (Ctrl-C in a terminal) while one worker runs a cell and the
+    other is idle: one line saying what finished and how to resume; no traceback, no resource
+    tracker warning; the rerun of the same command skips the finished cell."""
+    out = tmp_path / "out"
+    argv = ("--agents", "sleeper", "zero", "--seeds", "1", "--workers", "2")
+    p = _start_benchmark(faults, out, *argv)
+    try:
+        _wait_for(lambda: list(faults.glob("sleeping-*")), "the sleeper in its cell")
+        _wait_for(
+            lambda: " ran " in ((out / "benchmark.log").read_text() if (out / "benchmark.log").exists() else ""),
+            "the zero cell to finish",
+        )
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        with contextlib.suppress(OSError):
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert lines[-1] == (
+        "[hmrc benchmark] interrupted: 1 cell(s) finished now, 0 before; rerun the same command to resume"
+    ), err
+    assert len(lines) == 2, err  # the start line and that one
+    for bad in ("Traceback", "leaked", "resource_tracker", "KeyboardInterrupt", "Warning"):
+        assert bad not in err, err
+
+
+@pytest.mark.slow
+def test_two_benchmarks_on_one_out(faults: Path, tmp_path: Path) -> None:
+    """A second benchmark started while the first writes to the same --out: without --wait it refuses
+    (exit 2, naming the pid); with --wait it waits, then finds every cell done. Each cell ran once,
+    nothing is missing, and the one report is whole."""
+    out = tmp_path / "out"
+    argv = ("--agents", "napper", "zero", "--seeds", "2", "--workers", "2", "--wait")
+    first = _start_benchmark(faults, out, *argv)
+    try:
+        lock = out / ".hmrc_benchmark.lock"
+        _wait_for(lambda: lock.exists() and lock.read_text().strip() == str(first.pid), "the first to take the lock")
+        refused = _start_benchmark(faults, out, *argv[:-1])
+        second = _start_benchmark(faults, out, *argv)
+        _, err_refused = refused.communicate(timeout=120)
+        _, err1 = first.communicate(timeout=300)
+        readme, err2 = second.communicate(timeout=300)
+    finally:
+        for p in (first, locals().get("refused"), locals().get("second")):
+            if p is not None and p.poll() is None:
+                p.kill()
+    assert refused.returncode == 2 and f"another hmrc benchmark (pid {first.pid})" in err_refused, err_refused
+    assert "Traceback" not in err_refused
+    assert first.returncode == 0 and second.returncode == 0, err1 + err2
+    assert f"waiting for the benchmark running in {out} (pid {first.pid}) to finish" in err2
+    assert "ran 4, skipped 0" in err1 and "ran 0, skipped 4" in err2
+    log = (out / "benchmark.log").read_text().splitlines()
+    ran = [ln.split()[2] for ln in log if " ran " in ln]
+    assert len(ran) == 4 == len(set(ran)), log  # every cell once
+    assert readme.strip() == (out / "README_table.md").read_text().strip()
+    assert "| `napper` |" in readme and "| `zero` |" in readme and "missing" not in readme
+
+
+def _listening(pids: set[int]) -> list[Any]:
+    """The addresses (``ipaddress`` objects) on which the processes ``pids`` listen for TCP (from /proc)."""
+    import ipaddress
+
+    inodes = set()
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                with contextlib.suppress(OSError):
+                    link = os.readlink(f"/proc/{pid}/fd/{fd}")
+                    if link.startswith("socket:["):
+                        inodes.add(link[8:-1])
+    found = []
+    for table in ("tcp", "tcp6"):
+        for line in Path(f"/proc/net/{table}").read_text().splitlines()[1:]:
+            f = line.split()
+            if f[3] == "0A" and f[9] in inodes:  # state LISTEN
+                raw = bytes.fromhex(f[1].split(":")[0])
+                raw = b"".join(raw[i : i + 4][::-1] for i in range(0, len(raw), 4))  # little-endian words
+                found.append(ipaddress.ip_address(raw))
+    return found
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/net/tcp").exists(), reason="reads the sockets from /proc")
+def test_ray_retries_a_crashed_worker_once_and_listens_on_loopback(faults: Path, tmp_path: Path) -> None:
+    """On a local Ray instance: a cell whose worker process dies (os._exit) on its first attempt runs
+    again and gives its result; a cell that raises is reported failed after one attempt; and every
+    Ray process listens on the loopback interface only."""
+    ray = pytest.importorskip("ray")
+    from train.benchmark.executors import run_ray
+
+    register_agent("crasher", "hmrc_test_faults:Crasher")
+    register_agent("raiser", "hmrc_test_faults:Raiser")
+    cells = bm.plan_cells(["crasher", "raiser"], ["paper"], [0], 1, overrides=HORIZON)
+    done: dict[str, Any] = {}
+    addresses: list[Any] = []
+
+    def on_done(cell: bm.Cell, result: Any, err: BaseException | None) -> None:
+        addresses.extend(_listening(_descendants(os.getpid())))  # while the instance still runs
+        done[cell.entry] = (result, err)
+
+    run_ray(cells, str(tmp_path / "models"), on_done, workers=1)
+    assert not ray.is_initialized()
+    result, err = done["crasher"]
+    assert err is None and result["key"] == _cell(cells, "crasher", "paper", 0).key
+    attempts = (faults / "attempts").read_text().split()
+    assert len(attempts) == 2 and len(set(attempts)) == 2, attempts  # retried once, in a new worker
+    result, err = done["raiser"]
+    assert result is None and "raiser raised" in str(err)
+    assert len((faults / "raised").read_text().split()) == 1, "an exception is not retried"
+    loopback = [(getattr(a, "ipv4_mapped", None) or a).is_loopback for a in addresses]
+    assert addresses and all(loopback), addresses

@@ -9,7 +9,7 @@ import stat
 import pytest
 
 from train.cli import main
-from train.common import atomic_write
+from train.common import atomic_dir, atomic_write, remove_stale_temps
 
 
 def test_atomic_write_respects_umask(tmp_path):
@@ -22,6 +22,21 @@ def test_atomic_write_respects_umask(tmp_path):
         os.umask(old)
     assert stat.S_IMODE((tmp_path / "a.txt").stat().st_mode) == 0o644
     assert stat.S_IMODE((tmp_path / "b.txt").stat().st_mode) == 0o600
+
+
+def test_remove_stale_temps_removes_only_what_atomic_writes_leave(tmp_path):
+    """What a killed atomic_dir / atomic_write leaves is removed; a checkpoint and other names stay."""
+    keep = ["step_0000000400", ".hidden", "latest", ".step_1.tmpx", "a.tmp"]
+    for name in keep:
+        (tmp_path / name).mkdir() if name.startswith("step") else (tmp_path / name).write_text("x")
+    with pytest.raises(RuntimeError), atomic_dir(tmp_path / "step_0000000800") as d:
+        (d / "meta.json").write_text("{}")
+        raise RuntimeError  # an exception: atomic_dir removes its own copy; a kill -9 leaves these:
+    stale = [".step_0000000800.tmp4242", ".step_0000000800.old4242", ".latest.abc123.tmp"]
+    for name in stale:
+        (tmp_path / name).mkdir() if name.startswith(".step") else (tmp_path / name).write_text("step_0000000800")
+    assert sorted(remove_stale_temps(tmp_path)) == sorted(stale)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(keep)
 
 
 @pytest.fixture
@@ -118,8 +133,37 @@ def test_benchmark_refuses_an_out_in_use(capsys, tmp_path):
     argv = ["benchmark", "--agents", "zero", "--scenarios", "paper", "--seeds", "1", "--episodes", "1"]
     argv += ["--no-plots", "--workers", "1", "--out", str(out)]
     with _lock_out(out):  # another benchmark holds --out
-        _one_line_error(capsys, argv, "another hmrc benchmark (pid", str(out))
+        _one_line_error(capsys, argv, f"another hmrc benchmark (pid {os.getpid()})", str(out), "--wait")
+        _one_line_error(capsys, [*argv, "--wait", "0.3"], f"(pid {os.getpid()})", "did not finish within --wait 0.3 s")
     assert not (out / "cells").exists(), "the refused run wrote nothing"
     assert main(argv) == 0  # free again: it runs, and releases the lock when done
     with _lock_out(out):
         pass
+
+
+def test_benchmark_waits_for_an_out_in_use(tmp_path):
+    """--wait: says once whom it waits for, starts only when the lock is free, then runs."""
+    import subprocess
+    import sys
+    import time
+
+    from train.benchmark.cli import _lock_out
+
+    out, log = tmp_path / "results", tmp_path / "stderr.txt"
+    argv = ["benchmark", "--agents", "zero", "--scenarios", "paper", "--seeds", "1", "--episodes", "1"]
+    argv += ["--no-plots", "--executor", "serial", "--out", str(out), "--wait"]
+    with _lock_out(out), log.open("w") as err:
+        p = subprocess.Popen([sys.executable, "-m", "train.cli", *argv], stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            deadline = time.monotonic() + 120
+            while "waiting for" not in log.read_text() and p.poll() is None and time.monotonic() < deadline:
+                time.sleep(0.2)
+            time.sleep(1.0)  # still waiting a while later, having written nothing
+            assert p.poll() is None and not (out / "cells").exists(), log.read_text()
+        except BaseException:
+            p.kill()
+            raise
+    assert p.wait(timeout=120) == 0, log.read_text()
+    text = log.read_text()
+    assert text.count(f"[hmrc benchmark] waiting for the benchmark running in {out} (pid {os.getpid()}) to finish") == 1
+    assert "ran 1, skipped 0" in text and (out / "README_table.md").is_file()

@@ -16,6 +16,9 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import os
+import signal
+import threading
+import time
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
@@ -42,6 +45,34 @@ def _single_threaded_env() -> Iterator[None]:
                 os.environ.pop(n, None)
             else:
                 os.environ[n] = v
+
+
+def _stop_worker(signum: int, frame: Any) -> None:
+    """SIGTERM in a pool worker (the driver stopping its cells): exit now, but release this process's
+    multiprocessing locks first (a tqdm bar makes one), else the resource tracker reports them as
+    leaked semaphores when the driver exits. ``_exit_function`` is what a worker's normal exit runs."""
+    import multiprocessing.util
+
+    with contextlib.suppress(Exception):
+        multiprocessing.util._exit_function()
+    os._exit(128 + signum)
+
+
+def _worker_init(driver: int) -> None:
+    """Start of every pool worker: ignore Ctrl-C (the driver gets it too and stops its workers, so a
+    worker prints no traceback of its own) and exit as soon as the driver is gone, even after a
+    ``kill -9`` that gave it no chance to stop them: a daemon thread watches the parent pid (a POSIX
+    orphan is re-parented; on Windows the parent pid never changes, and this watch never fires)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _stop_worker)
+    parent = driver if os.name == "posix" else os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)  # no cleanup to wait for: the driver, which owns the results, is dead
+
+    threading.Thread(target=watch, name="hmrc-watch-driver", daemon=True).start()
 
 
 OnDone = Callable[[Cell, dict[str, Any] | None, BaseException | None], None]
@@ -76,7 +107,8 @@ def run_process(
 
     # spawn: a clean interpreter per worker (no forked threads, locks or torch state)
     ctx = multiprocessing.get_context("spawn")
-    ex = ProcessPoolExecutor(max_workers=max(1, min(workers, len(cells))), mp_context=ctx)
+    n = max(1, min(workers, len(cells)))
+    ex = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init, initargs=(os.getpid(),))
     try:
         with _single_threaded_env():  # workers start at submit and inherit the environment
             futures: dict[Future, Cell] = {ex.submit(run_cell, c.to_dict(), models_dir): c for c in cells}
@@ -93,8 +125,42 @@ def run_process(
         ex.shutdown(wait=False, cancel_futures=True)
         for p in procs:  # stop the running cells now rather than wait for them
             p.terminate()
+        for p in procs:
+            p.join(timeout=10)
+            if p.is_alive():  # stuck in C code that never returns to the SIGTERM handler
+                p.kill()
+                p.join(timeout=10)
+        # the pool's manager thread now sees its workers gone and releases the pool's queues and
+        # locks, so the resource tracker has no "leaked semaphore" to report when the driver exits
+        ex.shutdown(wait=True)
         raise
     ex.shutdown(wait=True)
+
+
+@contextlib.contextmanager
+def _loopback_only() -> Iterator[None]:
+    """Make the local Ray instance that ``ray.init`` starts listen on 127.0.0.1 only.
+
+    ``ray.init(_node_ip_address="127.0.0.1")`` alone does not: on Linux Ray 2.61 replaces a loopback
+    node address by the machine's routable one unless its constant ``ENABLE_RAY_CLUSTER`` is off
+    (``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``, read when ray is imported), and its GCS and raylet then
+    listen on every interface. So that constant is off while ``ray.init`` runs (and the variable set
+    for the processes it starts); with the node address 127.0.0.1 every Ray server binds to it.
+    """
+    from ray._private import ray_constants
+
+    name = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"
+    old_env, old_flag = os.environ.get(name), getattr(ray_constants, "ENABLE_RAY_CLUSTER", None)
+    os.environ[name] = "0"
+    ray_constants.ENABLE_RAY_CLUSTER = False
+    try:
+        yield
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = old_flag
+        if old_env is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = old_env
 
 
 def run_ray(
@@ -110,8 +176,9 @@ def run_ray(
     started = not ray.is_initialized()
     if started:
         kw: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False}
-        if address is None:
-            kw["num_cpus"] = workers  # a local instance on this machine
+        if address is None:  # a local instance on this machine, reachable from it only
+            kw["num_cpus"] = workers
+            kw["_node_ip_address"] = "127.0.0.1"
         else:  # a cluster: ship this checkout's packages (the nodes need the dependencies only)
             import agents
             import hmrc_env
@@ -119,9 +186,12 @@ def run_ray(
 
             mods = [str(Path(m.__file__).parent) for m in (hmrc_env, agents, train)]
             kw["runtime_env"] = {"py_modules": mods}
-        ray.init(address=address, **kw)
+        with _loopback_only() if address is None else contextlib.nullcontext():
+            ray.init(address=address, **kw)
     try:
-        task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
+        # a crashed worker (killed, out of memory, os._exit) gets its cell a second try; an exception
+        # raised by the cell is its result and is not retried (Ray's default retry_exceptions=False)
+        task = ray.remote(num_cpus=1, max_retries=1)(run_cell)
         refs = {task.remote(c.to_dict(), models_dir): c for c in cells}
         pending = list(refs)
         try:
