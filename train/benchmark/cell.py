@@ -46,8 +46,8 @@ def _ensure_registered(cell: Cell) -> None:
         register_agent(cell.agent, cell.target, **cell.defaults)
 
 
-def _train_sb3(cell: Cell, models_dir: str | None) -> tuple[Path, list[dict[str, float]], int]:
-    """Train the cell's SB3 model; returns its run directory, learning curve and env steps trained.
+def _train_sb3(cell: Cell, models_dir: str | None) -> Path:
+    """Train the cell's SB3 model; returns its run directory (its curve: :func:`_sb3_curve`).
 
     Under ``models_dir`` it trains in ``.tmp-<key>-<pid>`` and renames that to ``<key>`` only once
     training and the final save succeeded, so a crashed attempt never leaves a half folder under the
@@ -83,16 +83,15 @@ def _train_sb3(cell: Cell, models_dir: str | None) -> tuple[Path, list[dict[str,
                 progress=False,
             )
         (parent / "train.log").write_text(log.getvalue())
-        with (Path(run_dir) / "eval.csv").open() as f:
-            rows = list(csv.DictReader(f))
+        if not (Path(run_dir) / "eval.csv").is_file():
+            raise FileNotFoundError(f"{run_dir}/eval.csv: the run wrote no evaluation")
     except BaseException:
         shutil.rmtree(parent, ignore_errors=True)
         raise
     if parent != final:
         shutil.rmtree(final, ignore_errors=True)  # an earlier run of this cell whose result was not kept
         os.replace(parent, final)
-    curve = [{"env_steps": int(r["step"]), "J_ratio": float(r["J_ratio"]), "score": float(r["score"])} for r in rows]
-    return final / Path(run_dir).name, curve, curve[-1]["env_steps"] if curve else int(sb3["timesteps"])
+    return final / Path(run_dir).name
 
 
 def _prepared(agent: Any, freeze: bool) -> Any:
@@ -185,8 +184,9 @@ def run_cell(cell: Cell | dict[str, Any], models_dir: str | None = None) -> dict
         train_steps = int(sum(r["env_steps"] for r in rows))
         agent = _prepared(agent, c.freeze)
     elif c.learner == "sb3":
-        run_dir, curve, train_steps = _train_sb3(c, models_dir)
+        run_dir = _train_sb3(c, models_dir)
         curve, curve_time = _sb3_curve(run_dir)  # with the training wall clock
+        train_steps = curve[-1]["env_steps"] if curve else int((c.sb3 or {})["timesteps"])
         agent = make_agent(c.agent, path=run_dir)  # loads the model into memory
         if not models_dir:
             shutil.rmtree(run_dir.parent, ignore_errors=True)
