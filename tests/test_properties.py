@@ -14,14 +14,14 @@ import warnings
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 hypothesis = pytest.importorskip("hypothesis")
+mpmath = pytest.importorskip("mpmath")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from hmrc_env import parallel_env, scenario_names  # noqa: E402
-from hmrc_env.model import continuous_system, flow_and_grams, initial_state  # noqa: E402
+from hmrc_env.model import continuous_system, initial_state  # noqa: E402
 from hmrc_env.params import FIELD_NAMES  # noqa: E402
 from hmrc_env.vector import HMRCVectorEnv  # noqa: E402
 
@@ -83,28 +83,58 @@ def configs(draw):
     return scenario, over
 
 
-def exact_zero_force_cost(p) -> float:
-    """``z0' W(T) z0`` with ``W(T) = int_0^T e^{A't} Q_z e^{At} dt`` in one Van Loan doubling over the
-    whole horizon (independent of the step size and of the env's summation)."""
-    cs = continuous_system(p)
-    _, _, ((W11, _, _),), _ = flow_and_grams(cs.A[None], [cs.Q_z], p.horizon)
-    z0 = initial_state(p)
-    return float(z0 @ W11[0] @ z0)
+# The oracle: the zero-force cost ``z0' W(T) z0``, ``W(T) = int_0^T e^{A't} Q_z e^{At} dt``, computed
+# again here in higher precision (mpmath at MP_DPS digits; 80-bit long double for the 3-D scenario,
+# whose 12 x 12 products are too slow in mpmath), over the whole horizon in one scaling and squaring
+# (independent of the env's step size, summation, float64 rounding and factored costs). A float64
+# closed form is no oracle: z0'(X - e^{A'T} X e^{AT}) z0 cancels when T is short or A stiff, and
+# a float64 W(T) loses digits when z0 spans many magnitudes (w1_0 = 2e9 with V2 = 1e-10).
+HP_THETA = 1.0 / 8.0  # ||A h||_1 <= HP_THETA over the finest interval h = T / 2^s
+HP_TERMS = 26  # Taylor terms: (2 HP_THETA)^j / (j + 1)! < 1e-36 at j = 26, beyond either precision
+MP_DPS = 34
+# |A'W + WA - (E'QE - Q)| relative to the same sum of absolute values (the oracle's self-check)
+HP_RESIDUAL = {object: 1e-24, np.longdouble: 1e-11}
 
 
-def lyapunov_or_none(p) -> float | None:
-    """The closed form ``z0' (X - e^{A'T} X e^{AT}) z0`` when A is comfortably Hurwitz and well scaled."""
+def _hp(n: int):
+    """A converter of float64 arrays to the oracle's numbers (exact), and that number type."""
+    if n <= 6:
+        return np.vectorize(lambda v: mpmath.mpf(float(v)), otypes=[object]), object
+    return (lambda a: np.asarray(a, np.longdouble)), np.longdouble
+
+
+def hp_zero_force_cost(p) -> float:
+    """``z0' W(T) z0`` in higher precision, after checking that ``W`` solves the Lyapunov equation
+    ``A'W + WA = e^{A'T} Q_z e^{AT} - Q_z`` to that precision.
+
+    ``E = e^{Ah}`` and ``W_h = sum_j h^{j+1}/(j+1)! L^j(Q_z)``, ``L(X) = A'X + XA``, by Taylor series
+    over ``h = T / 2^s``; then ``s`` doublings ``W <- W + E'WE``, ``E <- E^2`` (PSD terms: no
+    cancellation).
+    """
     cs = continuous_system(p)
-    ev = np.linalg.eigvals(cs.A)
-    if ev.real.max() > -1e-3 or np.abs(ev).max() / np.abs(ev).min() > 1e6:
-        return None
-    X = scipy.linalg.solve_continuous_lyapunov(cs.A.T, -cs.Q_z)
-    res = np.abs(cs.A.T @ X + X @ cs.A + cs.Q_z).max() / max(np.abs(cs.Q_z).max(), 1e-300)
-    if not np.isfinite(X).all() or res > 1e-12:
-        return None
-    eAT = scipy.linalg.expm(cs.A * p.horizon)
-    z0 = initial_state(p)
-    return float(z0 @ (X - eAT.T @ X @ eAT) @ z0)
+    n = cs.A.shape[0]
+    conv, kind = _hp(n)
+    with mpmath.workdps(MP_DPS):
+        s = max(0, math.ceil(math.log2(max(np.abs(cs.A).sum(axis=0).max() * p.horizon, p.horizon) / HP_THETA)))
+        A, Q, z0 = conv(cs.A), conv(cs.Q_z), conv(initial_state(p))
+        h = conv(np.array(p.horizon))[()] / 2**s  # exact: a power of two times a float64
+        Ah = A * h
+        E, P, X = conv(np.eye(n)) + Ah, Ah, Q * h
+        W = X.copy()
+        for k in range(2, HP_TERMS + 2):
+            P = P.dot(Ah) / k
+            E = E + P
+        for j in range(1, HP_TERMS + 1):
+            X = (Ah.T.dot(X) + X.dot(Ah)) / (j + 1)
+            W = W + X
+        for _ in range(s):
+            W = W + E.T.dot(W).dot(E)
+            E = E.dot(E)
+        res = A.T.dot(W) + W.dot(A) - (E.T.dot(Q).dot(E) - Q)
+        aA, aW, aE, aQ = (abs(M) for M in (A, W, E, Q))
+        scale = max((aA.T.dot(aW) + aW.dot(aA) + aE.T.dot(aQ).dot(aE) + aQ).ravel())
+        assert max(abs(res).ravel()) <= HP_RESIDUAL[kind] * scale, "the oracle's W does not solve its Lyapunov equation"
+        return float(z0.dot(W).dot(z0))
 
 
 def run_or_refuse(scenario, over):
@@ -137,11 +167,9 @@ def run_or_refuse(scenario, over):
         # small by cancellation, e.g. x - w1 = 0 at the start, is only that exact).
         Qz = continuous_system(p).Q_z
         floor = 16 * np.finfo(float).eps * p.horizon * float(np.sqrt(np.diag(Qz)) @ z_max) ** 2
-        assert J == pytest.approx(exact_zero_force_cost(p), rel=1e-9, abs=floor)
-        ref = lyapunov_or_none(p)
-        if ref is not None and ref > 1e-280:
-            assert J == pytest.approx(ref, rel=1e-8)
-            hypothesis.event("ran: also checked against the Lyapunov closed form")
+        ref = hp_zero_force_cost(p)
+        assert J == pytest.approx(ref, rel=1e-9, abs=floor), f"return {J!r}, exact {ref!r} (floor {floor:.3g})"
+        hypothesis.event("ran: return checked against the high-precision Lyapunov value")
     hypothesis.event("ran")
     return "ran"
 
