@@ -5,6 +5,12 @@
   generator (``U1``, ``U2``), a human–object loop (``m``, ``Kp``, ``Kd``) or a noise level that
   would break it raises ``ValueError`` naming the fields and the bound. A reference or loop that
   grows but stays representable is allowed, with a warning.
+* :func:`check_precision`: the cost integrals must be exact to ``PRECISION`` relative. Their error
+  is estimated by computing them along two rounding paths (scaling and squaring from two finest
+  levels) and comparing the step costs of the free motion from the start; a human–object loop so
+  stiff against its references that float64 cannot resolve the cost (e.g. ``Kp=1e8, m=1e-3``)
+  raises ``ValueError`` naming ``m, Kp, Kd, dt`` and the estimate (and so does ``||A||_1 dt`` beyond
+  ``MAX_NORM_DT``, where the estimate is not trusted).
 * :func:`check_memory`: an estimate of what the simulator would allocate, from ``n_robots``,
   ``horizon / dt`` and the batch size (the observations kept per env included), against a budget
   (``memory_budget_gib``, default ``DEFAULT_MEMORY_BUDGET_GIB``).
@@ -21,12 +27,30 @@ import numpy as np
 from hmrc_env import model
 from hmrc_env.params import HMRCParams
 
-__all__ = ["DEFAULT_MEMORY_BUDGET_GIB", "NOISE_SIGMAS", "OBS_BOUND", "check_memory", "check_representable"]
+__all__ = [
+    "DEFAULT_MEMORY_BUDGET_GIB",
+    "NOISE_SIGMAS",
+    "OBS_BOUND",
+    "PRECISION",
+    "check_memory",
+    "check_precision",
+    "check_representable",
+]
 
 OBS_BOUND = 1e30  # |observation| must stay below this (float32's max is 3.4e38: a margin for the estimate)
 NOISE_SIGMAS = 9.0  # a Gaussian sample beyond 9 sigma has probability 2e-19
 DEFAULT_MEMORY_BUDGET_GIB = 8.0
 NOISE_CHUNK = 64  # noise rows drawn at a time per env (the stream is the same as one row per step)
+# Each step's cost must be exact to PRECISION relative, or to the rounding of a float64 state's cost
+# (ROUNDING_FLOOR eps dt (sum_i sqrt(Q_ii) |z_i|)^2). The refusal bound is five times tighter than the
+# 1e-9 promised: the two-path estimate was measured to undershoot the true error by up to 5x.
+PRECISION = 1e-9
+ESTIMATE_MARGIN = 5.0
+ROUNDING_FLOOR = 16.0
+# Beyond this ||A||_1 dt the two-path estimate was seen to miss the error (Kp=1e8, Kd=1e-3, m=1e-3,
+# dt=0.5: ||A||_1 dt = 5e10, both paths off by 1.6e-5 alike), so such systems are refused outright.
+MAX_NORM_DT = 1e9
+PROBE_STEPS = 32  # free-motion steps probed one by one, then at doubling step counts
 
 
 def _variants(p: HMRCParams) -> tuple[np.ndarray, ...]:
@@ -164,6 +188,7 @@ def check_representable(p: HMRCParams) -> None:
             f"R={p.R_resolved.tolist()}, force_limit={p.force_limit:g}: a step's cost may reach "
             f"{rate * p.dt:.3g}, beyond float64's range (bound 1e300)"
         )
+    check_precision(p, A, z0s)
     alpha_h = max(_growth(a[: 2 * lay.dim, : 2 * lay.dim]) for a in A)
     if alpha_h > 1e-12:
         warnings.warn(
@@ -171,6 +196,67 @@ def check_representable(p: HMRCParams) -> None:
             f"{alpha_h:.3g} 1/s); the state stays representable over horizon={T:g} (bound {total.max():.3g})",
             stacklevel=3,
         )
+
+
+def _probe_states(E: np.ndarray, z0s: np.ndarray, n_steps: int) -> Iterator[np.ndarray]:
+    """The free motion ``z_k = E^k z0`` (S, n) at k = 0 .. PROBE_STEPS - 1, then at doubling k."""
+    z, k = z0s, 0
+    while k < min(n_steps, PROBE_STEPS):
+        yield z
+        z, k = np.einsum("bij,bj->bi", E, z), k + 1
+    P = np.linalg.matrix_power(E, k) if k < n_steps else None
+    while P is not None and k < n_steps:
+        yield np.einsum("bij,bj->bi", P, z0s)
+        P, k = P @ P, 2 * k
+
+
+def check_precision(p: HMRCParams, A: np.ndarray, z0s: np.ndarray) -> None:
+    """Raise ``ValueError`` unless the step costs of the systems ``A (S, n, n)`` are exact to ``PRECISION``.
+
+    The unit-weight Gram integrals (:func:`hmrc_env.model.flow_and_grams`) are computed twice, over
+    dt and over dt / 3 composed three times (no shared level: another rounding path), and the
+    team's step cost ``z' (q_pos W_pos + q_vel W_vel) z`` is compared on the free motion from the
+    start states ``z0s (S, n)``. A stiff human–object loop tracking a slow reference is where this
+    bites: the Gram's large fast-mode entries cancel on the tracking states, so their rounding,
+    amplified over the doublings, exceeds 1e-9 of the cost (``Kp=1e6, m=1e-3, dt=0.01``: 2e-8;
+    ``Kp=1e8, m=1e-3``: 2e-5). A difference above ``PRECISION / ESTIMATE_MARGIN`` of the cost plus
+    the rounding floor of a float64 state's cost is refused.
+    """
+    norm_dt = float(np.abs(A).sum(axis=1).max()) * p.dt
+    if not norm_dt <= MAX_NORM_DT:
+        raise ValueError(
+            f"m={p.m:g}, Kp={p.Kp.tolist()}, Kd={p.Kd.tolist()}, dt={p.dt:g}: ||A||_1 dt = {norm_dt:.3g} is beyond "
+            f"{MAX_NORM_DT:g}, where the exactness of the cost integrals is not established; use a smaller dt, a "
+            "larger m or smaller Kp, Kd"
+        )
+    Q_pos, Q_vel = model.cost_blocks(p)
+    q_pos, q_vel = float(np.sum(p.q_pos)), float(np.sum(p.q_vel))
+    with np.errstate(over="ignore", invalid="ignore"):
+        E, _, (W_pos, W_vel), _ = model.flow_and_grams(A, [Q_pos, Q_vel], p.dt)
+        # another rounding path: the integrals over dt / 3 (no level shared with dt's), composed
+        E3, _, (V_pos, V_vel), _ = model.flow_and_grams(A, [Q_pos, Q_vel], p.dt / 3)
+        W = q_pos * W_pos[0] + q_vel * W_vel[0]
+        V3 = q_pos * V_pos[0] + q_vel * V_vel[0]
+        E3T = np.swapaxes(E3, 1, 2)
+        V = V3 + E3T @ V3 @ E3
+        V = V3 + E3T @ V @ E3  # int over [0, dt] = W3 + E3' W3 E3 + E3'^2 W3 E3^2
+        qd = np.sqrt(np.diag(q_pos * Q_pos + q_vel * Q_vel))  # sqrt(Q_ii) of the team's weight
+        eps = float(np.finfo(float).eps)
+        for k, z in enumerate(_probe_states(E, z0s, p.n_steps)):
+            c = np.einsum("bi,bij,bj->b", z, W, z)
+            d = np.abs(c - np.einsum("bi,bij,bj->b", z, V, z))
+            floor = ROUNDING_FLOOR * eps * p.dt * (np.abs(z) @ qd) ** 2
+            bad = d > PRECISION / ESTIMATE_MARGIN * np.abs(c) + floor  # NaN (overflow) is the other checks' business
+            if bad.any():
+                b = int(np.flatnonzero(bad)[0])
+                H = A[b][: 2 * p.dim, : 2 * p.dim]
+                raise ValueError(
+                    f"m={p.m:g}, Kp={p.Kp.tolist()}, Kd={p.Kd.tolist()}, dt={p.dt:g}: the step costs cannot be "
+                    f"computed to {PRECISION:g} relative in float64 (two rounding paths differ by "
+                    f"{d[b] / max(abs(c[b]), 1e-300):.2g} of the cost on the free motion from the start, probe {k}); "
+                    f"the human–object loop (fastest rate {np.abs(np.linalg.eigvals(H)).max():.3g} 1/s) is too stiff "
+                    "against its references; use a larger m, a smaller Kp or a larger Kd"
+                )
 
 
 def memory_estimate(p: HMRCParams, num_envs: int, rows: int, obs_copies: int) -> dict[str, float]:

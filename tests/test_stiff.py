@@ -42,8 +42,6 @@ STIFF = [
     ("paper", {"m": 0.1, "dt": 0.1}),
     ("paper", {"m": 0.001}),  # ||A|| dt = 9e3
     ("paper", {"Kd": 1e4}),
-    ("paper", {"Kp": 1e5, "m": 0.01, "dt": 0.001}),  # ||A|| dt = 1e4
-    ("paper", {"Kp": 1e6, "m": 1e-3, "dt": 0.5}),  # ||A|| dt = 5e8: exact all the same
     ("spatial", {"m": 0.01}),
     ("many_robots", {"m": 0.005, "n_robots": 5}),
 ]
@@ -57,6 +55,23 @@ def test_stiff_zero_force_return_equals_the_lyapunov_value(scenario, overrides):
     cs = continuous_system(env.params)
     assert np.abs(cs.A).sum(axis=0).max() * env.params.dt > 30  # past where one expm broke down
     assert J == pytest.approx(lyapunov_value(env.params), rel=1e-9)
+
+
+# A stiff spring against a slow reference: the Gram's fast-mode entries cancel on the tracking states,
+# and float64 cannot resolve a step's cost to 1e-9 (measured against mpmath: 7e-10 and 3e-9 for a
+# single step). hmrc_env.limits.check_precision estimates that error and refuses, naming the fields.
+TOO_STIFF = [
+    ("paper", {"Kp": 1e5, "m": 0.01, "dt": 0.001}),  # ||A|| dt = 1e4, estimate 2.5e-10 (> 1e-9 / 5)
+    ("paper", {"Kp": 1e6, "m": 1e-3, "dt": 0.5}),  # ||A|| dt = 5e8, first step off by 3e-9
+    ("paper", {"Kp": 1e8, "m": 1e-3, "dt": 0.01}),  # off by 2e-5 (the unrefused env's return)
+    ("paper", {"Kp": 1e8, "Kd": 1e-3, "m": 1e-3, "dt": 0.5}),  # ||A|| dt = 5e10 > MAX_NORM_DT
+]
+
+
+@pytest.mark.parametrize(("scenario", "overrides"), TOO_STIFF)
+def test_too_stiff_for_exact_costs_is_refused_naming_the_fields(scenario, overrides):
+    with pytest.raises(ValueError, match=r"m=.*Kp=.*Kd=.*dt=.*(too stiff|\|\|A\|\|_1 dt)"):
+        parallel_env(scenario, **overrides)
 
 
 def test_stiff_mass_agrees_across_dt_and_with_an_ode_solve():
