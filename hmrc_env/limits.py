@@ -226,8 +226,8 @@ def check_precision(p: HMRCParams, A: np.ndarray, z0s: np.ndarray) -> None:
     if not norm_dt <= MAX_NORM_DT:
         raise ValueError(
             f"m={p.m:g}, Kp={p.Kp.tolist()}, Kd={p.Kd.tolist()}, dt={p.dt:g}: ||A||_1 dt = {norm_dt:.3g} is beyond "
-            f"{MAX_NORM_DT:g}, where the exactness of the cost integrals is not established; use a smaller dt, a "
-            "larger m or smaller Kp, Kd"
+            f"{MAX_NORM_DT:g}, where the exactness of the cost integrals is not established (too stiff for float64); "
+            "use a smaller dt, a larger m or smaller Kp, Kd"
         )
     Q_pos, Q_vel = model.cost_blocks(p)
     q_pos, q_vel = float(np.sum(p.q_pos)), float(np.sum(p.q_vel))

@@ -91,7 +91,8 @@ def run_or_refuse(scenario, over):
             env = parallel_env(scenario, **over)
     except (ValueError, TypeError) as e:
         assert NAMED.search(str(e)), f"error names no field: {e!r}"
-        hypothesis.event(f"refused: {type(e).__name__}")
+        stiff = "too stiff" in str(e)  # hmrc_env.limits.check_precision
+        hypothesis.event(f"refused: {type(e).__name__}" + (" (too stiff for exact float64 costs)" if stiff else ""))
         return "refused"
     obs, _ = env.reset(seed=0)
     p = env.episode_params
@@ -173,7 +174,14 @@ def test_random_action_dicts_are_accepted_or_rejected_as_documented(actions):
 )
 def test_vector_env_agrees_with_the_parallel_env(scenario, m, Kp, dt, seed):
     B, horizon = 2, 8 * dt
-    venv = HMRCVectorEnv(scenario, B, m=m, Kp=Kp, dt=dt, horizon=horizon)
+    try:
+        venv = HMRCVectorEnv(scenario, B, m=m, Kp=Kp, dt=dt, horizon=horizon)
+    except ValueError as e:  # e.g. too stiff for exact costs: then the ParallelEnv refuses it too
+        assert NAMED.search(str(e)), f"error names no field: {e!r}"
+        with pytest.raises(ValueError):
+            parallel_env(scenario, m=m, Kp=Kp, dt=dt, horizon=horizon)
+        hypothesis.event("refused by both")
+        return
     envs = [parallel_env(scenario, m=m, Kp=Kp, dt=dt, horizon=horizon) for _ in range(B)]
     N, d = venv.n_robots, venv.dim
     obs_v = venv.reset(seed=seed)

@@ -70,7 +70,7 @@ TOO_STIFF = [
 
 @pytest.mark.parametrize(("scenario", "overrides"), TOO_STIFF)
 def test_too_stiff_for_exact_costs_is_refused_naming_the_fields(scenario, overrides):
-    with pytest.raises(ValueError, match=r"m=.*Kp=.*Kd=.*dt=.*(too stiff|\|\|A\|\|_1 dt)"):
+    with pytest.raises(ValueError, match=r"m=.*Kp=.*Kd=.*dt=.*too stiff"):
         parallel_env(scenario, **overrides)
 
 
