@@ -1,4 +1,4 @@
-"""Limits checked before a simulator is built: representable motion and a memory budget.
+"""Limits checked before a simulator is built: representable motion, exact costs and a memory budget.
 
 * :func:`check_representable`: every observation must stay within ``OBS_BOUND`` (float32's range
   is 3.4e38) over the horizon for every admissible force sequence. A start state, a reference
@@ -6,8 +6,9 @@
   would break it raises ``ValueError`` naming the fields and the bound. A reference or loop that
   grows but stays representable is allowed, with a warning.
 * :func:`check_precision`: the cost integrals must be exact to ``PRECISION`` relative. Their error
-  is estimated by computing them along two rounding paths (scaling and squaring from two finest
-  levels) and comparing the step costs of the free motion from the start; a human–object loop so
+  is estimated by computing them along two rounding paths (over dt, and over dt / 3 composed) and
+  comparing the step costs of the free motion from the start (called by :func:`check_representable`,
+  at the extreme humans of the randomisation and profile); a human–object loop so
   stiff against its references that float64 cannot resolve the cost (e.g. ``Kp=1e8, m=1e-3``)
   raises ``ValueError`` naming ``m, Kp, Kd, dt`` and the estimate (and so does ``||A||_1 dt`` beyond
   ``MAX_NORM_DT``, where the estimate is not trusted).
