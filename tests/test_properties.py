@@ -14,14 +14,14 @@ import warnings
 
 import numpy as np
 import pytest
-import scipy.linalg
 
 hypothesis = pytest.importorskip("hypothesis")
+from hp_oracle import hp_zero_force_cost  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from hmrc_env import parallel_env, scenario_names  # noqa: E402
-from hmrc_env.model import continuous_system, flow_and_grams, initial_state  # noqa: E402
+from hmrc_env.model import continuous_system  # noqa: E402
 from hmrc_env.params import FIELD_NAMES  # noqa: E402
 from hmrc_env.vector import HMRCVectorEnv  # noqa: E402
 
@@ -83,30 +83,6 @@ def configs(draw):
     return scenario, over
 
 
-def exact_zero_force_cost(p) -> float:
-    """``z0' W(T) z0`` with ``W(T) = int_0^T e^{A't} Q_z e^{At} dt`` in one Van Loan doubling over the
-    whole horizon (independent of the step size and of the env's summation)."""
-    cs = continuous_system(p)
-    _, _, ((W11, _, _),), _ = flow_and_grams(cs.A[None], [cs.Q_z], p.horizon)
-    z0 = initial_state(p)
-    return float(z0 @ W11[0] @ z0)
-
-
-def lyapunov_or_none(p) -> float | None:
-    """The closed form ``z0' (X - e^{A'T} X e^{AT}) z0`` when A is comfortably Hurwitz and well scaled."""
-    cs = continuous_system(p)
-    ev = np.linalg.eigvals(cs.A)
-    if ev.real.max() > -1e-3 or np.abs(ev).max() / np.abs(ev).min() > 1e6:
-        return None
-    X = scipy.linalg.solve_continuous_lyapunov(cs.A.T, -cs.Q_z)
-    res = np.abs(cs.A.T @ X + X @ cs.A + cs.Q_z).max() / max(np.abs(cs.Q_z).max(), 1e-300)
-    if not np.isfinite(X).all() or res > 1e-12:
-        return None
-    eAT = scipy.linalg.expm(cs.A * p.horizon)
-    z0 = initial_state(p)
-    return float(z0 @ (X - eAT.T @ X @ eAT) @ z0)
-
-
 def run_or_refuse(scenario, over):
     """One config: refused naming a field, or a whole zero-force episode checked against the exact value."""
     try:
@@ -115,7 +91,8 @@ def run_or_refuse(scenario, over):
             env = parallel_env(scenario, **over)
     except (ValueError, TypeError) as e:
         assert NAMED.search(str(e)), f"error names no field: {e!r}"
-        hypothesis.event(f"refused: {type(e).__name__}")
+        stiff = "too stiff" in str(e)  # hmrc_env.limits.check_precision
+        hypothesis.event(f"refused: {type(e).__name__}" + (" (too stiff for exact float64 costs)" if stiff else ""))
         return "refused"
     obs, _ = env.reset(seed=0)
     p = env.episode_params
@@ -137,11 +114,9 @@ def run_or_refuse(scenario, over):
         # small by cancellation, e.g. x - w1 = 0 at the start, is only that exact).
         Qz = continuous_system(p).Q_z
         floor = 16 * np.finfo(float).eps * p.horizon * float(np.sqrt(np.diag(Qz)) @ z_max) ** 2
-        assert J == pytest.approx(exact_zero_force_cost(p), rel=1e-9, abs=floor)
-        ref = lyapunov_or_none(p)
-        if ref is not None and ref > 1e-280:
-            assert J == pytest.approx(ref, rel=1e-8)
-            hypothesis.event("ran: also checked against the Lyapunov closed form")
+        ref = hp_zero_force_cost(p)
+        assert J == pytest.approx(ref, rel=1e-9, abs=floor), f"return {J!r}, exact {ref!r} (floor {floor:.3g})"
+        hypothesis.event("ran: return checked against the high-precision Lyapunov value")
     hypothesis.event("ran")
     return "ran"
 
@@ -199,7 +174,14 @@ def test_random_action_dicts_are_accepted_or_rejected_as_documented(actions):
 )
 def test_vector_env_agrees_with_the_parallel_env(scenario, m, Kp, dt, seed):
     B, horizon = 2, 8 * dt
-    venv = HMRCVectorEnv(scenario, B, m=m, Kp=Kp, dt=dt, horizon=horizon)
+    try:
+        venv = HMRCVectorEnv(scenario, B, m=m, Kp=Kp, dt=dt, horizon=horizon)
+    except ValueError as e:  # e.g. too stiff for exact costs: then the ParallelEnv refuses it too
+        assert NAMED.search(str(e)), f"error names no field: {e!r}"
+        with pytest.raises(ValueError):
+            parallel_env(scenario, m=m, Kp=Kp, dt=dt, horizon=horizon)
+        hypothesis.event("refused by both")
+        return
     envs = [parallel_env(scenario, m=m, Kp=Kp, dt=dt, horizon=horizon) for _ in range(B)]
     N, d = venv.n_robots, venv.dim
     obs_v = venv.reset(seed=seed)

@@ -42,8 +42,6 @@ STIFF = [
     ("paper", {"m": 0.1, "dt": 0.1}),
     ("paper", {"m": 0.001}),  # ||A|| dt = 9e3
     ("paper", {"Kd": 1e4}),
-    ("paper", {"Kp": 1e5, "m": 0.01, "dt": 0.001}),  # ||A|| dt = 1e4
-    ("paper", {"Kp": 1e6, "m": 1e-3, "dt": 0.5}),  # ||A|| dt = 5e8: exact all the same
     ("spatial", {"m": 0.01}),
     ("many_robots", {"m": 0.005, "n_robots": 5}),
 ]
@@ -57,6 +55,23 @@ def test_stiff_zero_force_return_equals_the_lyapunov_value(scenario, overrides):
     cs = continuous_system(env.params)
     assert np.abs(cs.A).sum(axis=0).max() * env.params.dt > 30  # past where one expm broke down
     assert J == pytest.approx(lyapunov_value(env.params), rel=1e-9)
+
+
+# A stiff spring against a slow reference: the Gram's fast-mode entries cancel on the tracking states,
+# and float64 cannot resolve a step's cost to 1e-9 (measured against mpmath: 7e-10 and 3e-9 for a
+# single step). hmrc_env.limits.check_precision estimates that error and refuses, naming the fields.
+TOO_STIFF = [
+    ("paper", {"Kp": 1e5, "m": 0.01, "dt": 0.001}),  # ||A|| dt = 1e4, estimate 2.5e-10 (> 1e-9 / 5)
+    ("paper", {"Kp": 1e6, "m": 1e-3, "dt": 0.5}),  # ||A|| dt = 5e8, first step off by 3e-9
+    ("paper", {"Kp": 1e8, "m": 1e-3, "dt": 0.01}),  # off by 2e-5 (the unrefused env's return)
+    ("paper", {"Kp": 1e8, "Kd": 1e-3, "m": 1e-3, "dt": 0.5}),  # ||A|| dt = 5e10 > MAX_NORM_DT
+]
+
+
+@pytest.mark.parametrize(("scenario", "overrides"), TOO_STIFF)
+def test_too_stiff_for_exact_costs_is_refused_naming_the_fields(scenario, overrides):
+    with pytest.raises(ValueError, match=r"m=.*Kp=.*Kd=.*dt=.*too stiff"):
+        parallel_env(scenario, **overrides)
 
 
 def test_stiff_mass_agrees_across_dt_and_with_an_ode_solve():
@@ -177,3 +192,29 @@ def test_long_horizons_allocate_nothing_per_step():
     assert env.simulator._noise.shape == (1, 64, 3)
     env.reset(seed=0)
     env.step({a: np.zeros(1, np.float32) for a in env.agents})
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="hmrc_env.sim.psd_factor scales a zero diagonal entry by 1, leaving eigh's rounding times a large "
+    "state entry (w0 = 2e5, w1_0 = 2e9) in the cost; fix: keep the unscaled zero in the factor's last product",
+)
+def test_a_state_entry_that_costs_nothing_costs_no_digits():
+    """Without a human (Kp = Kd = 0) and forces, x stays at the start: J = q_pos x0^2 int (1 - e^{U2 t})^2,
+    whatever the cost-free reference entry w0 = x0 / V1 = -2e5 (the env was 1 % off)."""
+    env = parallel_env("paper", Kp=0.0, Kd=0.0, horizon=0.5, V1=-1e-6)
+    J, _ = zero_force_return(env)
+    p, a, T = env.params, -float(env.params.U2[0, 0]), env.params.horizon
+    x0 = float(p.x_start[0])
+    exact = p.q_pos * x0**2 * (T + 2 * np.expm1(-a * T) / a - np.expm1(-2 * a * T) / (2 * a))
+    assert J == pytest.approx(exact, rel=1e-11, abs=0.0)
+
+
+@pytest.mark.xfail(strict=True, reason="hmrc_env.sim.psd_factor (as above): w1_0 = 2e9 in the velocity cost's factor")
+def test_a_tiny_robot_reference_gain_costs_no_digits():
+    """V2 = -1e-10 gives w1_0 = -2e9, which the velocity cost never sees (3e-9 relative off before)."""
+    pytest.importorskip("mpmath")
+    from hp_oracle import hp_zero_force_cost
+
+    env = parallel_env("paper", V2=-1e-10, horizon=0.01)
+    assert zero_force_return(env)[0] == pytest.approx(hp_zero_force_cost(env.params), rel=1e-10, abs=0.0)
