@@ -104,6 +104,13 @@ class ADPQAgent(Agent):
             for yl in ylag:
                 Pad[yl, lag_idx] = 1.0
         self._Ao, self._As, self._A0 = Ao, As, Ao + As @ Pad
+        # The same map as index lists for the per-step path (_act_hot): s_k = [y_k, lags of s_k-1
+        # (ylag_0 from lag_idx, older ones shifted), the newest force lag from o_k, older ones shifted]
+        self._hot_y = n_y
+        self._hot_ylag = [int(j) for j in np.concatenate([lag_idx, *ylag[:-1]])] if L else []
+        self._hot_u = [[n_y + i * d + j for i in range(N)] for j in range(d)] if L and self._sum_forces else []
+        self._hot_ueach = list(range(n_y, n_obs)) if L and not self._sum_forces else []
+        self._hot_ulag = [int(j) for j in np.concatenate(ulag[:-1])] if L > 1 else []
         self._slices = [slice(i * d, (i + 1) * d) for i in range(N)]
         self._own = [np.arange(i * d, (i + 1) * d) for i in range(N)]
         self._team = env.cost == "team"
@@ -156,8 +163,11 @@ class ADPQAgent(Agent):
         self._Kown = self._own_gains()
         self._cost_ep = 0.0
         self._S0, self._U0, self._C0 = self._S[0], self._U[0], self._C[0]
+        self._noise0 = self._noise[0].tolist() if self.M == 1 else None
+        self._T = T
         self._a0 = config.agents[0]
         self._out = list(zip(config.agents, self._slices, strict=True))
+        self._sp: list[float] | None = None  # s_k-1 as Python floats (centralised hot path)
 
     @property
     def _turn(self) -> int:
@@ -200,19 +210,17 @@ class ADPQAgent(Agent):
         if self._env is None:
             raise RuntimeError(f"{type(self).__name__}.act() called before reset()")
         k = self._k
-        T = self._env.n_steps
+        if self.M == 1 and k > 0:
+            f = self._act_hot(observations, k)
+            if f is not None:
+                return self._emit(f, observations)
+        T = self._T
         kk = min(k, T)  # past the horizon (the env would have raised): reuse the last row
-        if self.M == 1 and k > 0:  # the hot path: s_k = Ao o_k + As s_k-1, f = -K s_k
-            S0 = self._S0
-            s0 = S0[kk]
-            np.dot(self._Ao, observations[self._a0], out=s0)
-            s0 += self._As @ S0[kk - 1]
-            f = -(self._Kown[0] @ s0)
-            if self._recording and k < T:
-                f += self._noise[0, k]
-            return self._emit(f, observations)
         self._history(self._obs(observations), kk)
         s = self._S[:, kk]
+        if self.M == 1:  # what the hot path continues from (None: not finite, stay on this path)
+            sp = s[0].tolist()
+            self._sp = [v + 0.0 for v in sp] if math.isfinite(sum(sp)) else None
         if k == 0 and self._use_K0:  # the padded history is not a state: the first-step gain on y_0
             f = -np.einsum("miy,my->mi", self._K0own, s[:, : self.n_y]).reshape(-1)
             if self._recording:
@@ -226,17 +234,49 @@ class ADPQAgent(Agent):
             if self._recording and k < T:
                 f += self._noise[:, k]
             f = f.reshape(-1)
-        return self._emit(f, observations)
+        return self._emit(f.tolist(), observations)
 
-    def _emit(self, f: np.ndarray, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    def _act_hot(self, observations: dict[str, np.ndarray], k: int) -> list[float] | None:
+        """The centralised per-step path, ``k >= 1``: ``s_k`` built from Python floats by the index
+        lists of :meth:`_setup` (the same numbers as ``Ao o_k + As s_k-1``: copies and the sum of
+        the forces; ``+ 0.0`` writes zeros as ``+0`` as the matrix product does), then
+        ``f = -K s_k`` by the same matrix-vector product as the general path. Returns None (the
+        general path then runs) past the horizon or for a non-finite observation."""
+        T, sp = self._T, self._sp
+        if k > T or sp is None:
+            return None
+        o = np.asarray(observations[self._a0]).tolist()
+        if not math.isfinite(sum(o)):
+            return None
+        s = [v + 0.0 for v in o[: self._hot_y]]
+        if self._hot_ylag:
+            s += [sp[j] for j in self._hot_ylag]
+            for cols in self._hot_u:  # the forces add on the one object (m xdd = l1 + sum_i f_i)
+                acc = 0.0
+                for c in cols:
+                    acc += o[c]
+                s.append(acc)
+            s += [o[c] + 0.0 for c in self._hot_ueach]
+            s += [sp[j] for j in self._hot_ulag]
+        self._sp = s
+        row = self._S0[k]
+        row[:] = s
+        Ks = (self._Kown[0] @ row).tolist()
+        if self._recording and k < T:
+            return [-x + n for x, n in zip(Ks, self._noise0[k], strict=True)]
+        return [-x for x in Ks]
+
+    def _emit(self, f: list[float], observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Finite (zero if not), clipped to ``force_limit``, float32 forces per robot; advances the step."""
-        if not math.isfinite(f @ f):
+        ss = 0.0
+        for x in f:
+            ss += x * x
+        if not math.isfinite(ss):
             self._nonfinite += 1
-            f = np.zeros(self.n_u)
+            f = [0.0] * self.n_u
         lim = self._env.force_limit
-        np.minimum(np.maximum(f, -lim, out=f), lim, out=f)
-        f32 = f.astype(np.float32)
-        if self.M == 1 and self._recording and self._k < self._env.n_steps:
+        f32 = np.array([min(max(x, -lim), lim) for x in f], dtype=np.float32)
+        if self.M == 1 and self._recording and self._k < self._T:
             self._U0[self._k] = f32
         self._k += 1
         return {a: f32[sl] for a, sl in self._out if a in observations}
