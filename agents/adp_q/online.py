@@ -183,7 +183,7 @@ def _fit_towards(
     d = np.sqrt(np.mean(X * X, axis=0))
     d = np.where(d > 0, d, 1.0)
     cs = float(np.sqrt(np.mean(c * c))) or 1.0
-    Psi = qfit.quadratic_features(X / d) - qfit.quadratic_features(Xn / d)
+    Psi = qfit.quadratic_features(X / d, minus=Xn / d)
     g = np.linalg.norm(Psi, axis=0)
     g = np.where(g > 0, g, 1.0)
     Psi /= g
