@@ -3,7 +3,8 @@
 * :func:`plot_trajectory`: one recorded episode (``hmrc evaluate``'s ``trajectory.png``);
 * :func:`plot_learning_curves`, :func:`plot_trajectories`: the benchmark's ``plots/`` (every agent
   on one scenario);
-* :func:`paper_figures`: Figs 3-6 of the paper (``hmrc reproduce``).
+* :func:`paper_figures`: Figs 3-6 of the paper (``hmrc reproduce``);
+* :func:`plot_adp_comparison`: J/J* per episode of ``adp``, ``adp_tuned`` and ``adp_q`` (``hmrc reproduce``).
 
 A recorded trajectory is the dict of :func:`train.evaluate.run_episode` (``record=True``): ``t``,
 ``x``, ``x_d``, ``x_d1`` ``(T+1, dim)``, ``forces (T, N, dim)``, ``human_force (T+1, dim)``,
@@ -22,6 +23,7 @@ __all__ = [
     "log_ticks",
     "new_figure",
     "paper_figures",
+    "plot_adp_comparison",
     "plot_learning_curves",
     "plot_trajectories",
     "plot_trajectory",
@@ -424,3 +426,47 @@ def _fig6(res: dict[str, Any], scenario: str, optimum: dict[str, np.ndarray] | N
 def _save(fig: Any, path: Path) -> Path:
     fig.tight_layout()
     return save_figure(fig, path, dpi=110)[0]
+
+
+def plot_adp_comparison(
+    curves: dict[str, Sequence[float]],
+    frozen: dict[str, float],
+    path: str | Path,
+    scenario: str = "paper",
+    notes: dict[str, str] | None = None,
+) -> list[Path]:
+    """J/J* per episode of each ADP agent's online run (one line per agent, log y, the optimum line
+    at 1), and each agent's frozen J/J* after the run as a star one episode to the right of its
+    curve. ``notes`` adds a few words per agent to its legend entry (its budget, say). Writes PNG
+    and SVG (:func:`save_figure`)."""
+    fig = new_figure((8, 4.5))
+    ax = fig.subplots()
+    values = [v for c in curves.values() for v in c] + list(frozen.values())
+    finite = [v for v in values if np.isfinite(v) and v > 0]
+    lo, hi = min([*finite, 1.0]), max([*finite, 1.0])
+    notes = notes or {}
+    for i, (name, curve) in enumerate(curves.items()):
+        c = f"C{i}"
+        x = np.arange(1, len(curve) + 1)
+        note = f", {notes[name]}" if name in notes else ""
+        ax.plot(x, curve, color=c, lw=1.2, marker="o", ms=2.5, label=f"{name}{note}")
+        if name in frozen:
+            ax.plot(
+                [len(curve) + 1],
+                [frozen[name]],
+                color=c,
+                marker="*",
+                ms=12,
+                ls="none",
+                label=f"{name} frozen after the run: {frozen[name]:.5g}",
+            )
+    ax.axhline(1.0, color="k", ls=":", lw=1.0, label=reference_label("optimum"))
+    ax.set_yscale("log")
+    ax.set_ylim(lo / 1.05, hi * 1.05)
+    log_ticks(ax, lo / 1.05, hi * 1.05)
+    ax.set_xlabel("episode of the online run (the agent keeps what it learned across episodes)")
+    ax.set_ylabel("J / J* per episode [1]")
+    ax.grid(True, which="major", axis="y", color="0.9", lw=0.6)
+    ax.legend(fontsize=7.5, loc="upper right", ncol=2)
+    ax.set_title(f"The ADP agents learning on {scenario}: J/J* per episode (stars: frozen, after the run)")
+    return save_figure(fig, path, dpi=110)

@@ -18,15 +18,21 @@ episodes (the env resets, the agent keeps its weights), then the script writes, 
   including the human's hidden reference ``w``;
 * ``fig6_forces.png``: the two robots' forces in the last episode (Fig. 6), with the optimum's;
 
-and ``OUT/metrics.json``: per scenario ``J`` (last episode), ``J_star``, ``J_zero``,
-``J_ratio = J / J*``, ``score = (J_zero - J) / (J_zero - J*)``, the per-episode ``J`` and
-``J_ratio`` over the training episodes, the final observer output error, the forces' RMS and peak
+then, on ``paper`` (:func:`compare_adp`; skipped with ``--no-compare``), ``OUT/adp_comparison.png``
+and ``.svg``: J/J* per episode of ``adp``, ``adp_tuned`` and ``adp_q``, each run online for
+``--episodes`` episodes (``adp`` is the run above when it used the default configuration;
+``adp_q`` has its default budget, 24 episodes, and plays frozen after it), the optimum line at 1
+and each agent's frozen J/J* after the run as a star; and ``OUT/metrics.json``: per scenario
+``J`` (last episode), ``J_star``, ``J_zero``, ``J_ratio = J / J*``,
+``score = (J_zero - J) / (J_zero - J*)``, the per-episode ``J`` and ``J_ratio`` over the
+training episodes, the final observer output error, the forces' RMS and peak
 and whether ``f1 < f2`` as the paper claims for ``R1 > R2`` (by RMS over the last episode;
 ``None``, printed "undetermined", when both RMS are below :data:`FORCE_RESOLUTION` newtons, where
 the comparison would only compare round-off),
-divergence, and wall time. ``J*`` and ``J_zero`` come from :func:`hmrc_env.optimum.reference`;
-episodes run through :func:`train.evaluate.run_episode` and the figures are drawn by
-:func:`train.plots.paper_figures`.
+divergence, and wall time; under ``adp_comparison`` the curves and frozen J/J* of the figure.
+``J*`` and ``J_zero`` come from :func:`hmrc_env.optimum.reference`; episodes run through
+:func:`train.evaluate.run_episode` and the figures are drawn by :func:`train.plots.paper_figures`
+and :func:`train.plots.plot_adp_comparison`.
 
 Seeding: the env and the agent are reset with ``--seed`` at the first episode and ``None``
 afterwards (the env's generator continues), so a run is reproducible from ``--seed``.
@@ -48,9 +54,11 @@ from hmrc_env import parallel_env, scenario_names
 from hmrc_env.optimum import score
 from train.common import atomic_write, jsonable
 from train.evaluate import episode_reference, run_episode
-from train.plots import paper_figures
+from train.plots import paper_figures, plot_adp_comparison
 
 DEFAULT_SCENARIOS = ("paper_printed", "paper")
+#: The ADP agent's keyword arguments by default (the paper's configuration and equations, one learner).
+DEFAULT_AGENT = {"config": "paper", "variant": "corrected", "mode": "centralised"}
 #: [N] Forces whose RMS are both below this are too small to compare (f1 < f2 is then undetermined):
 #: a robot pushing 1e-23 N is not pushing; the paper's forces are of order 1-10 N.
 FORCE_RESOLUTION = 1e-6
@@ -138,6 +146,78 @@ def run_scenario(scenario: str, episodes: int, seed: int, agent_kwargs: dict[str
     }
 
 
+# ------------------------------------------------------------------------------------------------ ADP agents
+#: The scenario of the comparison figure, and its file (PNG and SVG) under ``OUT``.
+COMPARE_SCENARIO = "paper"
+COMPARE_FIGURE = "adp_comparison.png"
+
+
+def online_ratios(
+    agent: Any, scenario: str, episodes: int, seed: int, overrides: dict[str, Any] | None = None
+) -> list[float]:
+    """J/J* of every episode of one online run: the env and ``agent`` reset with ``seed`` at the first
+    episode and ``None`` afterwards, the agent keeping what it learned (as :func:`run_scenario`)."""
+    env = parallel_env(scenario, **(overrides or {}))
+    config = EnvConfig.from_env(env)
+    ratios = []
+    for e in range(episodes):
+        J = run_episode(env, agent, seed if e == 0 else None, config=config)["J"]
+        ratios.append(episode_reference(env).ratio(J))
+    return ratios
+
+
+def frozen_ratio(agent: Any, scenario: str, seed: int, overrides: dict[str, Any] | None = None) -> float:
+    """J/J* of one episode with learning off (``agent.learning = False``: no probing, no update) on a
+    fresh env reset with ``seed``."""
+    agent.learning = False
+    env = parallel_env(scenario, **(overrides or {}))
+    J = run_episode(env, agent, seed)["J"]
+    return episode_reference(env).ratio(J)
+
+
+def compare_adp(
+    episodes: int,
+    seed: int,
+    *,
+    adp_run: tuple[list[float], ADPAgent] | None = None,
+    adp_q_kwargs: dict[str, Any] | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """``adp``, ``adp_tuned`` and ``adp_q`` on :data:`COMPARE_SCENARIO`: J/J* of every episode of an
+    online run of ``episodes`` episodes each, then frozen (:func:`frozen_ratio`).
+
+    ``adp_run`` (the per-episode J/J* and the agent of a :func:`run_scenario` run of the paper's
+    configuration on that scenario) is reused instead of running ``adp`` again. ``adp_q`` gets its
+    default budget (``episodes_per_step x improvements`` = 6 x 4 = 24 episodes), or ``adp_q_kwargs``;
+    after its last improvement it stops learning by itself and plays frozen for the rest of the run.
+    """
+    from agents.adp_q import ADPQAgent
+
+    sc = COMPARE_SCENARIO
+    agents: dict[str, Any] = {}
+    curves: dict[str, list[float]] = {}
+    if adp_run is not None:
+        curves["adp"], agents["adp"] = list(adp_run[0]), adp_run[1]
+    for name, make in (
+        ("adp", lambda: ADPAgent(config="paper")),
+        ("adp_tuned", lambda: ADPAgent(config="tuned")),
+        ("adp_q", lambda: ADPQAgent(**(adp_q_kwargs or {}))),
+    ):
+        if name not in curves:
+            agents[name] = make()
+            curves[name] = online_ratios(agents[name], sc, episodes, seed, overrides)
+    q = agents["adp_q"]
+    frozen = {name: frozen_ratio(agent, sc, seed, overrides) for name, agent in agents.items()}
+    return {
+        "scenario": sc,
+        "episodes": episodes,
+        "seed": seed,
+        "episode_J_ratio": curves,
+        "frozen_J_ratio": frozen,
+        "adp_q_training_episodes": q.episodes_per_step * q.improvements,
+    }
+
+
 # ----------------------------------------------------------------------------------------------- figures
 def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
     """The optimum's value ``z0' P0 z0`` written in the basis (20): ``W2* = [P_aa or 2 P_ab]``."""
@@ -200,6 +280,11 @@ def _parser() -> argparse.ArgumentParser:
         help="output directory (default runs/reproduce)",
     )
     ap.add_argument("--no-plot", action="store_true", help="write the metrics only")
+    ap.add_argument(
+        "--no-compare",
+        action="store_true",
+        help=f"skip the comparison of adp, adp_tuned and adp_q on {COMPARE_SCENARIO} ({COMPARE_FIGURE})",
+    )
     return ap
 
 
@@ -217,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {"agent": agent_kwargs, "seed": args.seed, "episodes": args.episodes, "scenarios": {}}
     t0 = time.perf_counter()
+    adp_run = None
     for sc in scenarios:
         res = run_scenario(sc, args.episodes, args.seed, agent_kwargs)
         m = res["metrics"]
@@ -241,6 +327,19 @@ def main(argv: list[str] | None = None) -> int:
             f"f1 < f2: {'undetermined (forces < 1e-6 N)' if m['f1_lt_f2'] is None else m['f1_lt_f2']}, "
             f"diverged: {div_text}"
         )
+        if sc == COMPARE_SCENARIO and agent_kwargs == DEFAULT_AGENT:
+            adp_run = (m["episode_J_ratio"], res["agent"])
+    if not args.no_compare:
+        report["adp_comparison"] = cmp = compare_adp(args.episodes, args.seed, adp_run=adp_run)
+        if not args.no_plot:
+            n_q = cmp["adp_q_training_episodes"]
+            notes = {"adp_q": f"learns for {n_q} episodes, then plays frozen"}
+            paths = plot_adp_comparison(
+                cmp["episode_J_ratio"], cmp["frozen_J_ratio"], args.out / COMPARE_FIGURE, COMPARE_SCENARIO, notes
+            )
+            cmp["figures"] = [str(p) for p in paths]
+        frozen = ", ".join(f"{k} {v:.5g}" for k, v in cmp["frozen_J_ratio"].items())
+        print(f"{COMPARE_SCENARIO:14s} ADP agents compared, {args.episodes} episodes each, then frozen J/J*: {frozen}")
     report["wall_time_s"] = time.perf_counter() - t0
     path = args.out / "metrics.json"
     atomic_write(path, json.dumps(jsonable(report), indent=2, allow_nan=False))
