@@ -439,7 +439,7 @@ def plot_adp_comparison(
     at 1), and each agent's frozen J/J* after the run as a star one episode to the right of its
     curve. ``notes`` adds a few words per agent to its legend entry (its budget, say). Writes PNG
     and SVG (:func:`save_figure`)."""
-    fig = new_figure((8, 4.5))
+    fig = new_figure((8, 5.5))
     ax = fig.subplots()
     values = [v for c in curves.values() for v in c] + list(frozen.values())
     finite = [v for v in values if np.isfinite(v) and v > 0]
@@ -458,7 +458,7 @@ def plot_adp_comparison(
                 marker="*",
                 ms=12,
                 ls="none",
-                label=f"{name} frozen after the run: {frozen[name]:.5g}",
+                label=f"{name} frozen after the run: {frozen[name]:.7g}",
             )
     ax.axhline(1.0, color="k", ls=":", lw=1.0, label=reference_label("optimum"))
     ax.set_yscale("log")
@@ -467,6 +467,6 @@ def plot_adp_comparison(
     ax.set_xlabel("episode of the online run (the agent keeps what it learned across episodes)")
     ax.set_ylabel("J / J* per episode [1]")
     ax.grid(True, which="major", axis="y", color="0.9", lw=0.6)
-    ax.legend(fontsize=7.5, loc="upper right", ncol=2)
+    fig.legend(fontsize=7.5, loc="outside lower center", ncol=2)
     ax.set_title(f"The ADP agents learning on {scenario}: J/J* per episode (stars: frozen, after the run)")
     return save_figure(fig, path, dpi=110)
