@@ -39,12 +39,14 @@ def quadratic_features(X: np.ndarray, minus: np.ndarray | None = None) -> np.nda
     ``x' H x = phi(x) . theta`` with ``theta_aa = H_aa`` and ``theta_ab = 2 H_ab`` (:func:`theta_to_H`).
     With ``minus`` (same shape), ``phi(X) - phi(minus)``, the Bellman difference of :func:`fit_q`.
 
-    Computed in blocks of :data:`_ROWS` rows: the same products and differences, bit for bit."""
+    Computed in blocks of :data:`_ROWS` rows: the same products and differences, bit for bit, and
+    for a 2-D ``X`` in the same column-major layout as ``X[:, a] * X[:, b]`` (the layout decides the
+    summation order of the column norms in :func:`fit_q`, so it is kept)."""
     n = X.shape[-1]
     a, b = np.triu_indices(n)
     X2 = X.reshape(-1, n)
     Y2 = minus.reshape(-1, n) if minus is not None else None
-    out = np.empty((X2.shape[0], a.size))
+    out = np.empty((X2.shape[0], a.size), order="F" if X.ndim == 2 else "C")
     for r in range(0, X2.shape[0], _ROWS):
         x = X2[r : r + _ROWS]
         if Y2 is None:
