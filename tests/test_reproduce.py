@@ -35,7 +35,7 @@ def test_adp_comparison_plots_the_real_per_episode_ratios(tmp_path, monkeypatch)
     assert all(len(c) == 7 for c in curves.values())
     independent = evaluate(ADPQAgent(**budget), "paper", [0], 7, plot=False).episodes
     assert curves["adp_q"] == pytest.approx([r["J_ratio"] for r in independent], rel=1e-12)
-    assert curves["adp_q"][0] > 1.5  # zero force first (2.27 J*), then probing
+    assert curves["adp_q"][0] > 1.5  # zero policy plus 2 N probing
     assert curves["adp_q"][-1] < 1.001 and frozen["adp_q"] < 1.001
     assert frozen["adp"] > 1.1  # the paper's law does not reach the optimum (docs/adp.md)
 

@@ -2,7 +2,7 @@
 
 Command line::
 
-    hmrc reproduce                                   # paper_printed and paper, 50 episodes, 30 s-2 min
+    hmrc reproduce                                   # paper_printed and paper, 50 episodes, 1-4 min
     hmrc reproduce --episodes 1 --out runs/repro-1   # the paper's single run
     hmrc reproduce --config tuned --scenario paper   # the tuned configuration only on paper
     hmrc reproduce --variant printed                 # eqs (13), (17), (18) exactly as printed
@@ -266,7 +266,8 @@ def _parser() -> argparse.ArgumentParser:
         default=50,
         metavar="E",
         help="online training episodes, the agent kept across them (default 50: both scenarios took 33 s on "
-        "2 idle cores, 116 s on 2 shared ones)",
+        "2 idle cores, 116 s on 2 shared ones; the ADP comparison on paper, 2 x 50 more episodes, about "
+        "doubles that: 80 s -> 147 s of CPU time measured on shared cores)",
     )
     ap.add_argument("--seed", type=int, default=0, help="seed of the first reset of env and agent (default 0)")
     ap.add_argument("--config", default="paper", choices=sorted(CONFIGS), help="ADP configuration (default paper)")
