@@ -33,8 +33,8 @@ ppo:
   n_envs: 16               # 16 x 64 = 1024 steps per update: ~100 updates in 100k steps (64 x 128 gave 12)
   hyperparams:
     n_steps: 64
-    batch_size: 256
-    n_epochs: 10
+    batch_size: 1024         # the whole rollout, 3 epochs: J/J* 1.088 at 100k in 41 CPU s, against
+    n_epochs: 3              # 1.114 in 71 s for 256 x 10 (benchmarks/bench_ppo.py; docs/sb3.md)
     learning_rate: 3.0e-4
     gamma: 0.99
     gae_lambda: 0.95
