@@ -42,12 +42,26 @@ def check_seed(seed: object, name: str = "seed") -> int | None:
 class StepResult:
     """What one step of B envs produced (arrays of the applied, clipped forces' consequences)."""
 
-    costs: np.ndarray  # (B, N) each robot's cost over the step (= -reward)
+    team_cost: np.ndarray | None  # (B,) the team's cost over the step (every robot's cost); None if individual
+    robot_costs: np.ndarray | None  # (B, N) each robot's cost under individual costs, else None
+    n_robots: int
     cost_position: np.ndarray | None  # (B,) int |x - xd1|^2 dt (unweighted); None without cost_terms
     cost_velocity: np.ndarray | None  # (B,) int |xdot|^2 dt (unweighted)
     cost_force: np.ndarray | None  # (B, N) dt R_i |f_i|^2
-    clipped: np.ndarray  # (B, N) bool: robot i's force was saturated
+    clipped: np.ndarray | None  # (B, N) bool: robot i's force was saturated; None if not asked for
     truncated: np.ndarray  # (B,) bool: the horizon was reached
+
+    @property
+    def costs(self) -> np.ndarray:
+        """``(B, N)`` each robot's cost over the step (= -reward); a new array."""
+        if self.robot_costs is not None:
+            return self.robot_costs
+        return np.repeat(self.team_cost[:, None], self.n_robots, axis=1)
+
+
+#: The clip ufunc behind ``np.clip`` (one pass, min(max(x, lo), hi)) without np.clip's wrapper, which
+#: costs more than the clip itself at B = 1; np.clip where NumPy does not expose it.
+_clip = getattr(getattr(np, "_core", None) and np._core.umath, "clip", np.clip)
 
 
 def _sum0(a: np.ndarray) -> np.ndarray:
@@ -214,6 +228,12 @@ class Simulator:
         # elementwise pass runs over long rows. z and u_prev are (B, .) views of it.
         self.XT = np.zeros((n + m, B))
         self._dtR_col = self._dtR[:, None]
+        self._n, self._ucT = n, self.XT[n:]
+        # With one system for the whole run, its tables are fixed views (reloads write into them).
+        one = self._sys.size == 1
+        self._WT_one = self._WT[self._sys[0, 0]] if one else None
+        self._INFO_one = self._INFO[self._sys[0, 0]] if one else None
+        self._xt2 = np.tile(params.x_target, 2)
         self.k = np.zeros(B, dtype=np.int64)
         # Sensor noise, drawn NOISE_CHUNK rows at a time from each env's generator (the same stream
         # as one row per observation); row k - _chunk0[b] of _noise[b] is observation k's.
@@ -354,59 +374,62 @@ class Simulator:
         t = 0 if self._sys.shape[1] == 1 else np.minimum(self.k, self._sys.shape[1] - 1)
         return table[self._sys[e, t]]
 
-    def step(self, u: np.ndarray) -> StepResult:
+    def step(self, u: np.ndarray, clipped: bool = True) -> StepResult:
         """Advance every env one control period under forces ``u`` of shape ``(B, n_u)`` [N].
 
         Finite forces beyond ``force_limit`` are clipped (actuator saturation); the caller rejects
         non-finite ones. Envs that reached the horizon must be reset before they step again. Every
         cost is a sum of squares (``|F X|^2``, see :class:`Tables`), so no reward is positive.
+        ``clipped=False`` skips the saturation flags (``StepResult.clipped`` is then None).
         Raises :class:`SimulationError` if a state stops being finite.
         """
-        p, n, XT = self.params, self.layout.n, self.XT
+        p, n, XT, ucT = self.params, self._n, self.XT, self._ucT
         uT = u.T
-        ucT = XT[n:]
-        np.minimum(np.maximum(uT, -p.force_limit), p.force_limit, out=ucT)  # saturation
-        clipped = ucT != uT
-        if p.dim > 1:
-            clipped = clipped.reshape(p.n_robots, p.dim, -1).any(axis=1)
-        WT = self._select(self._WT)
+        _clip(uT, -p.force_limit, p.force_limit, out=ucT)  # saturation, in one pass
+        flags = None
+        if clipped:
+            flags = ucT != uT
+            if p.dim > 1:
+                flags = flags.reshape(p.n_robots, p.dim, -1).any(axis=1)
+            flags = flags.T
+        WT = self._WT_one if self._WT_one is not None else self._select(self._WT)
         # YT = [z+; F_1 X; ...] (see Tables); each cost integral is |F_j X|^2.
         YT = WT @ XT if WT.ndim == 2 else np.einsum("bji,ib->jb", WT, XT)
-        c_pos = c_vel = c_force = None
+        c_pos = c_vel = c_force = robot_costs = None
         FX = YT[n:]
+        FX2 = FX * FX
         if self._mode == "full":
-            total = _sum0(FX * FX)
-            costs = np.repeat(total[:, None], p.n_robots, axis=1)
+            total = _sum0(FX2)
         else:
             sq = ucT * ucT
             if p.dim > 1:
                 sq = sq.reshape(p.n_robots, p.dim, -1).sum(axis=1)
             c_force = sq * self._dtR_col  # (N, B)
             if self._mode == "split":
-                total = _sum0(FX * FX) + _sum0(c_force)
-                costs = np.repeat(total[:, None], p.n_robots, axis=1)
+                total = _sum0(FX2) + _sum0(c_force)
                 c_force = None
             else:
                 k2 = 2 * n
-                c_pos = _sum0(FX[:k2] * FX[:k2])
-                c_vel = _sum0(FX[k2:] * FX[k2:])
+                c_pos = _sum0(FX2[:k2])
+                c_vel = _sum0(FX2[k2:])
                 if self._team:
                     total = p.q_pos * c_pos + p.q_vel * c_vel + _sum0(c_force)
-                    costs = np.repeat(total[:, None], p.n_robots, axis=1)
                 else:
                     total = c_pos + c_vel
-                    costs = (self._qp[:, None] * c_pos + self._qv[:, None] * c_vel + c_force).T
+                    robot_costs = (self._qp[:, None] * c_pos + self._qv[:, None] * c_vel + c_force).T
                 c_force = c_force.T
         # One cheap test of the (B,) cost vector: a non-finite state makes its cost non-finite.
         if not math.isfinite(total[0] if total.shape[0] == 1 else total.sum()):
             self._diverged(total)
         XT[:n] = YT[:n]
-        self.k += 1
+        k = self.k
+        k += 1
         if self._noisy:
-            refill = np.flatnonzero(self.k - self._chunk0 >= self._noise.shape[1])
+            refill = np.flatnonzero(k - self._chunk0 >= self._noise.shape[1])
             if refill.size:
                 self._draw_noise(refill)
-        return StepResult(costs, c_pos, c_vel, c_force, clipped.T, self.k >= self.n_steps)
+        team = total if self._team else None
+        return StepResult(team, robot_costs, p.n_robots, c_pos, c_vel, c_force, flags, k >= self.n_steps)
 
     def _diverged(self, total: np.ndarray) -> None:
         bad = np.flatnonzero(~np.isfinite(total))
@@ -422,7 +445,9 @@ class Simulator:
     def info_quantities(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(human_force, x_d, x_d1)`` at the current sample, each ``(B, dim)``: the human's force
         ``l1`` [N] and the human's and the robots' desired positions [m, absolute]."""
-        M = self._select(self._INFO)
-        v = self.z @ M.T if M.ndim == 2 else np.einsum("bij,bj->bi", M, self.z)
-        d, xt = self.layout.dim, self.params.x_target
-        return v[:, :d], v[:, d : 2 * d] + xt, v[:, 2 * d :] + xt
+        M = self._INFO_one if self._INFO_one is not None else self._select(self._INFO)
+        z = self.XT[: self._n].T
+        v = z @ M.T if M.ndim == 2 else np.einsum("bij,bj->bi", M, z)
+        d = self.layout.dim
+        v[:, d:] += self._xt2
+        return v[:, :d], v[:, d : 2 * d], v[:, 2 * d :]
