@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import operator
 import warnings
 from typing import Any
 
@@ -19,6 +20,13 @@ from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, Simulator, check_seed
 
 __all__ = ["HMRCParallelEnv", "env_params"]
+
+_NDARRAY = {np.ndarray}
+_DTYPE = operator.attrgetter("dtype")
+_REAL = set("iuf")
+#: Every agent's info keys, in order (J_star and J_ratio only with optimum_info).
+_INFO_KEYS = ("human_force", "x_d", "x_d1", "cost_position", "cost_velocity", "cost_force", "cost")
+_INFO_KEYS += ("force_clipped", "force", "J")
 
 
 #: The default ``optimum_info`` is off for episodes longer than this (J* costs O(steps) to solve).
@@ -93,7 +101,9 @@ class HMRCParallelEnv(ParallelEnv):
     | ``n_y : n_y + N dim`` | every robot's force of the previous step (0 at reset) | N |
 
     This is the paper's output ``y = C z`` (5) plus the communicated forces. The human's
-    reference ``w`` is hidden. In ``noisy``, Gaussian noise is added to y. With
+    reference ``w`` is hidden. As every robot sees the same vector, ``reset`` and ``step`` return
+    one new array per call, shared by all agents and read-only (``flags.writeable`` is False):
+    copy it (``np.array(obs[agent])``) to modify it in place. In ``noisy``, Gaussian noise is added to y. With
     ``observation="state"`` the first block is the full state ``z = [xdot, x, w, w1]``
     (privileged, meant for oracles; no noise).
 
@@ -220,6 +230,11 @@ class HMRCParallelEnv(ParallelEnv):
         self.possible_agents = [f"robot_{i}" for i in range(p.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        # The joint action's values in robot order, as a tuple (itemgetter of one key returns the value).
+        getter = operator.itemgetter(*self.possible_agents)
+        self._in_order = getter if p.n_robots > 1 else (lambda actions: (getter(actions),))
+        self._action_shape = (p.n_robots, p.dim)
+        self._team = p.cost == "team"
         d = p.dim
         self.observation_spaces = {
             a: gymnasium.spaces.Box(-np.inf, np.inf, (self.simulator.n_obs,), np.float32) for a in self.possible_agents
@@ -232,7 +247,6 @@ class HMRCParallelEnv(ParallelEnv):
         self._renderer = None
         self._J = 0.0  # the episode's cost so far (team, or summed individual costs)
         self._ref = None  # this episode's hmrc_env.optimum.Reference, with optimum_info
-        self._obs_buf = np.empty((1, self.simulator.n_obs), np.float32)
         if self.optimum_info and p.randomization is None:  # one solve for every episode: refuse now if it fails
             cached_reference(self.episode_params, self.sampled_systems())
 
@@ -282,20 +296,22 @@ class HMRCParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended (or before reset): call reset() first")
         u = self._joint_action(actions)
-        clipped = np.zeros(self.params.n_robots, bool)
+        beyond = None
         if self.scaling is not None:  # action units -> newtons (hmrc_env.scaling)
             u, beyond = self.scaling.forces(u)
-            clipped = beyond.reshape(self.params.n_robots, -1).any(axis=1)
+            beyond = beyond.reshape(self.params.n_robots, -1).any(axis=1)
         res = self.simulator.step(u[None])
         obs = self._observations()
         truncated = bool(res.truncated[0])
         costs = res.costs[0]
-        self._J += float(costs[0] if self.params.cost == "team" else costs.sum())
-        infos = self._infos(
-            costs, float(res.cost_position[0]), float(res.cost_velocity[0]), res.cost_force[0], clipped | res.clipped[0]
-        )
-        unit = 1.0 if self.scaling is None else self.scaling.cost_unit
-        rewards = {a: -float(costs[i]) / unit for i, a in enumerate(self.agents)}
+        self._J += float(costs[0] if self._team else costs.sum())
+        clipped = res.clipped[0] if beyond is None else beyond | res.clipped[0]
+        infos = self._infos(costs, float(res.cost_position[0]), float(res.cost_velocity[0]), res.cost_force[0], clipped)
+        if self.scaling is None:
+            rewards = dict(zip(self.agents, (-costs).tolist(), strict=True))
+        else:
+            unit = self.scaling.cost_unit
+            rewards = {a: -c / unit for a, c in zip(self.agents, costs.tolist(), strict=True)}
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, truncated)
         if truncated:
@@ -335,45 +351,68 @@ class HMRCParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------ helpers
     def _observations(self) -> dict[str, np.ndarray]:
-        o = self.simulator.observe(self._obs_buf)[0]
+        """One new read-only observation array, shared by every agent (they all see the same vector)."""
+        o = self.simulator.observe(np.empty((1, self.simulator.n_obs), np.float32))[0]
         if self.scaling is not None:
             o = o / self.scaling.obs
-        return {a: o.copy() for a in self.agents}
+        o.flags.writeable = False
+        return dict.fromkeys(self.agents, o)
 
     def _infos(
         self, costs: np.ndarray, c_pos: float, c_vel: float, c_force: np.ndarray, clipped: np.ndarray
     ) -> dict[str, dict[str, Any]]:
-        """Every agent's info, with its own arrays; reset passes zero costs (same keys and types)."""
-        l1, xd, xd1 = self.simulator.info_quantities()
-        d = self.params.dim
-        applied = self.simulator.u_prev[0].astype(np.float32)
-        optimum = {}
+        """Every agent's info, with its own arrays; reset passes zero costs (same keys and types).
+
+        The arrays are built for all agents at once: agent i's are rows i of ``(N, dim)`` arrays,
+        views that share no memory with another agent's."""
+        sim, N = self.simulator, self.params.n_robots
+        l1, xd, xd1 = sim.info_quantities()
+        forces = sim.u_prev[0].astype(np.float32).reshape(N, -1)
+        columns = (
+            self.agents,
+            np.repeat(l1, N, axis=0),
+            np.repeat(xd, N, axis=0),
+            np.repeat(xd1, N, axis=0),
+            c_force.tolist(),
+            costs.tolist(),
+            clipped.tolist(),
+            forces,
+        )
+        # One template per call, copied per agent (a dict copy and seven stores beat building a dict).
+        base = dict.fromkeys(_INFO_KEYS)
+        base["cost_position"], base["cost_velocity"], base["J"] = c_pos, c_vel, self._J
         if self._ref is not None:
-            optimum = {"J_star": self._ref.J_star, "J_ratio": self._ref.ratio(self._J)}
-        return {
-            a: {
-                "human_force": l1[0].copy(),
-                "x_d": xd[0].copy(),
-                "x_d1": xd1[0].copy(),
-                "cost_position": c_pos,
-                "cost_velocity": c_vel,
-                "cost_force": float(c_force[i]),
-                "cost": float(costs[i]),
-                "force_clipped": bool(clipped[i]),
-                "force": applied[i * d : (i + 1) * d].copy(),
-                "J": self._J,
-                **optimum,
-            }
-            for i, a in enumerate(self.agents)
-        }
+            base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
+        infos = {}
+        for a, h, x, x1, cf, c, cl, f in zip(*columns, strict=True):
+            info = base.copy()
+            info["human_force"], info["x_d"], info["x_d1"] = h, x, x1
+            info["cost_force"], info["cost"], info["force_clipped"], info["force"] = cf, c, cl, f
+            infos[a] = info
+        return infos
 
     def _joint_action(self, actions: dict[str, Any]) -> np.ndarray:
+        """The forces ``(N dim,)`` float64 of a joint action: converted and checked in one go when
+        every robot gives a real NumPy array; the per-robot loop only for other inputs and to name
+        the robot at fault."""
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict from agent id to force, got {type(actions).__name__}")
         if actions.keys() != self._index.keys():
             unknown = sorted(set(actions) - set(self.agents), key=str)
             missing = sorted(set(self.agents) - set(actions))
             raise ValueError(f"actions: unknown agent(s) {unknown}, missing agent(s) {missing}; expected {self.agents}")
+        values = self._in_order(actions)
+        if set(map(type, values)) == _NDARRAY and {t.kind for t in set(map(_DTYPE, values))} <= _REAL:
+            try:
+                u = np.array(values, dtype=np.float64)
+            except ValueError:  # ragged shapes: the loop below names the robot
+                u = None
+            if u is not None and u.shape == self._action_shape and np.isfinite(u).all():
+                return u.reshape(-1)
+        return self._joint_action_checked(actions)
+
+    def _joint_action_checked(self, actions: dict[str, Any]) -> np.ndarray:
+        """:meth:`_joint_action` one robot at a time: any array-like, and the error naming the robot."""
         d = self.params.dim
         u = np.empty(len(self.agents) * d)
         for i, a in enumerate(self.possible_agents):
