@@ -115,8 +115,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         if self.scaling is not None:
             u, _ = self.scaling.forces(u)
         restart = np.flatnonzero(self._done)
-        res = self.sim.step(u)
-        costs = res.costs[:, 0] if self.params.cost == "team" else res.costs.sum(axis=1)
+        res = self.sim.step(u, clipped=False)
+        costs = res.team_cost if self.params.cost == "team" else res.costs.sum(axis=1)
         self._J += costs
         rewards = -costs if self.scaling is None else -costs / self.scaling.cost_unit
         truncated = res.truncated.copy()

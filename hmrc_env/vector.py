@@ -10,6 +10,7 @@ action, or one sub-env per robot with its id in the observation).
 
 from __future__ import annotations
 
+import math
 import numbers
 from collections.abc import Sequence
 from typing import Any
@@ -94,10 +95,11 @@ class HMRCVectorEnv:
         if u.shape not in ((B, m), (B, self.n_robots, self.dim)):
             raise ValueError(f"forces have shape {u.shape}: expected ({B}, {m}) or ({B}, {self.n_robots}, {self.dim})")
         u = u.reshape(B, m)
-        if not np.isfinite(u).all():
+        # A finite sum means every force is finite (NaN and inf propagate): one read, no mask.
+        if not math.isfinite(np.add.reduce(u, axis=None)) and not np.isfinite(u).all():
             b, j = np.argwhere(~np.isfinite(u))[0]
             raise ValueError(f"force of robot_{j // self.dim} in env {b} is not finite: {u[b, j]}")
-        res = self.sim.step(u)
+        res = self.sim.step(u, clipped=False)
         obs = self.sim.observe(np.empty((B, self.n_obs), np.float32))
         done = res.truncated
         final_obs = obs
@@ -105,7 +107,11 @@ class HMRCVectorEnv:
             final_obs = obs.copy()
             self.sim.reset(np.flatnonzero(done))
             self.sim.observe(obs)
-        return obs, -res.costs, np.zeros(B, dtype=bool), done, final_obs
+        if res.team_cost is None:
+            rewards = -res.robot_costs
+        else:  # negate the (B,) team cost, then one pass to give it to every robot
+            rewards = np.repeat(-res.team_cost[:, None], self.n_robots, axis=1)
+        return obs, rewards, np.zeros(B, dtype=bool), done, final_obs
 
     def close(self) -> None:
         pass
