@@ -39,6 +39,7 @@ raises :class:`ModelError`, a ``ValueError`` that says the model, not a policy, 
 
 from __future__ import annotations
 
+import math
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -119,8 +120,8 @@ def lq_stages(systems: Sequence[SampledSystem], params: HMRCParams, robot: int |
 
 # ----------------------------------------------------------------------------------- solvers
 def riccati_recursion(
-    stages: Sequence[Stage], n_steps: int, P_terminal: np.ndarray | None = None
-) -> tuple[np.ndarray, np.ndarray]:
+    stages: Sequence[Stage], n_steps: int, P_terminal: np.ndarray | None = None, *, gains: bool = True
+) -> tuple[np.ndarray | None, np.ndarray]:
     """Finite-horizon discrete LQR with cross term: the backward Riccati difference equation.
 
     Stage ``k`` uses ``stages[min(k, len(stages) - 1)]``. From ``P_T = P_terminal`` (default 0),
@@ -133,31 +134,42 @@ def riccati_recursion(
     of positive semidefinite terms, so it stays symmetric and PSD at any dt). ``u_k = -K_k z_k`` is
     optimal over all policies and the optimal cost-to-go from period k is ``z_k' P_k z_k``.
 
-    Returns ``K`` of shape ``(T, m, n)`` and ``P`` of shape ``(T + 1, n, n)``.
+    Returns ``K`` of shape ``(T, m, n)`` (None with ``gains=False``, for callers that need only the
+    values) and ``P`` of shape ``(T + 1, n, n)``.
     """
     if n_steps < 1 or not stages:
         raise ValueError(f"n_steps={n_steps!r} and {len(stages)} stages: expected n_steps >= 1 and >= 1 stage")
     n, m = stages[0][1].shape
-    K = np.empty((n_steps, m, n))
+    K = np.empty((n_steps, m, n)) if gains else None
     P = np.empty((n_steps + 1, n, n))
     P[n_steps] = 0.0 if P_terminal is None else P_terminal
     last = len(stages) - 1
     # Where the robots enter alike, solve each period in their aggregate input (same P, gains
-    # K_j = L_j K_v; hmrc_env/_aggregate.py): O(n^3 + m n) a period instead of O(m^3).
-    reduced: dict[int, tuple[Stage, np.ndarray | None]] = {}
+    # K_j = L_j K_v; hmrc_env/_aggregate.py): O(n^3 + m n) a period instead of O(m^3). A period is
+    # some twenty products of 4 x 4-ish matrices, so the loop keeps Python's work per period small:
+    # each distinct stage's operands (and their transposes) are looked up once per run of periods.
+    reduced: dict[int, tuple] = {}
+    gesv = scipy.linalg.lapack.dgesv
+    stage = None
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, as a ModelError
         for k in range(n_steps - 1, -1, -1):
-            stage = stages[min(k, last)]
-            if id(stage) not in reduced:
-                reduced[id(stage)] = _aggregate.aggregate_stage(stage) or (stage, None)
-            (A, B, Q, R, N), L = reduced[id(stage)]
+            if stages[min(k, last)] is not stage:
+                stage = stages[min(k, last)]
+                if id(stage) not in reduced:
+                    (A, B, Q, R, N), L = _aggregate.aggregate_stage(stage) or (stage, None)
+                    reduced[id(stage)] = (A, B, Q, R, N, L, B.T, N.T)
+                A, B, Q, R, N, L, BT, NT = reduced[id(stage)]
             Pn = P[k + 1]
-            BP = B.T @ Pn
-            Kk = _solve_gain(R + BP @ B, BP @ A + N.T, k)
+            BP = BT @ Pn
+            _, _, Kk, info = gesv(R + BP @ B, BP @ A + NT)  # LAPACK directly: np.linalg.solve's checks cost more
+            if info != 0 or not math.isfinite(np.add.reduce(Kk, axis=None)):
+                _check_gain(Kk, info, k)
             Acl = A - B @ Kk
             NK = N @ Kk
-            P[k] = _sym(Q - NK - NK.T + Kk.T @ R @ Kk + Acl.T @ Pn @ Acl)
-            K[k] = Kk if L is None else L @ Kk
+            Pk = Q - NK - NK.T + Kk.T @ R @ Kk + Acl.T @ Pn @ Acl
+            P[k] = 0.5 * (Pk + Pk.T)
+            if gains:
+                K[k] = Kk if L is None else L @ Kk
     if not np.isfinite(P[0]).all():
         raise ModelError(
             "Riccati recursion: the value matrix overflowed (P_0 is not finite); the sampled model is ill-posed"
@@ -165,10 +177,8 @@ def riccati_recursion(
     return K, P
 
 
-def _solve_gain(H: np.ndarray, G: np.ndarray, k: int) -> np.ndarray:
-    """``H^-1 G`` for the gain of period k, or :class:`ModelError` if that is not a finite number."""
-    # LAPACK's gesv directly: np.linalg.solve's checks cost several times the solve at these sizes.
-    _, _, K, info = scipy.linalg.lapack.dgesv(H, G)
+def _check_gain(K: np.ndarray, info: int, k: int) -> None:
+    """:class:`ModelError` unless LAPACK's gesv solved period k's gain ``K`` (``info`` 0) to finite numbers."""
     if info > 0:
         raise ModelError(
             f"Riccati recursion at period {k}: R + B'PB is singular (pivot {info} of its LU factors is zero); "
@@ -176,7 +186,6 @@ def _solve_gain(H: np.ndarray, G: np.ndarray, k: int) -> np.ndarray:
         )
     if info < 0 or not np.isfinite(K).all():
         raise ModelError(f"Riccati recursion at period {k}: the gain is not finite; the sampled model is ill-posed")
-    return K
 
 
 def finite_horizon_lqr(
@@ -525,7 +534,7 @@ def reference_cost(params: HMRCParams, systems: Sequence[SampledSystem] | None =
     if params.cost == "individual":
         return float(np.sum(nash_costs(params, systems)))
     z0 = model.initial_state(params)
-    _, P = finite_horizon_lqr(systems, params.n_steps, params)
+    _, P = riccati_recursion(lq_stages(systems, params), params.n_steps, gains=False)  # finite_horizon_lqr's P
     return float(z0 @ P[0] @ z0)
 
 
