@@ -4,10 +4,12 @@
     python benchmarks/bench_env.py --repeats 7 --steps 20000
     python benchmarks/bench_env.py --peers    # HMRC / MPE, multiwalker, VMAS, interleaved, with the ratios
 
-ParallelEnv at N = 2 and N = 64 (one ``step`` per env step, random forces prepared beforehand);
-the vectorised simulator ``HMRCVectorEnv`` at B = 1, 1024 and 16384 with N = 2 (env-steps/s =
-B x steps/s). Peak memory is measured in a separate pass under tracemalloc (which slows code),
-so it does not distort the timings; the process's max RSS is printed at the end.
+ParallelEnv at N = 2, 64 and 256 (one ``step`` per env step, random forces prepared beforehand);
+the vectorised simulator ``HMRCVectorEnv`` at B = 1, 1024, 16384 and 65536 with N = 2 (env-steps/s =
+B x steps/s). Each case but B = 1 is followed by its floor, the same step's math in bare NumPy
+(:func:`parallel_floor_runner`, :func:`vector_floor_runner`), and the case's ratio to it. Peak
+memory is measured in a separate pass under tracemalloc (which slows code), so it does not
+distort the timings; the process's max RSS is printed at the end.
 
 ``--peers`` times HMRC beside the peers that are installed (``pip install hmrc[peers]``): MPE's
 ``simple_spread_v4`` (mpe2, or ``simple_spread_v3`` of ``pettingzoo.mpe``) with as many agents
@@ -71,6 +73,66 @@ def vector_runner(num_envs: int) -> Runner:
     venv = HMRCVectorEnv("paper", num_envs)
     u = list(np.random.default_rng(0).uniform(-1, 1, (4, num_envs, 2)))
     return lambda steps: _timer(lambda: venv.reset(seed=0), venv.step, u, steps)
+
+
+# ----------------------------------------------------------------------------------- floors
+def _floor_table(rows: int, n: int, m: int) -> np.ndarray:
+    """A step table ``(rows, n + m)`` of the simulator's shape: ``[z+; cost rows] = W [z; u]``, with a
+    contracting state block so that a long run stays in range (the values do not matter for speed)."""
+    W = np.random.default_rng(1).uniform(-0.1, 0.1, (rows, n + m)) / (n + m)
+    W[:n, :n] += 0.5 * np.eye(n)
+    return W
+
+
+def parallel_floor_runner(n_robots: int) -> Runner:
+    """The ParallelEnv step's math in bare NumPy, the floor of its cost: clip the joint force, one
+    product of the step table (n + 4 n rows, as the env's cost terms), the state update, the cost
+    (state rows and forces) and the float32 observation, on arrays prepared beforehand; no dicts."""
+    env = parallel_env("many_robots" if n_robots > 2 else "paper", n_robots=n_robots, horizon=1e6)
+    lay, limit = env.simulator.layout, env.params.force_limit
+    n, m = lay.n, lay.n_u
+    W = _floor_table(5 * n, n, m)
+    dtR = (env.params.dt * env.params.R_resolved)[:, None]
+    rows = np.r_[np.arange(2 * lay.dim), np.arange(n - lay.k2, n + m)]  # [xdot, x, w1, forces]
+    X = np.zeros((n + m, 1))
+    rng = np.random.default_rng(0)
+    acts = [rng.uniform(-1, 1, (m, 1)) for _ in range(64)]
+
+    def step(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        uc = X[n:]
+        np.clip(u, -limit, limit, out=uc)
+        Y = W @ X
+        F = Y[n:]
+        cost = np.add.reduce(F * F, axis=0) + np.add.reduce(uc * uc * dtR, axis=0)
+        X[:n] = Y[:n]
+        return X[rows, 0].astype(np.float32), cost
+
+    return lambda steps: _timer(lambda: X.fill(0.0), step, acts, steps)
+
+
+def vector_floor_runner(num_envs: int) -> Runner:
+    """The vector step's math in bare NumPy for B = ``num_envs`` envs of ``paper``: clip, one product
+    of the (n + n + m)-row table, the state update, the team cost, the ``(B, N)`` rewards and the
+    ``(B, n_obs)`` float32 observations; no checks, no auto-reset."""
+    venv = HMRCVectorEnv("paper", num_envs)
+    lay, limit, N = venv.sim.layout, venv.params.force_limit, venv.n_robots
+    n, m = lay.n, lay.n_u
+    W = _floor_table(2 * n + m, n, m)
+    rows = np.r_[np.arange(2 * lay.dim), np.arange(n - lay.k2, n + m)]  # [xdot, x, w1, forces]
+    X = np.zeros((n + m, num_envs))
+    u = list(np.random.default_rng(0).uniform(-1, 1, (4, num_envs, m)))
+
+    def step(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        np.clip(u.T, -limit, limit, out=X[n:])
+        Y = W @ X
+        F = Y[n:]
+        cost = np.add.reduce(F * F, axis=0)
+        X[:n] = Y[:n]
+        obs = np.empty((num_envs, rows.size), np.float32)
+        obs[:] = X[rows].T
+        return obs, np.repeat(-cost[:, None], N, axis=1)
+
+    return lambda steps: _timer(lambda: X.fill(0.0), step, u, steps)
 
 
 def parallel_case(n_robots: int, steps: int) -> Callable[[], float]:
@@ -227,12 +289,21 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.peers:
         return compare_peers(args.repeats, args.seconds)
-    print(f"median of {args.repeats} repeats")
-    measure("ParallelEnv N=2", parallel_case(2, args.steps), 1, args.steps, args.repeats)
-    measure("ParallelEnv N=64", parallel_case(64, args.steps // 10), 1, args.steps // 10, args.repeats)
-    measure("HMRCVectorEnv B=1 N=2", vector_case(1, args.steps), 1, args.steps, args.repeats)
-    for b in (1024, 16384):
-        measure(f"HMRCVectorEnv B={b} N=2", vector_case(b, args.vector_steps), b, args.vector_steps, args.repeats)
+    print(f"median of {args.repeats} repeats; 'floor': the same step's math in bare NumPy (no API, no checks)")
+    cases = [
+        (f"ParallelEnv N={n}", parallel_runner(n), parallel_floor_runner(n), 1, s)
+        for n, s in ((2, args.steps), (64, args.steps // 10), (256, args.steps // 40))
+    ]
+    cases.append(("HMRCVectorEnv B=1 N=2", vector_runner(1), None, 1, args.steps))
+    cases += [
+        (f"HMRCVectorEnv B={b} N=2", vector_runner(b), vector_floor_runner(b), b, args.vector_steps)
+        for b in (1024, 16384, 65536)
+    ]
+    for name, runner, floor, per_step, steps in cases:
+        case = measure(name, runner(steps), per_step, steps, args.repeats)
+        if floor is not None:
+            base = measure(f"  floor ({name.split()[1]})", floor(steps), per_step, steps, args.repeats)
+            print(f"  {name} / floor: {case['env_steps_per_s'] / base['env_steps_per_s']:.3f}")
     print(f"max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
     return 0
 
