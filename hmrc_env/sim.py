@@ -234,6 +234,7 @@ class Simulator:
         self._WT_one = self._WT[self._sys[0, 0]] if one else None
         self._INFO_one = self._INFO[self._sys[0, 0]] if one else None
         self._xt2 = np.tile(params.x_target, 2)
+        self._obs_rows = np.r_[np.arange(2 * lay.dim), np.arange(n)[lay.w1], np.arange(n, n + m)]
         self.k = np.zeros(B, dtype=np.int64)
         # Sensor noise, drawn NOISE_CHUNK rows at a time from each env's generator (the same stream
         # as one row per observation); row k - _chunk0[b] of _noise[b] is observation k's.
@@ -358,12 +359,9 @@ class Simulator:
         if self.observation == "state":
             out[:] = self.XT.T
             return out
-        d2, n_y, XT = 2 * lay.dim, lay.n_y, self.XT
-        out[:, :d2] = XT[:d2].T
-        out[:, d2:n_y] = XT[lay.w1].T
+        out[:] = self.XT[self._obs_rows].T  # [xdot, x, w1, u_prev]: one gather, one transposed write
         if self._noisy:
-            out[:, :n_y] += self._noise[self._all, self.k - self._chunk0]
-        out[:, n_y:] = XT[lay.n :].T
+            out[:, : lay.n_y] += self._noise[self._all, self.k - self._chunk0]
         return out
 
     def _select(self, table: np.ndarray) -> np.ndarray:

@@ -136,3 +136,37 @@ def test_normalize_units_are_documented_constants():
         parallel_env("paper", normalize=True, force_scale=-1)
     with pytest.raises(TypeError, match="normalize=1"):
         parallel_env("paper", normalize=1)
+
+
+def test_observations_are_one_new_read_only_array_per_call_shared_by_the_agents():
+    e = parallel_env("paper", max_cycles=3)
+    seen = []
+    for obs in (e.reset(seed=0)[0], e.step(_zero(e))[0], e.step(_zero(e))[0]):
+        (o,) = {id(v): v for v in obs.values()}.values()  # every agent holds the same array
+        assert not o.flags.writeable
+        with pytest.raises(ValueError, match="read-only"):
+            o[0] = 1.0
+        seen.append(o)
+    assert not any(np.shares_memory(u, v) for i, u in enumerate(seen) for v in seen[i + 1 :])
+    assert seen[1][3] == 0.0 and not np.array_equal(seen[1], seen[2])  # a new array each step
+
+
+def test_joint_action_fast_path_and_checked_path_agree():
+    # NumPy arrays take the one-go conversion, lists the per-robot loop: the same forces either way.
+    a, b = parallel_env("many_robots", n_robots=5, max_cycles=4), parallel_env("many_robots", n_robots=5, max_cycles=4)
+    a.reset(seed=1), b.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        f = {r: rng.uniform(-20, 20, 1) for r in a.agents}
+        oa, ra, *_ = a.step({r: v.astype(np.float32) for r, v in f.items()})
+        ob, rb, *_ = b.step({r: v.astype(np.float32).tolist() for r, v in f.items()})
+        assert ra == rb and all(np.array_equal(oa[r], ob[r]) for r in oa)
+    a.reset(seed=1)
+    bad = {r: np.zeros(1, np.float32) for r in a.agents}
+    for value, match in [
+        (np.array([np.nan], np.float32), r"action of robot_3 is not finite"),
+        (np.zeros(2, np.float32), r"action of robot_3: shape \(2,\) is invalid"),
+        (np.array([True]), r"action of robot_3: .* is not a real numeric array"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            a.step({**bad, "robot_3": value})
