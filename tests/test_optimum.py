@@ -324,3 +324,16 @@ def test_stages_without_the_aggregate_structure_take_the_general_path() -> None:
     (_, b, _, R_v, _), L = _aggregate.aggregate_stage(stage)
     assert b.shape == (stage[0].shape[0], 3) and R_v.shape == (3, 3) and L.shape == (12, 3)
     assert np.allclose(L.reshape(4, 3, 3).sum(axis=0), np.eye(3), rtol=0, atol=1e-14)  # the split sums to v
+
+
+def test_the_values_without_gains_are_the_values_with_them() -> None:
+    """``gains=False`` (what ``reference_cost`` uses) skips only the gain array: the same P, bit for
+    bit, on time-varying stages (the stage changes between runs of periods)."""
+    p = make_params("adaptive_human", dt=0.02)
+    stages = lq_stages(model.sampled_systems(p), p)
+    K, P = riccati_recursion(stages, p.n_steps)
+    K_none, P_only = riccati_recursion(stages, p.n_steps, gains=False)
+    assert K_none is None and K.shape[0] == p.n_steps and len({id(st) for st in stages}) > 1
+    assert np.array_equal(P, P_only)
+    z0 = model.initial_state(p)
+    assert reference_cost(p) == float(z0 @ P[0] @ z0)
