@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import operator
 import warnings
 from typing import Any
@@ -370,9 +371,9 @@ class HMRCParallelEnv(ParallelEnv):
         forces = sim.u_prev[0].astype(np.float32).reshape(N, -1)
         columns = (
             self.agents,
-            np.repeat(l1, N, axis=0),
-            np.repeat(xd, N, axis=0),
-            np.repeat(xd1, N, axis=0),
+            l1.repeat(N, axis=0),
+            xd.repeat(N, axis=0),
+            xd1.repeat(N, axis=0),
             c_force.tolist(),
             costs.tolist(),
             clipped.tolist(),
@@ -407,7 +408,8 @@ class HMRCParallelEnv(ParallelEnv):
                 u = np.array(values, dtype=np.float64)
             except ValueError:  # ragged shapes: the loop below names the robot
                 u = None
-            if u is not None and u.shape == self._action_shape and np.isfinite(u).all():
+            # A finite sum means every force is finite (NaN and inf propagate); else the loop decides.
+            if u is not None and u.shape == self._action_shape and math.isfinite(np.add.reduce(u, axis=None)):
                 return u.reshape(-1)
         return self._joint_action_checked(actions)
 
