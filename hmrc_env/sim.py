@@ -76,8 +76,10 @@ def psd_factor(M: np.ndarray, what: str) -> np.ndarray:
     # Jacobi scaling M = D Ms D, D = diag(sqrt(M_ii)), F = sqrt(L) V' D: the factor of Ms is accurate
     # componentwise, so a large state entry with a small weight (V1 = 1e-6 gives w0 = 2e5) costs no digits.
     dg = np.sqrt(np.maximum(np.diagonal(M, axis1=1, axis2=2), 0.0))
-    dg = np.where(dg > 0, dg, 1.0)
-    M = M / dg[:, :, None] / dg[:, None, :]
+    # A zero diagonal entry of a PSD M means a zero row and column: that entry of X costs nothing, so F's
+    # column is exactly 0 (scaling it by 1 left eigh's rounding there, times a state entry like w1_0 = 2e9).
+    safe = np.where(dg > 0, dg, 1.0)
+    M = M / safe[:, :, None] / safe[:, None, :]
     ev, V = np.linalg.eigh(M)
     top = np.maximum(np.abs(ev).max(axis=1), np.finfo(float).tiny)
     bad = ev[:, 0] < -model.PSD_TOL * top

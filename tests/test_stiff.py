@@ -194,11 +194,6 @@ def test_long_horizons_allocate_nothing_per_step():
     env.step({a: np.zeros(1, np.float32) for a in env.agents})
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="hmrc_env.sim.psd_factor scales a zero diagonal entry by 1, leaving eigh's rounding times a large "
-    "state entry (w0 = 2e5, w1_0 = 2e9) in the cost; fix: keep the unscaled zero in the factor's last product",
-)
 def test_a_state_entry_that_costs_nothing_costs_no_digits():
     """Without a human (Kp = Kd = 0) and forces, x stays at the start: J = q_pos x0^2 int (1 - e^{U2 t})^2,
     whatever the cost-free reference entry w0 = x0 / V1 = -2e5 (the env was 1 % off)."""
@@ -210,7 +205,6 @@ def test_a_state_entry_that_costs_nothing_costs_no_digits():
     assert J == pytest.approx(exact, rel=1e-11, abs=0.0)
 
 
-@pytest.mark.xfail(strict=True, reason="hmrc_env.sim.psd_factor (as above): w1_0 = 2e9 in the velocity cost's factor")
 def test_a_tiny_robot_reference_gain_costs_no_digits():
     """V2 = -1e-10 gives w1_0 = -2e9, which the velocity cost never sees (3e-9 relative off before)."""
     pytest.importorskip("mpmath")
