@@ -14,7 +14,7 @@ import platform
 import re
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,7 @@ __all__ = [
     "parse_key_value",
     "parse_value",
     "plain_name",
+    "positive",
     "positive_int",
     "remove_stale_temps",
     "versions",
@@ -199,6 +200,21 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} is not positive: expected an integer >= 1")
     return value
+
+
+def positive(unit: str) -> Callable[[str], float]:
+    """An argparse ``type=`` for a number of ``unit`` (seconds, minutes) that must be > 0."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number of {unit}") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"{value} is not positive: expected {unit} > 0")
+        return value
+
+    return parse
 
 
 def output_dir(text: str) -> Path:

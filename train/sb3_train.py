@@ -46,7 +46,7 @@ from typing import Any
 import yaml
 
 from hmrc_env.scenarios import make_params, scenario_names
-from train.common import add_env_overrides, atomic_write, output_dir, plain_name, positive_int, versions
+from train.common import add_env_overrides, atomic_write, output_dir, plain_name, positive, positive_int, versions
 from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, load_config
 from train.sb3_trainer import Trainer
 
@@ -156,16 +156,6 @@ def train(
     return run_dir
 
 
-def _positive_minutes(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{value} is not positive: expected minutes > 0")
-    return value
-
-
 def _run_name(text: str) -> str:
     try:
         return plain_name(text, "--run-name")
@@ -240,7 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument(
         "--max-minutes",
-        type=_positive_minutes,
+        type=positive("minutes"),
         default=None,
         help="wall-clock budget: stop (and save) after this many minutes",
     )

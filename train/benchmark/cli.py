@@ -18,7 +18,7 @@ from train.benchmark.executors import EXECUTORS
 from train.benchmark.plan import PRESETS_FILE, load_presets, plan_cells
 from train.benchmark.report import write_report
 from train.benchmark.run import run_benchmark
-from train.common import add_env_overrides, output_dir, positive_int
+from train.common import add_env_overrides, output_dir, positive, positive_int
 
 __all__ = ["build_parser", "main"]
 
@@ -83,7 +83,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--wait",
         nargs="?",
-        type=_positive_seconds,
+        type=positive("seconds"),
         const=float("inf"),
         default=None,
         metavar="SECONDS",
@@ -99,16 +99,6 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-plots", action="store_true", help="write no plots")
     ap.add_argument("--list", action="store_true", help="list the entries, scenarios and presets, then exit")
     return ap
-
-
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{value} is not positive: expected seconds > 0")
-    return value
 
 
 def _list(presets_file: Path | None) -> str:
