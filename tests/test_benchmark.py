@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 import yaml
+from subproc import sigint_default
 
 from agents import Agent, EnvConfig, register_agent
 from hmrc_env import scenario_names
@@ -605,7 +606,14 @@ def _start_benchmark(marks: Path, out: Path, *argv: str) -> subprocess.Popen:
     cmd = [sys.executable, str(marks.parent / "mod" / "drive.py"), "--scenarios", "paper", "--episodes", "1"]
     cmd += ["--set", "horizon=0.5", "--out", str(out), "--no-plots", "--no-progress", *argv]
     # its own session: a signal to its process group reaches it and its workers, as Ctrl-C in a terminal does
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    return subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=sigint_default,
+    )
 
 
 def _wait_for(cond: Any, what: str, timeout: float = 120.0) -> None:

@@ -11,6 +11,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from subproc import sigint_default
+
 from agents import EnvConfig, make_agent
 from hmrc_env import parallel_env
 from train import sb3_train
@@ -283,7 +285,9 @@ def test_signal_saves_checkpoint(sig: str, tmp_path: Path) -> None:
 
     hp = [x for s in [*FAST["ppo"], *SMALL] for x in ("--hp", s)]
     cmd = [sys.executable, "-m", "train.cli", "train", "--algo", "ppo", "--timesteps", "100000000"]
-    proc = subprocess.Popen([*cmd, "--out", str(tmp_path), "--run-name", "s", "--no-progress", *hp])
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(tmp_path), "--run-name", "s", "--no-progress", *hp], preexec_fn=sigint_default
+    )
     csv_path = tmp_path / "s" / "eval.csv"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and (not csv_path.exists() or len(csv_path.read_text().splitlines()) < 3):

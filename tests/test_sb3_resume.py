@@ -14,6 +14,8 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from subproc import sigint_default
+
 from train import sb3_trainer
 from train.sb3_train import train
 
@@ -182,7 +184,7 @@ def test_ctrl_c_of_train_says_how_to_resume(tmp_path: Path) -> None:
 
     argv = ["train", "--algo", "td3", "--timesteps", "100000000", "--out", str(tmp_path), "--run-name", "c"]
     cmd = [sys.executable, "-m", "train.cli", *argv, "--no-progress", *[x for h in HP for x in ("--hp", h)]]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
     try:
         ck = tmp_path / "c" / "checkpoints"
         deadline = time.monotonic() + 120
