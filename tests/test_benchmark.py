@@ -22,7 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pytest
 import yaml
-from subproc import sigint_default
+from helpers import sigint_default
 
 from agents import Agent, EnvConfig, register_agent
 from hmrc_env import scenario_names

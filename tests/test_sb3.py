@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from subproc import sigint_default
+from helpers import episode_cost, sigint_default
 
 from agents import EnvConfig, make_agent
 from hmrc_env import parallel_env
@@ -39,17 +39,6 @@ SMALL = ["eval_freq=256", "checkpoint_freq=256", "eval_episodes=2"]
 def _rows(run_dir: Path) -> list[dict[str, str]]:
     with (run_dir / "eval.csv").open() as f:
         return list(csv.DictReader(f))
-
-
-def _episode_cost(agent, scenario: str = "paper", seed: int = 0, observation: str = "output") -> float:
-    env = parallel_env(scenario, observation=observation)
-    obs, _ = env.reset(seed=seed)
-    agent.reset(seed, EnvConfig.from_env(env))
-    J = 0.0
-    while env.agents:
-        obs, rewards, _, _, _ = env.step(agent.act(obs))
-        J -= rewards["robot_0"]
-    return J
 
 
 # ------------------------------------------------------------------------------------------------ CLI
@@ -108,7 +97,7 @@ def test_mode_trains_saves_and_acts_as_agent(algo: str, mode: str, extra: list[s
     # The evaluator's route: make_agent("sb3", path=run_dir) through the protocol in the ParallelEnv,
     # with the same VecNormalize statistics and frame stack, gives the trainer's own final evaluation.
     agent = make_agent("sb3", path=run)
-    J = _episode_cost(agent)
+    J = episode_cost(agent)
     assert J == pytest.approx(float(rows[-1]["J"]), rel=1e-5)
 
 
@@ -154,9 +143,9 @@ def test_controller_replays_training_pipeline(tmp_path: Path) -> None:
 def test_privileged_state_observation(tmp_path: Path) -> None:
     run = train("ppo", "centralised", "paper", 256, out=tmp_path, hp=[*FAST["ppo"], *SMALL], observation="state")
     agent = make_agent("sb3", path=run)
-    assert _episode_cost(agent, observation="state") == pytest.approx(float(_rows(run)[-1]["J"]), rel=1e-5)
+    assert episode_cost(agent, observation="state") == pytest.approx(float(_rows(run)[-1]["J"]), rel=1e-5)
     with pytest.raises(ValueError, match="observation"):
-        _episode_cost(agent)  # trained on z, handed y
+        episode_cost(agent)  # trained on z, handed y
 
 
 def test_agent_rejects_mismatched_env(tmp_path: Path) -> None:

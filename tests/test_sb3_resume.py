@@ -14,7 +14,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from subproc import sigint_default
+from helpers import sigint_default
 
 from train import sb3_trainer
 from train.sb3_train import train

@@ -19,8 +19,9 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from agents import EnvConfig, make_agent
-from hmrc_env import parallel_env
+from helpers import episode_cost
+
+from agents import make_agent
 from train.sb3_train import train
 
 FAST = {
@@ -39,17 +40,6 @@ class _Payload:
 
     def __reduce__(self):
         return (Path.touch, (self.marker,))
-
-
-def _episode_cost(agent, seed: int = 0) -> float:
-    env = parallel_env("paper")
-    obs, _ = env.reset(seed=seed)
-    agent.reset(seed, EnvConfig.from_env(env))
-    J = 0.0
-    while env.agents:
-        obs, rewards, _, _, _ = env.step(agent.act(obs))
-        J -= rewards["robot_0"]
-    return J
 
 
 def _plant(model_dir: Path, marker: Path) -> None:
@@ -73,21 +63,21 @@ def _plant(model_dir: Path, marker: Path) -> None:
 )
 def test_payload_in_model_folder_is_not_executed(algo: str, mode: str, extra: list[str], tmp_path: Path) -> None:
     run = train(algo, mode, "paper", 256, out=tmp_path, hp=[*FAST[algo], *SMALL, *extra], run_name="r")
-    J_trusted = _episode_cost(make_agent("sb3", path=run, allow_pickle=True))  # SB3's own loader, before planting
+    J_trusted = episode_cost(make_agent("sb3", path=run, allow_pickle=True))  # SB3's own loader, before planting
     meta = json.loads((run / "final" / "meta.json").read_text())
     assert meta["obs_norm"] == ["vecnormalize_0.npz"] and (run / "final" / "vecnormalize_0.npz").exists()
 
     marker = tmp_path / "payload_ran"
     _plant(run / "final", marker)
     agent = make_agent("sb3", path=run)  # the default: safe
-    J = _episode_cost(agent)
+    J = episode_cost(agent)
     assert not marker.exists(), "the default load path executed a pickle"
     assert J == J_trusted  # bit for bit: the trained policy, through the same pipeline
     assert np.isfinite(J) and J > 0
 
     with pytest.raises(Exception):  # noqa: B017 - the opt-in path runs the payload (and then fails)
         make_agent("sb3", path=run, allow_pickle=True)
-        _episode_cost(make_agent("sb3", path=run, allow_pickle=True))
+        episode_cost(make_agent("sb3", path=run, allow_pickle=True))
     assert marker.exists(), "allow_pickle=True should have unpickled the planted payload"
 
 
@@ -112,4 +102,4 @@ def test_old_model_needs_allow_pickle(tmp_path: Path) -> None:
     meta_path.write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="allow_pickle=True"):
         make_agent("sb3", path=run)
-    assert np.isfinite(_episode_cost(make_agent("sb3", path=run, allow_pickle=True)))
+    assert np.isfinite(episode_cost(make_agent("sb3", path=run, allow_pickle=True)))
