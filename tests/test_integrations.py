@@ -1,8 +1,12 @@
 """HMRC in TorchRL, BenchMARL and RLlib with no glue beyond what the package ships.
 
 These need the optional extras (``pip install -e ".[marl]"``) and skip cleanly without them; CI
-runs them in a separate virtualenv (``.ci/run``) because RLlib pins an older Gymnasium.
+runs them in a separate virtualenv (``.ci/run``) because RLlib pins an older Gymnasium, with
+``HMRC_REQUIRE_MARL=1``, which turns a missing library into a failure instead of a skip.
 """
+
+import importlib
+import os
 
 import numpy as np
 import pytest
@@ -10,10 +14,18 @@ import pytest
 from hmrc_env import parallel_env
 
 
+def need(module: str) -> None:
+    """Skip without ``module``, or fail under ``HMRC_REQUIRE_MARL=1`` (CI's MARL virtualenv)."""
+    if os.environ.get("HMRC_REQUIRE_MARL") == "1":
+        importlib.import_module(module)
+    else:
+        pytest.importorskip(module)
+
+
 @pytest.mark.parametrize("scenario", ["paper", "spatial", "individual_costs", "randomized_human"])
 @pytest.mark.parametrize("normalize", [False, True])
 def test_torchrl_check_env_specs_and_rollout(scenario, normalize):
-    pytest.importorskip("torchrl")
+    need("torchrl")
     from torchrl.envs import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs
 
@@ -32,7 +44,7 @@ def test_torchrl_check_env_specs_and_rollout(scenario, normalize):
 
 
 def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch):
-    pytest.importorskip("benchmarl")
+    need("benchmarl")
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
@@ -66,7 +78,7 @@ def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch):
 
 
 def test_benchmarl_lists_every_scenario():
-    pytest.importorskip("benchmarl")
+    need("benchmarl")
     from hmrc_env import scenario_names
     from hmrc_env.benchmarl_task import HMRCTask
 
@@ -75,7 +87,7 @@ def test_benchmarl_lists_every_scenario():
 
 
 def test_rllib_multi_agent_env_check_and_ppo_iteration():
-    pytest.importorskip("ray.rllib")
+    need("ray.rllib")
     from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
     from hmrc_env.rllib_example import evaluate, make_env, ppo_config
