@@ -39,7 +39,6 @@ raises :class:`ModelError`, a ``ValueError`` that says the model, not a policy, 
 
 from __future__ import annotations
 
-import math
 import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -145,47 +144,79 @@ def riccati_recursion(
     P[n_steps] = 0.0 if P_terminal is None else P_terminal
     last = len(stages) - 1
     # Where the robots enter alike, solve each period in their aggregate input (same P, gains
-    # K_j = L_j K_v; hmrc_env/_aggregate.py): O(n^3 + m n) a period instead of O(m^3). A period is
-    # some twenty products of 4 x 4-ish matrices, so the loop keeps Python's work per period small:
-    # each distinct stage's operands (and their transposes) are looked up once per run of periods.
+    # K_j = L_j K_v; hmrc_env/_aggregate.py): O(n^3 + m n) a period instead of O(m^3). The periods
+    # are taken in runs that share one stage object (a constant system is a single run), and the
+    # full gains K = L K_v of a run are formed after it, in one batched product.
     reduced: dict[int, tuple] = {}
-    gesv = scipy.linalg.lapack.dgesv
-    stage = None
+    hi = n_steps - 1
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, as a ModelError
-        for k in range(n_steps - 1, -1, -1):
-            if stages[min(k, last)] is not stage:
-                stage = stages[min(k, last)]
-                if id(stage) not in reduced:
-                    (A, B, Q, R, N), L = _aggregate.aggregate_stage(stage) or (stage, None)
-                    reduced[id(stage)] = (A, B, Q, R, N, L, B.T, N.T)
-                A, B, Q, R, N, L, BT, NT = reduced[id(stage)]
-            Pn = P[k + 1]
-            BP = BT @ Pn
-            _, _, Kk, info = gesv(R + BP @ B, BP @ A + NT)  # LAPACK directly: np.linalg.solve's checks cost more
-            if info != 0 or not math.isfinite(np.add.reduce(Kk, axis=None)):
-                _check_gain(Kk, info, k)
-            Acl = A - B @ Kk
-            NK = N @ Kk
-            Pk = Q - NK - NK.T + Kk.T @ R @ Kk + Acl.T @ Pn @ Acl
-            P[k] = 0.5 * (Pk + Pk.T)
+        while hi >= 0:
+            stage = stages[min(hi, last)]
+            lo = min(hi, last)
+            while lo > 0 and stages[lo - 1] is stage:
+                lo -= 1
+            if id(stage) not in reduced:
+                reduced[id(stage)] = _aggregate.aggregate_stage(stage) or (stage, None)
+            (A, B, Q, R, N), L = reduced[id(stage)]
+            Kv = _riccati_run(A, B, Q, R, N, P, hi, lo)
+            if not np.isfinite(Kv).all():  # one check per run; P is checked at the end
+                _not_finite(P[lo:], lo, np.isfinite(Kv).all(axis=(1, 2)))
             if gains:
-                K[k] = Kk if L is None else L @ Kk
+                K[lo : hi + 1] = Kv if L is None else np.matmul(L, Kv)
+            hi = lo - 1
     if not np.isfinite(P[0]).all():
-        raise ModelError(
-            "Riccati recursion: the value matrix overflowed (P_0 is not finite); the sampled model is ill-posed"
-        )
+        _not_finite(P, 0)
     return K, P
 
 
-def _check_gain(K: np.ndarray, info: int, k: int) -> None:
-    """:class:`ModelError` unless LAPACK's gesv solved period k's gain ``K`` (``info`` 0) to finite numbers."""
-    if info > 0:
+def _riccati_run(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, N: np.ndarray, P: np.ndarray, hi: int, lo: int
+) -> np.ndarray:
+    """Periods ``hi, hi-1, ..., lo`` of :func:`riccati_recursion` with one stage: writes ``P[lo : hi + 1]``
+    from ``P[hi + 1]`` and returns the gains ``K[lo : hi + 1]`` (of this stage's inputs).
+
+    A period is some twenty products and sums of 4 x 4-ish matrices, so Python's work per call is
+    the cost: ``ndarray.dot`` calls the same BLAS kernels as ``@`` (bit-identical results) with less
+    dispatch, LAPACK's gesv is called directly, and the finiteness check is left to the caller
+    (a non-finite gain makes P non-finite from its period on).
+    """
+    K = np.empty((hi + 1 - lo, *B.T.shape))
+    BT, NT = B.T, N.T
+    gesv = scipy.linalg.lapack.dgesv
+    Pn = P[hi + 1]
+    for k in range(hi, lo - 1, -1):
+        BP = BT.dot(Pn)
+        _, _, Kk, info = gesv(R + BP.dot(B), BP.dot(A) + NT)
+        if info != 0:
+            _check_gain(P, info, k)
+        Acl = A - B.dot(Kk)
+        NK = N.dot(Kk)
+        Pk = Q - NK - NK.T + Kk.T.dot(R).dot(Kk) + Acl.T.dot(Pn).dot(Acl)
+        Pn = P[k] = 0.5 * (Pk + Pk.T)
+        K[k - lo] = Kk
+    return K
+
+
+def _check_gain(P: np.ndarray, info: int, k: int) -> None:
+    """:class:`ModelError` for LAPACK's gesv failing (``info`` != 0) on period k's gain from ``P[k + 1]``."""
+    if np.isfinite(P[k + 1]).all():
+        why = f"pivot {info} of its LU factors is zero" if info > 0 else f"gesv rejected argument {-info}"
         raise ModelError(
-            f"Riccati recursion at period {k}: R + B'PB is singular (pivot {info} of its LU factors is zero); "
-            "the sampled model is ill-posed"
+            f"Riccati recursion at period {k}: R + B'PB is singular ({why}); the sampled model is ill-posed"
         )
-    if info < 0 or not np.isfinite(K).all():
-        raise ModelError(f"Riccati recursion at period {k}: the gain is not finite; the sampled model is ill-posed")
+    _not_finite(P[k + 1 :], k + 1)
+
+
+def _not_finite(P: np.ndarray, first: int, gain_finite: np.ndarray | None = None) -> None:
+    """:class:`ModelError` naming the latest period whose value or gain is not finite: ``P[j]`` is
+    period ``first + j``'s value, ``gain_finite[j]`` (if given) whether its gain is finite."""
+    finite = np.isfinite(P).all(axis=(1, 2))
+    if gain_finite is not None:
+        finite[: gain_finite.size] &= gain_finite
+    bad = first + int(np.flatnonzero(~finite)[-1])
+    raise ModelError(
+        f"Riccati recursion at period {bad}: the gain or value is not finite (overflow); the sampled model is ill-posed"
+    )
 
 
 def finite_horizon_lqr(

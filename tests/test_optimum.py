@@ -191,8 +191,16 @@ def test_an_ill_posed_stage_is_a_model_error_not_a_policy_error() -> None:
     with pytest.raises(ModelError, match="period 1: R \\+ B'PB is singular"):
         riccati_recursion([singular], 2)
     overflowing = (np.eye(n) * 1e200, np.ones((n, m)), np.eye(n) * 1e200, np.eye(m), np.zeros((n, m)))
-    with pytest.raises(ModelError, match="not finite"):
+    # P_2 = Q is finite, period 1's gain is not; the error names the period where it went wrong,
+    # whichever the stage order and whether the gains are kept.
+    with pytest.raises(ModelError, match="period 1: the gain or value is not finite"):
         riccati_recursion([overflowing], 3)
+    good = (0.5 * np.eye(n), np.ones((n, m)), np.eye(n), np.eye(m), np.zeros((n, m)))
+    for gains in (True, False):
+        with pytest.raises(ModelError, match="period 1: the gain or value is not finite"):
+            riccati_recursion([good, overflowing, good], 6, gains=gains)  # P_1 overflows, gain 0 then too
+        with pytest.raises(ModelError, match="period 4: the gain or value is not finite"):
+            riccati_recursion([good, good, good, overflowing], 6, gains=gains)
 
 
 # ------------------------------------------------------------------------------ output feedback
