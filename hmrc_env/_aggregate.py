@@ -26,6 +26,8 @@ solve. The solvers and their equations are in :mod:`hmrc_env.optimum`.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
@@ -103,14 +105,26 @@ def aggregate_stage(stage: tuple) -> tuple[tuple, np.ndarray] | None:
     return None
 
 
-def game_structure(stage: tuple) -> tuple | None:
-    """The aggregate form ``(A, b, Qs, W, c, E, E_inv, D)`` of a game stage, or None.
+class GameStructure(NamedTuple):
+    """A game stage in aggregate form (see :func:`game_structure`); ``g`` robots of ``d`` inputs."""
+
+    A: np.ndarray  # (n, n)
+    b: np.ndarray  # (n, d): every robot's input column block
+    Qs: np.ndarray  # (g, n, n): each robot's state weight
+    W: np.ndarray  # (g, d, d): the common block of each robot's input weight R_i
+    c: np.ndarray  # (g, n, d): each robot's cross block
+    E: np.ndarray  # (g, d, d): each robot's weight on its own force beyond W; (g, d, 1): its diagonal
+    E_inv: np.ndarray  # E^-1, in the same form as E
+    D: np.ndarray | None  # (g, g, d, d): every robot's weights on every force; None: only its own
+
+
+def game_structure(stage: tuple) -> GameStructure | None:
+    """The aggregate form of a game stage, or None.
 
     ``stage = (A, B, Qs, Rs, Ns, owner)`` as from ``game_stages``, with ``owner`` giving each input
-    entry's robot (robots of equal width, contiguous). ``W (g, d, d)``: the common block of each
-    robot's ``R_i``; ``c (g, n, d)``: each robot's cross block; ``E (g, d, d)``: each robot's weight
-    on its own force (``E_inv`` its inverse); ``D``: every robot's weights on every robot's force
-    ``(g, g, d, d)``, or None when each robot is charged only its own force.
+    entry's robot (robots of equal width, contiguous). ``E`` and ``E^-1`` are kept as their diagonals
+    when every ``E_i`` is diagonal (HMRC's ``dt R_i I``), so that ``E X`` is a row scaling, equal bit
+    for bit to the product; ``D`` is None when each robot is charged only its own force.
     """
     A, B, Qs, Rs, Ns, owner = stage
     m = B.shape[1]
@@ -134,31 +148,53 @@ def game_structure(stage: tuple) -> tuple | None:
         return None
     others = D.copy()
     others[np.arange(g), np.arange(g)] = 0.0
-    return A, b, Qs, W, c, E, np.linalg.inv(E), (D if others.any() else None)
+    E_inv = np.linalg.inv(E)
+    off = ~np.eye(d, dtype=bool)
+    if not (E[:, off].any() or E_inv[:, off].any()):  # every E_i diagonal: keep the diagonals
+        E, E_inv = (np.einsum("iaa->ia", M)[..., None].copy() for M in (E, E_inv))
+    return GameStructure(A, b, Qs, W, np.ascontiguousarray(c), E, E_inv, D if others.any() else None)
 
 
-def nash_period(gs: tuple, P_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One backward period of the feedback Nash recursion in aggregate form: ``(K (m, n), P (g, n, n))``.
+def nash_run(gs: GameStructure, P: np.ndarray, K: np.ndarray, hi: int, lo: int) -> None:
+    """Periods ``hi, ..., lo`` of the feedback Nash recursion in aggregate form, one stage: writes
+    ``P[lo : hi + 1]`` (``(g, n, n)`` each) from ``P[hi + 1]`` and the gains ``K[lo : hi + 1]``.
 
     The same equations as ``optimum._nash_gain`` and ``optimum._stage_values``, with
-    ``K_i = E_i^-1 (g_i - C_i V)`` and ``K' R_i K = V' W_i V + sum_j K_j' D^(i)_j K_j``.
+    ``K_i = E_i^-1 (g_i - C_i V)`` and ``K' R_i K = V' W_i V + sum_j K_j' D^(i)_j K_j``. Every
+    product with a matrix common to the robots (``b, A, V, A - bV``) is one BLAS call for all of
+    them: the robots' matrices are stacked as rows (``(g n, n)``) or side by side (``(n, g n)``),
+    using the symmetry of ``P_i`` (``b'P_i = (P_i b)'``, ``(A - bV)' P_i = (P_i (A - bV))'``). So a
+    period is some thirty numpy calls whatever ``g``, and O(g n^3) arithmetic.
     """
     A, b, Qs, W, c, E, E_inv, D = gs
-    g, d = E_inv.shape[:2]
+    g, d = W.shape[:2]
     n = A.shape[0]
-    bP = b.T @ P_next  # (g, d, n)
-    EC = E_inv @ (W + bP @ b)
-    EG = E_inv @ (bP @ A + _swap(c))
-    _, _, V, info = dgesv(np.eye(d) + EC.sum(axis=0), EG.sum(axis=0))  # the aggregate gain (d, n)
-    if info != 0:  # as np.linalg.solve in the general path
-        raise np.linalg.LinAlgError(f"the aggregate Nash conditions are singular (LAPACK gesv info {info})")
-    Kb = EG - EC @ V  # robot i's gain (g, d, n)
-    if D is None:  # each robot pays only its own force: K' R_i K = V'W_i V + K_i' E_i K_i
-        KRK = _swap(Kb) @ E @ Kb
-    else:
-        outer = np.einsum("jan,jbm->jabnm", Kb, Kb).reshape(g * d * d, n * n)
-        KRK = (D.reshape(g, g * d * d) @ outer).reshape(g, n, n)
-    Acl = A - b @ V
-    cV = c @ V
-    P = Qs - cV - _swap(cV) + V.T @ W @ V + KRK + Acl.T @ P_next @ Acl
-    return Kb.reshape(g * d, n), 0.5 * (P + _swap(P))
+    bT, cT, I_d = b.T, c.transpose(0, 2, 1), np.eye(d)
+    scale = np.multiply if E.shape[-1] == 1 else np.matmul  # E X: a row scaling where E is diagonal
+    c_rows, Wt_rows = c.reshape(g * n, d), W.transpose(0, 2, 1).reshape(g * d, d)
+    P_next = P[hi + 1]
+    for k in range(hi, lo - 1, -1):
+        side = P_next.transpose(1, 0, 2).reshape(n, g * n)  # [P_1 ... P_g]
+        bP = bT.dot(side).reshape(d, g, n).transpose(1, 0, 2)  # b'P_i (g, d, n)
+        EC = scale(E_inv, W + bP @ b)  # E_i^-1 C_i
+        EG = scale(E_inv, bP @ A + cT)  # E_i^-1 g_i
+        _, _, V, info = dgesv(I_d + np.add.reduce(EC, 0), np.add.reduce(EG, 0))  # the aggregate gain (d, n)
+        if info != 0:  # as np.linalg.solve in the general path
+            raise np.linalg.LinAlgError(f"the aggregate Nash conditions are singular (LAPACK gesv info {info})")
+        Kb = EG - EC.reshape(g * d, d).dot(V).reshape(g, d, n)  # robot i's gain (g, d, n)
+        if D is None:  # each robot pays only its own force: K' R_i K = V'W_i V + K_i' E_i K_i
+            KE = scale(E, Kb).transpose(0, 2, 1)  # K_i' E_i
+            KRK = KE * Kb if d == 1 else KE @ Kb  # an outer product when d = 1: the same numbers as @
+        else:
+            outer = np.einsum("jan,jbm->jabnm", Kb, Kb).reshape(g * d * d, n * n)
+            KRK = (D.reshape(g, g * d * d) @ outer).reshape(g, n, n)
+        VW = Wt_rows.dot(V).reshape(g, d, n).transpose(0, 2, 1).reshape(g * n, d)  # V'W_i = (W_i'V)'
+        VWV = VW.dot(V).reshape(g, n, n)
+        Acl = A - b.dot(V)
+        cV = c_rows.dot(V).reshape(g, n, n)
+        PA = P_next.reshape(g * n, n).dot(Acl).reshape(g, n, n)  # P_i Acl, so PA_i' = Acl' P_i
+        AclPAcl = PA.transpose(0, 2, 1).reshape(g * n, n).dot(Acl).reshape(g, n, n)
+        Pk = Qs - cV - cV.transpose(0, 2, 1) + VWV + KRK + AclPAcl
+        P_next = P[k]
+        np.multiply(Pk + Pk.transpose(0, 2, 1), 0.5, out=P_next)
+        K[k] = Kb.reshape(g * d, n)

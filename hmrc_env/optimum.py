@@ -436,16 +436,22 @@ def finite_horizon_nash(
     P = np.empty((n_steps + 1, params.n_robots, n, n))
     P[n_steps] = 0.0
     last = len(stages) - 1
-    aggregate: dict[int, tuple | None] = {}  # the stages' aggregate form, where it exists
-    for k in range(n_steps - 1, -1, -1):
-        st = stages[min(k, last)]
+    aggregate: dict[int, _aggregate.GameStructure | None] = {}  # the stages' aggregate form, where it exists
+    hi = n_steps - 1
+    while hi >= 0:  # runs of periods that share one stage object, as in riccati_recursion
+        st = stages[min(hi, last)]
+        lo = min(hi, last)
+        while lo > 0 and stages[lo - 1] is st:
+            lo -= 1
         if id(st) not in aggregate:
             aggregate[id(st)] = _aggregate.game_structure(st)
-        if aggregate[id(st)] is None:
-            K[k] = _nash_gain(st, P[k + 1])
-            P[k] = _stage_values(st, K[k], P[k + 1])
-        else:  # the same equations in the robots' aggregate input: O(N n^3), not O((N d)^3)
-            K[k], P[k] = _aggregate.nash_period(aggregate[id(st)], P[k + 1])
+        if aggregate[id(st)] is not None:  # the same equations in the robots' aggregate input: O(N n^3)
+            _aggregate.nash_run(aggregate[id(st)], P, K, hi, lo)
+        else:
+            for k in range(hi, lo - 1, -1):
+                K[k] = _nash_gain(st, P[k + 1])
+                P[k] = _stage_values(st, K[k], P[k + 1])
+        hi = lo - 1
     return K, P
 
 

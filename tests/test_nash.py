@@ -151,7 +151,7 @@ def test_the_aggregate_nash_recursion_equals_the_general_one(game: str, monkeypa
     steps = overrides.get("n_steps_override", p.n_steps)
     systems = model.sampled_systems(p)
     gs = _aggregate.game_structure(game_stages(systems, p)[0])
-    assert gs is not None and (gs[-1] is None) == (p.cost == "individual")  # the fast path is taken
+    assert gs is not None and (gs.D is None) == (p.cost == "individual")  # the fast path is taken
     K, P = finite_horizon_nash(systems, steps, p)
     monkeypatch.setattr(_aggregate, "game_structure", lambda stage: None)
     K_gen, P_gen = finite_horizon_nash(systems, steps, p)
