@@ -158,3 +158,31 @@ def test_the_aggregate_nash_recursion_equals_the_general_one(game: str, monkeypa
     assert np.linalg.norm(K - K_gen) < 1e-12 * np.linalg.norm(K_gen)
     for i in range(p.n_robots):
         assert np.linalg.norm(P[:, i] - P_gen[:, i]) < 1e-12 * np.linalg.norm(P_gen[:, i])
+
+
+def test_the_aggregate_nash_recursion_with_a_full_own_force_weight(monkeypatch) -> None:
+    """Where a robot's weight on its own force is not diagonal (HMRC's never is), the aggregate
+    recursion takes its matrix products instead of row scalings and still gives the stacked
+    solve's gains and values, and the gains are still best responses."""
+    from hmrc_env import _aggregate, optimum
+
+    p = make_params("spatial", cost="individual", n_robots=3, q_pos=(1000.0, 700.0, 500.0), q_vel=(1.0, 1.5, 2.0))
+    systems = model.sampled_systems(p)
+    (A, B, Qs, Rs, Ns, owner), d = game_stages(systems, p)[0], p.dim
+    Rs = Rs.copy()
+    for i in range(p.n_robots):  # a symmetric, positive definite coupling of robot i's own force components
+        own = slice(i * d, (i + 1) * d)
+        Rs[i, own, own] += 0.3 * Rs[i, 0, 0] * (np.ones((d, d)) - np.eye(d)) / d
+    stages = [(A, B, Qs, Rs, Ns, owner)]
+    gs = _aggregate.game_structure(stages[0])
+    assert gs is not None and gs.E.shape == (p.n_robots, d, d) and gs.D is None  # the full-E path is taken
+    monkeypatch.setattr(optimum, "game_stages", lambda systems, params: stages)
+    steps = 200
+    K, P = finite_horizon_nash(systems, steps, p)
+    for i in range(p.n_robots):
+        assert rel_err(best_response(stages, K, i, d), K[:, i * d : (i + 1) * d]) < 1e-8
+    monkeypatch.setattr(_aggregate, "game_structure", lambda stage: None)
+    K_gen, P_gen = finite_horizon_nash(systems, steps, p)
+    assert np.linalg.norm(K - K_gen) < 1e-12 * np.linalg.norm(K_gen)
+    for i in range(p.n_robots):
+        assert np.linalg.norm(P[:, i] - P_gen[:, i]) < 1e-12 * np.linalg.norm(P_gen[:, i])
