@@ -181,7 +181,8 @@ def _riccati_run(
     (a non-finite gain makes P non-finite from its period on).
     """
     K = np.empty((hi + 1 - lo, *B.T.shape))
-    BT, NT = B.T, N.T
+    n = A.shape[0]
+    BT, NT, BN = B.T, N.T, np.vstack([B, N])  # [B; N] K gives B K and N K in one product
     gesv = scipy.linalg.lapack.dgesv
     Pn = P[hi + 1]
     for k in range(hi, lo - 1, -1):
@@ -189,8 +190,9 @@ def _riccati_run(
         _, _, Kk, info = gesv(R + BP.dot(B), BP.dot(A) + NT)
         if info != 0:
             _check_gain(P, info, k)
-        Acl = A - B.dot(Kk)
-        NK = N.dot(Kk)
+        BNK = BN.dot(Kk)
+        Acl = A - BNK[:n]
+        NK = BNK[n:]
         Pk = Q - NK - NK.T + Kk.T.dot(R).dot(Kk) + Acl.T.dot(Pn).dot(Acl)
         Pn = P[k] = 0.5 * (Pk + Pk.T)
         K[k - lo] = Kk
