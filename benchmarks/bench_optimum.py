@@ -9,14 +9,14 @@ optionally against older solvers measured in the same rounds.
 Times ``reference_cost(params)`` (the sampled system, then the backward recursion) of
 ``many_robots`` with N robots at each dt (team optimum), and with ``--nash`` of
 ``individual_costs`` (the Nash recursion). Every solver runs once per round, in alternating order,
-so all see the same machine load. ``--baseline REV`` loads ``hmrc_env/optimum.py`` of the git
-revision REV beside this tree's (same model, same inputs). ``--original PATH`` runs the code of
-another checkout (its own model too; ``reference_cost`` from ``hmrc_env.optimum``, or from
-``agents.optimum`` where the original code kept it) in a child process per round, timed inside the
-child around the call alone. CPU time is the process's (``time.process_time``), which a loaded
-machine disturbs less than wall time; peak memory is tracemalloc's peak over one further, untimed
-call. Each other solver's speed-up is its median CPU time over this tree's, and ``|dJ*|/J*`` the
-relative difference of their values.
+so all see the same machine load. ``--baseline REV`` loads ``hmrc_env/optimum.py`` (and
+``hmrc_env/_aggregate.py``) of the git revision REV beside this tree's (same model, same inputs).
+``--original PATH`` runs the code of another checkout (its own model too; ``reference_cost`` from
+``hmrc_env.optimum``, or from ``agents.optimum`` where the original code kept it) in a child process
+per round, timed inside the child around the call alone. CPU time is the process's
+(``time.process_time``), which a loaded machine disturbs less than wall time; peak memory is
+tracemalloc's peak over one further, untimed call. Each other solver's speed-up is its median CPU
+time over this tree's, and ``|dJ*|/J*`` the relative difference of their values.
 """
 
 from __future__ import annotations
@@ -68,19 +68,28 @@ print(json.dumps(out))
 Timer = Callable[[str, int, float], tuple[float, float, float]]
 
 
-def load_baseline(rev: str) -> ModuleType:
-    """``hmrc_env/optimum.py`` at git revision ``rev``, imported as module ``optimum_<rev>``."""
+def load_source(rev: str, path: str, name: str) -> ModuleType:
+    """The file ``path`` at git revision ``rev``, imported as module ``name``."""
     root = Path(__file__).resolve().parents[1]
     src = subprocess.run(
-        ["git", "-C", str(root), "show", f"{rev}:hmrc_env/optimum.py"], capture_output=True, text=True, check=True
+        ["git", "-C", str(root), "show", f"{rev}:{path}"], capture_output=True, text=True, check=True
     ).stdout
-    path = Path(tempfile.mkdtemp()) / "optimum_baseline.py"
-    path.write_text(src)
-    name = f"optimum_{rev}".replace("/", "_").replace("-", "_")
-    spec = importlib.util.spec_from_file_location(name, path)
+    file = Path(tempfile.mkdtemp()) / Path(path).name
+    file.write_text(src)
+    spec = importlib.util.spec_from_file_location(name, file)
     module = importlib.util.module_from_spec(spec)
     sys.modules[name] = module  # dataclasses look their module up here
     spec.loader.exec_module(module)
+    return module
+
+
+def load_baseline(rev: str) -> ModuleType:
+    """``hmrc_env/optimum.py`` at git revision ``rev`` (module ``optimum_<rev>``), with that
+    revision's ``hmrc_env/_aggregate.py`` where it has one (this tree's model otherwise)."""
+    tag = rev.replace("/", "_").replace("-", "_").replace("~", "_").replace("^", "_")
+    module = load_source(rev, "hmrc_env/optimum.py", f"optimum_{tag}")
+    if hasattr(module, "_aggregate"):
+        module._aggregate = load_source(rev, "hmrc_env/_aggregate.py", f"aggregate_{tag}")
     return module
 
 
