@@ -171,7 +171,9 @@ def nash_run(gs: GameStructure, P: np.ndarray, K: np.ndarray, hi: int, lo: int) 
     n = A.shape[0]
     bT, cT, I_d = b.T, c.transpose(0, 2, 1), np.eye(d)
     scale = np.multiply if E.shape[-1] == 1 else np.matmul  # E X: a row scaling where E is diagonal
-    c_rows, Wt_rows = c.reshape(g * n, d), W.transpose(0, 2, 1).reshape(g * d, d)
+    # Products over d = 1 inner entries are outer products: the same numbers, without a BLAS call per robot.
+    prod = np.multiply if d == 1 else np.matmul
+    c_rows = c.reshape(g * n, d)
     P_next = P[hi + 1]
     for k in range(hi, lo - 1, -1):
         side = P_next.transpose(1, 0, 2).reshape(n, g * n)  # [P_1 ... P_g]
@@ -184,12 +186,11 @@ def nash_run(gs: GameStructure, P: np.ndarray, K: np.ndarray, hi: int, lo: int) 
         Kb = EG - EC.reshape(g * d, d).dot(V).reshape(g, d, n)  # robot i's gain (g, d, n)
         if D is None:  # each robot pays only its own force: K' R_i K = V'W_i V + K_i' E_i K_i
             KE = scale(E, Kb).transpose(0, 2, 1)  # K_i' E_i
-            KRK = KE * Kb if d == 1 else KE @ Kb  # an outer product when d = 1: the same numbers as @
+            KRK = prod(KE, Kb)
         else:
             outer = np.einsum("jan,jbm->jabnm", Kb, Kb).reshape(g * d * d, n * n)
             KRK = (D.reshape(g, g * d * d) @ outer).reshape(g, n, n)
-        VW = Wt_rows.dot(V).reshape(g, d, n).transpose(0, 2, 1).reshape(g * n, d)  # V'W_i = (W_i'V)'
-        VWV = VW.dot(V).reshape(g, n, n)
+        VWV = prod(V.T, W).reshape(g * n, d).dot(V).reshape(g, n, n)
         Acl = A - b.dot(V)
         cV = c_rows.dot(V).reshape(g, n, n)
         PA = P_next.reshape(g * n, n).dot(Acl).reshape(g, n, n)  # P_i Acl, so PA_i' = Acl' P_i

@@ -28,7 +28,7 @@ Under ``cost="individual"`` the reference is the feedback Nash equilibrium of th
 (see "Nash equilibrium" below and docs/design.md ("The optimum")). The force limit is ignored: where
 saturation binds (``noisy``: 3 N) ``J*`` is a lower bound that no policy attains.
 
-The module is one file on purpose (about 600 lines): the ground truth every score rests on, team
+The module is one file on purpose (about 650 lines): the ground truth every score rests on, team
 solvers, Nash recursion and reference values, reads top to bottom in one place; the aggregate-input
 fast path lives beside it in ``hmrc_env._aggregate``.
 
@@ -40,8 +40,9 @@ raises :class:`ModelError`, a ``ValueError`` that says the model, not a policy, 
 from __future__ import annotations
 
 import weakref
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -142,19 +143,13 @@ def riccati_recursion(
     K = np.empty((n_steps, m, n)) if gains else None
     P = np.empty((n_steps + 1, n, n))
     P[n_steps] = 0.0 if P_terminal is None else P_terminal
-    last = len(stages) - 1
     # Where the robots enter alike, solve each period in their aggregate input (same P, gains
     # K_j = L_j K_v; hmrc_env/_aggregate.py): O(n^3 + m n) a period instead of O(m^3). The periods
     # are taken in runs that share one stage object (a constant system is a single run), and the
     # full gains K = L K_v of a run are formed after it, in one batched product.
     reduced: dict[int, tuple] = {}
-    hi = n_steps - 1
     with np.errstate(over="ignore", invalid="ignore"):  # an overflow is reported below, as a ModelError
-        while hi >= 0:
-            stage = stages[min(hi, last)]
-            lo = min(hi, last)
-            while lo > 0 and stages[lo - 1] is stage:
-                lo -= 1
+        for stage, hi, lo in _runs(stages, n_steps):
             if id(stage) not in reduced:
                 reduced[id(stage)] = _aggregate.aggregate_stage(stage) or (stage, None)
             (A, B, Q, R, N), L = reduced[id(stage)]
@@ -163,10 +158,23 @@ def riccati_recursion(
                 _not_finite(P[lo:], lo, np.isfinite(Kv).all(axis=(1, 2)))
             if gains:
                 K[lo : hi + 1] = Kv if L is None else np.matmul(L, Kv)
-            hi = lo - 1
     if not np.isfinite(P[0]).all():
         _not_finite(P, 0)
     return K, P
+
+
+def _runs(stages: Sequence, n_steps: int) -> Iterator[tuple[Any, int, int]]:
+    """``(stage, hi, lo)`` for each run of periods ``hi, hi-1, ..., lo`` that share one stage object,
+    latest first; period ``k`` has ``stages[min(k, len(stages) - 1)]``."""
+    last = len(stages) - 1
+    hi = n_steps - 1
+    while hi >= 0:
+        lo = min(hi, last)
+        stage = stages[lo]
+        while lo > 0 and stages[lo - 1] is stage:
+            lo -= 1
+        yield stage, hi, lo
+        hi = lo - 1
 
 
 def _riccati_run(
@@ -175,10 +183,10 @@ def _riccati_run(
     """Periods ``hi, hi-1, ..., lo`` of :func:`riccati_recursion` with one stage: writes ``P[lo : hi + 1]``
     from ``P[hi + 1]`` and returns the gains ``K[lo : hi + 1]`` (of this stage's inputs).
 
-    A period is some twenty products and sums of 4 x 4-ish matrices, so Python's work per call is
-    the cost: ``ndarray.dot`` calls the same BLAS kernels as ``@`` (bit-identical results) with less
-    dispatch, LAPACK's gesv is called directly, and the finiteness check is left to the caller
-    (a non-finite gain makes P non-finite from its period on).
+    A period is some twenty products and sums of 4 x 4-ish matrices, so the cost is numpy's work
+    per call: ``ndarray.dot`` calls the same BLAS kernels as ``@`` (the same numbers, bit for bit)
+    with less dispatch, LAPACK's gesv is called directly, and the finiteness check is left to the
+    caller (a non-finite gain makes P non-finite from its period on).
     """
     K = np.empty((hi + 1 - lo, *B.T.shape))
     n = A.shape[0]
@@ -437,14 +445,8 @@ def finite_horizon_nash(
     K = np.empty((n_steps, m, n))
     P = np.empty((n_steps + 1, params.n_robots, n, n))
     P[n_steps] = 0.0
-    last = len(stages) - 1
     aggregate: dict[int, _aggregate.GameStructure | None] = {}  # the stages' aggregate form, where it exists
-    hi = n_steps - 1
-    while hi >= 0:  # runs of periods that share one stage object, as in riccati_recursion
-        st = stages[min(hi, last)]
-        lo = min(hi, last)
-        while lo > 0 and stages[lo - 1] is st:
-            lo -= 1
+    for st, hi, lo in _runs(stages, n_steps):
         if id(st) not in aggregate:
             aggregate[id(st)] = _aggregate.game_structure(st)
         if aggregate[id(st)] is not None:  # the same equations in the robots' aggregate input: O(N n^3)
@@ -453,7 +455,6 @@ def finite_horizon_nash(
             for k in range(hi, lo - 1, -1):
                 K[k] = _nash_gain(st, P[k + 1])
                 P[k] = _stage_values(st, K[k], P[k + 1])
-        hi = lo - 1
     return K, P
 
 
