@@ -4,12 +4,21 @@ Off-the-shelf learners start with unit-variance actions and assume O(1) observat
 the default action box is +-100 N, 13 times the optimum's peak force on ``paper`` (7.8 N), and the
 force cost of random unit-scale actions swamps the task. The normalised view changes only units:
 
-* action ``a`` in ``[-1, 1]^dim`` is the force ``f = force_scale * a`` [N] (``force_scale`` 10 N by
-  default, above the optimum's peak on every preset except ``noisy``, whose 3 N limit binds anyway);
-  ``a`` beyond +-1 is clipped to +-1, then the scenario's ``force_limit`` applies as usual;
+* robot i's action ``a_i`` in ``[-1, 1]^dim`` is the force ``f_i = s_i a_i`` [N]. By default every
+  robot's action unit costs the same, ``R_i s_i^2 = R_min (10 N)^2``::
+
+      s_i = FORCE_UNIT * sqrt(R_min / R_i),        FORCE_UNIT = 10 N,  R_min = min_j R_j
+
+  (``paper``: 3.16 N for ``robot_0``, R = 0.01, and 10 N for ``robot_1``, R = 0.001). One scale for
+  every robot would let unit-scale exploration on the expensive robot cost most of the return.
+  The team optimum splits force in inverse proportion to R_i, so the cheapest robot reaches its
+  scale first: the scales are above the optimum's peak on every preset (``paper``: 0.25 and 0.78
+  action units) except ``noisy``, whose 3 N limit binds anyway, and the larger drawn humans and
+  starts of ``randomized_human``. ``force_scale=`` gives one scale [N] for every robot, or one per
+  robot. ``a`` beyond +-1 is clipped to +-1, then the scenario's ``force_limit`` applies as usual;
 * observations are divided entrywise by :attr:`Scaling.obs`: velocities by ``x_scale / (1 s)``,
   positions and reference states by ``x_scale = max |x_start - x_target|`` (the start distance,
-  0.2 m on ``paper``), forces by ``force_scale``;
+  0.2 m on ``paper``), robot i's forces by ``s_i``;
 * rewards are the exact negative cost in units of ``cost_unit = J*_nominal / n_steps``, the
   optimum's mean cost per step of the nominal episode. On a fixed-system scenario an episode's
   mean reward per step is then exactly ``-J/J*``.
@@ -17,6 +26,8 @@ force cost of random unit-scale actions swamps the task. The normalised view cha
 
 from __future__ import annotations
 
+import numbers
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,30 +36,67 @@ from hmrc_env import model
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 
-__all__ = ["FORCE_SCALE", "Scaling"]
+__all__ = ["FORCE_SCALE", "FORCE_UNIT", "Scaling", "default_force_scale"]
 
-FORCE_SCALE = 10.0  # N per action unit in the normalised view
+FORCE_UNIT = 10.0  # N per action unit of the robot with the smallest force weight R_i
+# The default ``force_scale`` of the envs: None, i.e. per robot, :func:`default_force_scale`.
+FORCE_SCALE = None
+
+
+def default_force_scale(params: HMRCParams) -> np.ndarray:
+    """``(N,)`` newtons per action unit, ``s_i = FORCE_UNIT sqrt(R_min / R_i)``: ``R_i s_i^2`` is
+    the same for every robot (equal force cost per action unit)."""
+    R = np.asarray(params.R_resolved, float)
+    return FORCE_UNIT * np.sqrt(R.min() / R)
+
+
+def _robot_scales(params: HMRCParams, force_scale: float | Sequence[float] | None) -> np.ndarray:
+    """The ``(N,)`` scales of ``force_scale``: None (the default), one number, or one per robot."""
+    N = params.n_robots
+    if force_scale is None:
+        return default_force_scale(params)
+    expected = f"a positive finite number of newtons, or {N} of them (one per robot)"
+    if isinstance(force_scale, bool | np.bool_):
+        raise ValueError(f"force_scale={force_scale!r} is invalid: expected {expected}")
+    if isinstance(force_scale, numbers.Real):
+        s = np.full(N, float(force_scale))
+    elif isinstance(force_scale, Sequence | np.ndarray) and not isinstance(force_scale, str):
+        try:
+            s = np.asarray(force_scale, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"force_scale={force_scale!r} is invalid: expected {expected}") from None
+        if s.shape != (N,) or any(isinstance(v, bool | np.bool_) for v in force_scale):
+            raise ValueError(f"force_scale={force_scale!r} is invalid: expected {expected}")
+    else:
+        raise ValueError(f"force_scale={force_scale!r} is invalid: expected {expected}")
+    if not (np.isfinite(s).all() and (s > 0).all()):
+        raise ValueError(f"force_scale={force_scale!r} is invalid: expected {expected}")
+    return s
 
 
 @dataclass(frozen=True, eq=False)
 class Scaling:
     """Unit conversions of the normalised view (see the module docstring).
 
-    ``force``: newtons per action unit; ``obs``: ``(n_obs,)`` divisors of the SI observation;
+    ``force``: ``(N dim,)`` newtons per action unit of each entry of the joint action (robot i's
+    ``s_i`` repeated ``dim`` times); ``obs``: ``(n_obs,)`` divisors of the SI observation;
     ``cost_unit``: the cost of one reward unit (reward = -cost / cost_unit).
     """
 
-    force: float
+    force: np.ndarray
     obs: np.ndarray
     cost_unit: float
 
     @classmethod
-    def of(cls, params: HMRCParams, observation: str, force_scale: float = FORCE_SCALE) -> Scaling:
-        """The scaling of ``params`` for observation kind ``"output"`` or ``"state"``."""
-        if isinstance(force_scale, bool) or not isinstance(force_scale, int | float) or not force_scale > 0:
-            raise ValueError(f"force_scale={force_scale!r} is invalid: expected a positive number of newtons")
-        if not np.isfinite(force_scale):
-            raise ValueError(f"force_scale={force_scale!r} is invalid: expected a finite number of newtons")
+    def of(
+        cls, params: HMRCParams, observation: str, force_scale: float | Sequence[float] | None = FORCE_SCALE
+    ) -> Scaling:
+        """The scaling of ``params`` for observation kind ``"output"`` or ``"state"``.
+
+        ``force_scale``: None (per robot, :func:`default_force_scale`), one number of newtons per
+        action unit for every robot, or one per robot."""
+        s = np.repeat(_robot_scales(params, force_scale), params.dim)
+        s.flags.writeable = False
         L = model.layout(params)
         x_scale = float(np.max(np.abs(np.asarray(params.x_start - params.x_target, float))))
         if x_scale == 0:
@@ -56,11 +104,14 @@ class Scaling:
         n_z = L.n if observation == "state" else L.n_y
         obs = np.full(n_z + L.n_u, x_scale)
         obs[L.vel] = x_scale / 1.0  # metres per second over the 1 s time unit
-        obs[n_z:] = float(force_scale)
+        obs[n_z:] = s
+        obs = obs.astype(np.float32)
+        obs.flags.writeable = False
         nominal = params if params.randomization is None else params.replace(randomization=None)
         ref = cached_reference(nominal)
-        return cls(float(force_scale), obs.astype(np.float32), ref.J_star / params.n_steps)
+        return cls(s, obs, ref.J_star / params.n_steps)
 
     def forces(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(force_scale * clip(a, -1, 1), |a| > 1)`` elementwise, for actions ``a`` (any shape)."""
+        """``(force * clip(a, -1, 1), |a| > 1)`` elementwise, for joint actions ``a`` of shape
+        ``(N dim,)`` or ``(B, N dim)``."""
         return self.force * np.clip(a, -1.0, 1.0), np.abs(a) > 1.0

@@ -96,7 +96,9 @@ def test_optimum_info_is_optional_and_solved_once_per_system(monkeypatch):
 def test_normalize_keeps_the_physics_in_other_units():
     si, nz = parallel_env("paper", max_cycles=40), parallel_env("paper", max_cycles=40, normalize=True)
     s = nz.scaling
-    assert nz.action_space("robot_0").high[0] == 1.0 and s.force == 10.0
+    assert nz.action_space("robot_0").high[0] == 1.0
+    R = nz.params.R_resolved
+    np.testing.assert_allclose(R * s.force**2, R.min() * 10.0**2)  # equal force cost per action unit
     o_si, _ = si.reset(seed=0)
     o_nz, _ = nz.reset(seed=0)
     np.testing.assert_allclose(o_nz["robot_0"], o_si["robot_0"] / s.obs, rtol=1e-6)
@@ -105,7 +107,8 @@ def test_normalize_keeps_the_physics_in_other_units():
     for _ in range(40):
         a = {ag: rng.uniform(-1.2, 1.2, 1).astype(np.float32) for ag in nz.agents}
         o_nz, r_nz, _, _, i_nz = nz.step(a)
-        o_si, r_si, _, _, i_si = si.step({ag: s.force * np.clip(v.astype(float), -1, 1) for ag, v in a.items()})
+        f = {ag: s.force[i] * np.clip(v.astype(float), -1, 1) for i, (ag, v) in enumerate(a.items())}
+        o_si, r_si, _, _, i_si = si.step(f)
         np.testing.assert_allclose(o_nz["robot_0"], o_si["robot_0"] / s.obs, rtol=1e-5, atol=1e-7)
         assert r_nz["robot_0"] == pytest.approx(r_si["robot_0"] / s.cost_unit, rel=1e-9)
         for ag, v in a.items():
