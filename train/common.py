@@ -13,7 +13,9 @@ import os
 import platform
 import re
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from importlib import metadata
 from pathlib import Path
@@ -26,6 +28,7 @@ __all__ = [
     "add_env_overrides",
     "atomic_dir",
     "atomic_write",
+    "deferred_signals",
     "jsonable",
     "output_dir",
     "parse_key_value",
@@ -95,10 +98,57 @@ def atomic_dir(target: str | Path) -> Iterator[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     old = target.with_name(f".{target.name}.old{os.getpid()}")
-    if target.exists():
-        os.replace(target, old)
-    os.replace(tmp, target)
-    shutil.rmtree(old, ignore_errors=True)
+    with deferred_signals():  # a Ctrl-C between the renames would leave neither target nor its new copy
+        if target.exists():
+            os.replace(target, old)
+        os.replace(tmp, target)
+        shutil.rmtree(old, ignore_errors=True)
+
+
+#: The signals that stop a run: Ctrl-C, and SIGTERM (kill, a batch scheduler, ``docker stop``).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+_held: list[int] | None = None  # the signals held by the running deferred_signals block, if any
+
+
+@contextlib.contextmanager
+def deferred_signals(reraise: bool = True) -> Iterator[list[int]]:
+    """Hold SIGINT and SIGTERM during the block: one that arrives meanwhile is only recorded, and
+    after the block, once the usual handlers are back, the first one goes to its usual handler
+    (``KeyboardInterrupt``, or the default action). File operations that belong together (the
+    renames of :func:`atomic_dir`, a checkpoint and its ``latest``) are never split by Ctrl-C.
+
+    ``reraise=False`` drops the held signals instead: for the last checkpoint of a process that is
+    already stopping. Yields the list of held signal numbers. Inside another such block, or outside
+    the main thread (where Python runs no signal handler), it holds nothing itself.
+    """
+    global _held
+    if _held is not None or threading.current_thread() is not threading.main_thread():
+        yield _held if _held is not None else []
+        return
+    held: list[int] = []
+    # A handler set outside Python (getsignal None) cannot be put back: leave that signal alone.
+    previous = {s: h for s in STOP_SIGNALS if (h := signal.getsignal(s)) is not None}
+    try:
+        _held = held  # (inside the try: a signal just before it leaves nothing changed)
+        for s in previous:
+            signal.signal(s, lambda signum, frame: held.append(signum))
+        yield held
+    finally:
+        # Bookkeeping first: until a usual handler is back, a signal is only recorded (no exception).
+        _held = None
+        try:
+            for s, h in previous.items():
+                signal.signal(s, h)
+        finally:  # a restored handler raised (a new signal) before the loop was done: finish it
+            for s, h in previous.items():
+                if signal.getsignal(s) is not h:
+                    signal.signal(s, h)
+        if held and reraise:
+            handler = previous[held[0]]
+            if callable(handler):
+                handler(held[0], None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(held[0])  # the default action (the process ends), now that it is back
 
 
 #: What an interrupted :func:`atomic_dir` (``.<name>.tmp<pid>``, ``.<name>.old<pid>``) or

@@ -9,6 +9,7 @@ import contextlib
 import csv
 import errno
 import json
+import os
 import random
 import shutil
 import time
@@ -31,7 +32,7 @@ from agents.sb3_common import (
 )
 from hmrc_env.optimum import reference
 from hmrc_env.scenarios import make_params
-from train.common import atomic_dir, atomic_write, remove_stale_temps
+from train.common import atomic_dir, atomic_write, deferred_signals, remove_stale_temps
 from train.evaluate import run_batch
 from train.sb3_config import hyperparams, policy_kwargs
 
@@ -92,6 +93,8 @@ class Trainer:
         if ckpt is None:
             self.models = [self._make_model(i) for i in range(n_models)]
         self.resumed_from = ckpt
+        #: The checkpoint this session last wrote or loaded (its name), see :meth:`checkpoint`.
+        self._checkpointed: str | None = ckpt.name if ckpt else None
         self._eval_refs: list[tuple[float, float]] | None = None
         self.start_wall, self.start_cpu = time.perf_counter(), time.process_time()
         self.wall_offset = float(self._read_state(ckpt).get("wall_time", 0.0)) if ckpt else 0.0
@@ -333,8 +336,11 @@ class Trainer:
         return env if isinstance(env, VecNormalize) else None
 
     def save(self, target: Path, replay: bool = False) -> Path:
-        """Write a model directory atomically (a temporary directory, then ``os.replace``)."""
-        with atomic_dir(target) as tmp:
+        """Write a model directory atomically (a temporary directory, then ``os.replace``), with
+        SIGINT/SIGTERM held until it is done: a KeyboardInterrupt inside ``torch.save`` comes out as
+        ``RuntimeError: ... unexpected pos`` (its zip writer's ``__exit__`` fails on the half-written
+        file), which would end the run with a traceback instead of a checkpoint."""
+        with deferred_signals(), atomic_dir(target) as tmp:
             for i, m in enumerate(self.models):
                 m.save(str(tmp / f"model_{i}.zip"))
                 vn = self._vecnorm(i)
@@ -363,16 +369,33 @@ class Trainer:
             )
 
     def checkpoint(self) -> Path:
+        """Save ``checkpoints/step_N`` (N = :attr:`env_steps`), point ``latest`` at it, delete the
+        oldest beyond ``keep_checkpoints``. SIGINT/SIGTERM are held until all that is done (then
+        raise KeyboardInterrupt as usual), and the copy is filled aside and renamed in
+        (:func:`train.common.atomic_dir`): a signal, or a crash, at any moment leaves the previous
+        checkpoint or this one, whole."""
+        with deferred_signals():
+            return self._checkpoint()
+
+    def _checkpoint(self) -> Path:
         ck = self.run_dir / "checkpoints"
         ck.mkdir(exist_ok=True)
         remove_stale_temps(ck)  # left by a checkpoint that was interrupted (never read as one)
         name = f"step_{self.env_steps:010d}"
+        if self._checkpointed == name and self._latest_checkpoint() == ck / name:
+            # This session saved (or resumed from) this very state (the models only change with new env
+            # steps): writing it again would only open a window, renaming a same-named directory, to lose it.
+            return ck / name
         self.save(ck / name, replay=True)
         atomic_write(ck / "latest", name + "\n")
         keep = int(self.cfg["keep_checkpoints"])
         old = sorted(p for p in ck.glob("step_*") if p.is_dir() and p.name != name)
         for p in old[: max(0, len(old) - max(keep - 1, 0))]:
-            shutil.rmtree(p, ignore_errors=True)
+            # Renamed first: a kill -9 while deleting leaves a temporary name, never a half checkpoint.
+            gone = p.with_name(f".{p.name}.old{os.getpid()}")
+            os.replace(p, gone)
+            shutil.rmtree(gone, ignore_errors=True)
+        self._checkpointed = name
         return ck / name
 
     # ------------------------------------------------------------------------------ training
