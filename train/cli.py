@@ -55,6 +55,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"hmrc {cmd}: needs {e.name}: pip install 'hmrc[{extra}]'", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C while torch & co. load (seconds): nothing started yet
+        print(f"hmrc {cmd}: interrupted before it started", file=sys.stderr)
+        return 130
     try:
         return int(module.main(rest) or 0)
     except SystemExit as e:  # argparse: it has printed usage and the one-line message

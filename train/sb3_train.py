@@ -24,9 +24,14 @@ Each run directory holds ``config.yaml`` (the resolved configuration), ``tb/`` (
 ``eval.csv`` (step, J, J/J*, score, wall time), ``checkpoints/`` (atomic, the newest named in
 ``checkpoints/latest``), ``best/`` (the best evaluation) and ``final/`` (the last model). A model
 directory (``final/``, ``best/`` or a checkpoint) loads as an agent: ``SB3Agent(path=run_dir)``.
-Ctrl-C (SIGINT) or SIGTERM saves a checkpoint before exiting; ``--resume`` continues its step count
-(with ``--allow-pickle``: a checkpoint holds pickles, so resume only runs you trust). Loading a model
-as an agent unpickles nothing (:mod:`agents.sb3_agent`).
+Ctrl-C (SIGINT) or SIGTERM saves a checkpoint before exiting (exit code 130, one line on stderr
+naming it and the ``--resume`` command); ``--resume`` continues its step count (with
+``--allow-pickle``: a checkpoint holds pickles, so resume only runs you trust). A checkpoint being
+written when the signal comes is finished first, and a second signal while the last one is written
+is ignored, so a signal at any moment leaves whole checkpoints only. Before the models exist the
+line says ``no checkpoint yet`` (a resume: the run is unchanged); a SIGTERM while Python is still
+importing torch, before any run directory exists, ends the process at once (exit -15, nothing
+written). Loading a model as an agent unpickles nothing (:mod:`agents.sb3_agent`).
 
 The pieces: :mod:`train.sb3_config` (the learner configuration), :mod:`train.sb3_trainer` (the
 :class:`~train.sb3_trainer.Trainer` and its callbacks), :mod:`agents.sb3_common` (algorithms,
@@ -46,7 +51,16 @@ from typing import Any
 import yaml
 
 from hmrc_env.scenarios import make_params, scenario_names
-from train.common import add_env_overrides, atomic_write, output_dir, plain_name, positive, positive_int, versions
+from train.common import (
+    add_env_overrides,
+    atomic_write,
+    deferred_signals,
+    output_dir,
+    plain_name,
+    positive,
+    positive_int,
+    versions,
+)
 from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, load_config
 from train.sb3_trainer import Trainer
 
@@ -87,7 +101,46 @@ def train(
     ``hp``: learner overrides, ``KEY=VALUE`` strings (``--hp``); ``env``: ``HMRCParams`` overrides
     of the scenario (``--set``); ``timesteps``: simulator steps in all (on resume: the new total).
     ``resume`` unpickles the checkpoint, so it needs ``allow_pickle=True``: only for runs you trust.
+
+    On ``KeyboardInterrupt`` (Ctrl-C; SIGTERM in :func:`main`) at any moment, one line on stderr
+    says what is saved: once the models exist, a checkpoint of the current state (written with
+    further signals ignored) and the ``--resume`` command; before that, that there is no checkpoint
+    yet (a new run) or that the run is unchanged (a resume).
     """
+    trainer = None
+    try:
+        new = {"config": config, "hp": hp, "env": env, "run_name": run_name, "observation": observation}
+        trainer = _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new)
+        run_dir = trainer.run_dir
+        trainer.learn(int(trainer.run["timesteps"]), progress=progress, max_wall_time=max_wall_time)
+        trainer.checkpoint()
+        res = trainer.evaluate()
+        trainer.save(run_dir / "final")
+    except KeyboardInterrupt:
+        with deferred_signals(reraise=False):  # stopping already: another Ctrl-C does not cut this short
+            if trainer is None:
+                what = "before training: no checkpoint yet" if resume is None else f"loading {resume}: it is unchanged"
+                print(f"\n[hmrc train] interrupted {what}", file=sys.stderr)
+                raise
+            ck = trainer.checkpoint()
+            print(
+                f"\n[hmrc train] interrupted at {trainer.env_steps} env steps: checkpoint {ck}; "
+                f"continue with: hmrc train --resume {trainer.run_dir} --allow-pickle",
+                file=sys.stderr,
+            )
+        raise
+    print(
+        f"[hmrc train] {run_dir}: {trainer.env_steps} env steps in {trainer.wall_time():.1f} s, "
+        f"J/J* = {res['J_ratio']:.4f}, score = {res['score']:.4f}",
+        flush=True,
+    )
+    return run_dir
+
+
+def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new: Any) -> Trainer:
+    """The :class:`Trainer` of :func:`train` (its arguments): a resumed run (its newest checkpoint
+    that loads, then its config.yaml rewritten) or a new run directory with its config.yaml. ``new``:
+    the keyword arguments of :func:`train` that only a new run reads."""
     if resume is not None:
         run_dir = Path(resume)
         if not run_dir.is_dir() or not (run_dir / "config.yaml").is_file():
@@ -106,54 +159,35 @@ def train(
         trainer = Trainer(run, run_dir, resume=True)  # the newest checkpoint that loads, else FileNotFoundError
         # Only now that a checkpoint has loaded: a failed resume leaves config.yaml as it was.
         atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
-    else:
-        mode = MODE_ALIASES.get(mode, mode)
-        if mode not in MODES:
-            raise ValueError(f"unknown mode {mode!r}: valid modes are {list(MODES)}")
-        if scenario not in scenario_names():
-            raise ValueError(f"unknown scenario {scenario!r}: valid names are {scenario_names()}")
-        if timesteps is None or int(timesteps) < 1:
-            raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
-        if run_name is not None:
-            plain_name(run_name, "run_name")
-        if Path(out).exists() and not Path(out).is_dir():
-            raise ValueError(f"out={str(out)!r} is a file: expected a directory (or a new name)")
-        learner = load_config(algo, config, hp)
-        run = {
-            "algo": algo,
-            "mode": mode,
-            "scenario": scenario,
-            "env": dict(env or {}),
-            "seed": int(seed),
-            "timesteps": int(timesteps),
-            "observation": observation,
-            "learner": learner,
-            "versions": versions(("hmrc", "stable-baselines3", "torch", "numpy")),
-        }
-        make_params(scenario, **run["env"])  # validate overrides before creating anything
-        run_dir = _run_dir(Path(out), run, run_name)
-        run_dir.mkdir(parents=True)
-        atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
-        trainer = Trainer(run, run_dir)
-    try:
-        trainer.learn(int(run["timesteps"]), progress=progress, max_wall_time=max_wall_time)
-    except KeyboardInterrupt:
-        ck = trainer.checkpoint()
-        print(
-            f"\n[hmrc train] interrupted at {trainer.env_steps} env steps: checkpoint {ck}; "
-            f"continue with: hmrc train --resume {run_dir} --allow-pickle",
-            file=sys.stderr,
-        )
-        raise
-    trainer.checkpoint()
-    res = trainer.evaluate()
-    trainer.save(run_dir / "final")
-    print(
-        f"[hmrc train] {run_dir}: {trainer.env_steps} env steps in {trainer.wall_time():.1f} s, "
-        f"J/J* = {res['J_ratio']:.4f}, score = {res['score']:.4f}",
-        flush=True,
-    )
-    return run_dir
+        return trainer
+    mode = MODE_ALIASES.get(mode, mode)
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}: valid modes are {list(MODES)}")
+    if scenario not in scenario_names():
+        raise ValueError(f"unknown scenario {scenario!r}: valid names are {scenario_names()}")
+    if timesteps is None or int(timesteps) < 1:
+        raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
+    if new["run_name"] is not None:
+        plain_name(new["run_name"], "run_name")
+    if Path(out).exists() and not Path(out).is_dir():
+        raise ValueError(f"out={str(out)!r} is a file: expected a directory (or a new name)")
+    learner = load_config(algo, new["config"], new["hp"])
+    run = {
+        "algo": algo,
+        "mode": mode,
+        "scenario": scenario,
+        "env": dict(new["env"] or {}),
+        "seed": int(seed),
+        "timesteps": int(timesteps),
+        "observation": new["observation"],
+        "learner": learner,
+        "versions": versions(("hmrc", "stable-baselines3", "torch", "numpy")),
+    }
+    make_params(scenario, **run["env"])  # validate overrides before creating anything
+    run_dir = _run_dir(Path(out), run, new["run_name"])
+    run_dir.mkdir(parents=True)
+    atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
+    return Trainer(run, run_dir)
 
 
 def _run_name(text: str) -> str:
