@@ -25,3 +25,34 @@ def episode_cost(agent, scenario: str = "paper", seed: int = 0, observation: str
         obs, rewards, _, _, _ = env.step(agent.act(obs))
         J -= rewards["robot_0"]
     return J
+
+
+def start_train(out, name: str, hp: list[str], *argv: str, capture: bool = True):
+    """``hmrc train --algo td3 --timesteps 1e8 --out OUT --run-name NAME --hp ...`` in a child process
+    (its Ctrl-C at the default, see :func:`sigint_default`; stdout and stderr piped unless not ``capture``)."""
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "train.cli", "train", "--algo", "td3", "--timesteps", "100000000", "--out", str(out)]
+    cmd += ["--run-name", name, "--no-progress", *[x for h in hp for x in ("--hp", h)], *argv]
+    pipe = subprocess.PIPE if capture else subprocess.DEVNULL
+    return subprocess.Popen(cmd, stdout=pipe, stderr=pipe, text=True, preexec_fn=sigint_default)
+
+
+def wait_for(condition, proc, what: str, timeout: float = 300.0) -> None:
+    """Poll ``condition()`` until true; fail (after killing ``proc``) if ``proc`` ends or ``timeout`` s pass
+    first, so that a slow machine makes a clear failure, never a signal sent at the wrong moment."""
+    import time
+
+    import pytest
+
+    deadline = time.monotonic() + timeout
+    while not condition():
+        ended = proc.poll()
+        if ended is not None or time.monotonic() > deadline:
+            if ended is None:
+                proc.kill()
+            _, err = proc.communicate()
+            state = f"exited with {ended}" if ended is not None else f"was still running after {timeout} s"
+            pytest.fail(f"hmrc train {state}, before {what}:\n{err or ''}")
+        time.sleep(0.1)

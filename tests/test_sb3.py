@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from helpers import episode_cost, sigint_default
+from helpers import episode_cost
 
 from agents import EnvConfig, make_agent
 from hmrc_env import parallel_env
@@ -261,27 +261,3 @@ def test_wall_clock_budget_stops_and_saves(tmp_path: Path) -> None:
     assert main([*argv, "--max-minutes", "0.02", *[x for s in [*FAST["ppo"], *SMALL] for x in ("--hp", s)]]) == 0
     meta = json.loads((tmp_path / "w" / "final" / "meta.json").read_text())
     assert 0 < meta["env_steps"] < 1_000_000 and meta["wall_time"] < 30
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
-def test_signal_saves_checkpoint(sig: str, tmp_path: Path) -> None:
-    """A real Ctrl-C (or SIGTERM) in the middle of `hmrc train` writes a checkpoint and exits 130."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    hp = [x for s in [*FAST["ppo"], *SMALL] for x in ("--hp", s)]
-    cmd = [sys.executable, "-m", "train.cli", "train", "--algo", "ppo", "--timesteps", "100000000"]
-    proc = subprocess.Popen(
-        [*cmd, "--out", str(tmp_path), "--run-name", "s", "--no-progress", *hp], preexec_fn=sigint_default
-    )
-    csv_path = tmp_path / "s" / "eval.csv"
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not csv_path.exists() or len(csv_path.read_text().splitlines()) < 3):
-        time.sleep(0.2)
-    proc.send_signal(getattr(signal, sig))
-    assert proc.wait(timeout=60) == 130
-    ck = tmp_path / "s" / "checkpoints"
-    assert (ck / (ck / "latest").read_text().strip() / "model_0.zip").exists()

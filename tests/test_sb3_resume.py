@@ -7,14 +7,17 @@ from __future__ import annotations
 import errno
 import json
 import shutil
+import signal
+import sys
 import warnings
+import zipfile
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from helpers import sigint_default
+from helpers import start_train, wait_for
 
 from train import sb3_trainer
 from train.sb3_train import train
@@ -126,21 +129,12 @@ def test_full_disk_while_writing_replay_buffer_keeps_going(tmp_path: Path, monke
 def test_kill_9_then_resume_from_a_time_based_checkpoint(tmp_path: Path) -> None:
     """checkpoint_freq far beyond the run: only the wall-clock checkpoints (every 0.6 s here) exist
     when the process is killed with SIGKILL; the resume continues from one of them."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
     from train.cli import main
 
     hp = [*HP[:-2], "checkpoint_freq=100000000", "checkpoint_minutes=0.01"]
-    argv = ["train", "--algo", "td3", "--timesteps", "100000000", "--out", str(tmp_path), "--run-name", "k"]
-    cmd = [sys.executable, "-m", "train.cli", *argv, "--no-progress", *[x for h in hp for x in ("--hp", h)]]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = start_train(tmp_path, "k", hp, capture=False)
     ck = tmp_path / "k" / "checkpoints"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and len(list(ck.glob("step_*"))) < 2:
-        time.sleep(0.2)
+    wait_for(lambda: len(_steps(ck)) >= 2, proc, "its second time-based checkpoint")
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     steps = _steps(ck)
@@ -174,23 +168,16 @@ def test_stale_temporary_checkpoints_are_removed_never_read(run_dir: Path, tmp_p
 
 
 @pytest.mark.slow
-def test_ctrl_c_of_train_says_how_to_resume(tmp_path: Path) -> None:
-    """SIGINT mid-training: a checkpoint, then one line naming it and the --resume command; exit 130,
-    no traceback."""
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    argv = ["train", "--algo", "td3", "--timesteps", "100000000", "--out", str(tmp_path), "--run-name", "c"]
-    cmd = [sys.executable, "-m", "train.cli", *argv, "--no-progress", *[x for h in HP for x in ("--hp", h)]]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=sigint_default)
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_signal_saves_checkpoint(sig: str, tmp_path: Path) -> None:
+    """A real Ctrl-C (or SIGTERM) in the middle of ``hmrc train``: a checkpoint, then one line naming
+    it and the --resume command; exit 130, no traceback; the run resumes from that checkpoint. The
+    signal goes once the first checkpoint is complete (``latest`` exists), whatever the machine's speed."""
+    proc = start_train(tmp_path, "c", HP)
+    ck = tmp_path / "c" / "checkpoints"
     try:
-        ck = tmp_path / "c" / "checkpoints"
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not list(ck.glob("step_*")):  # well into training
-            time.sleep(0.2)
-        proc.send_signal(signal.SIGINT)
+        wait_for((ck / "latest").exists, proc, "its first checkpoint")
+        proc.send_signal(getattr(signal, sig))
         _, err = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
@@ -202,3 +189,168 @@ def test_ctrl_c_of_train_says_how_to_resume(tmp_path: Path) -> None:
     assert lines[-1].startswith("[hmrc train] interrupted at "), err
     assert f"checkpoint {ck / newest}" in lines[-1]
     assert lines[-1].endswith(f"continue with: hmrc train --resume {tmp_path / 'c'} --allow-pickle"), err
+    trainer = sb3_trainer.Trainer(json_safe_yaml(tmp_path / "c"), tmp_path / "c", resume=True)
+    assert trainer.resumed_from == ck / newest and trainer.env_steps == int(newest[5:])
+
+
+def _complete(d: Path) -> bool:
+    """``d`` is a whole model directory: its meta.json and every model zip it lists read back intact."""
+    try:
+        for name in json.loads((d / "meta.json").read_text())["models"]:
+            with zipfile.ZipFile(d / name) as z:
+                if z.testzip() is not None:
+                    return False
+    except (OSError, ValueError, KeyError, zipfile.BadZipFile):
+        return False
+    return True
+
+
+class _SignalAt:
+    """Send this process a real SIGINT at the ``k``-th line event (any module) of the block, or
+    with ``k=None`` only record the file of every line event (``files``)."""
+
+    def __init__(self, k: int | None = None) -> None:
+        self.k, self.files = k, []
+
+    def _trace(self, frame, event, arg):
+        if self.k is not None and len(self.files) >= self.k:
+            return None
+        if event == "line":
+            self.files.append(Path(frame.f_code.co_filename).name)
+            if len(self.files) == self.k:
+                signal.raise_signal(signal.SIGINT)
+        return self._trace
+
+    def __enter__(self) -> _SignalAt:
+        sys.settrace(self._trace)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        sys.settrace(None)
+
+
+def _interrupted(call, k: int) -> bool:
+    """Whether ``call()`` with a SIGINT at its ``k``-th line event ends in KeyboardInterrupt."""
+    try:
+        with _SignalAt(k):
+            call()
+    except KeyboardInterrupt:
+        return True
+    return False
+
+
+def _moments(call, files: tuple[str, ...], stride: int, others: int) -> list[int]:
+    """Line events of ``call()`` to send a signal at: every ``stride``-th one in ``files`` (the code
+    that writes, renames and deletes), and ``others`` spread over all the rest (torch, zipfile, json)."""
+    call()  # the first call imports modules: the ones after it run the same lines
+    with _SignalAt() as rec:
+        call()
+    ours = [k for k, f in enumerate(rec.files, 1) if f in files][::stride]
+    return sorted({*ours, *range(1, len(rec.files), max(1, len(rec.files) // others))})
+
+
+@pytest.mark.slow
+def test_a_signal_at_any_moment_of_a_checkpoint_leaves_a_whole_one(run_dir: Path, tmp_path: Path) -> None:
+    """Ctrl-C at any line of ``checkpoint()`` (filling the copy, renaming it in, ``latest``, deleting the
+    oldest) or of ``save(best)``: KeyboardInterrupt comes out (at once, or once the renames are done),
+    ``latest`` names a whole checkpoint, the previous one or the new one, every ``step_*`` is whole, and
+    ``best/`` is the old or the new one, never missing. The next checkpoint (what ``hmrc train`` writes on
+    Ctrl-C) is the new one."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)  # Python's, whatever pytest set
+    try:
+        run = Path(shutil.copytree(run_dir, tmp_path / "r"))
+        ck = run / "checkpoints"
+        trainer = sb3_trainer.Trainer(json_safe_yaml(run), run, resume=True)
+        m = trainer.models[0]
+
+        def bumped_checkpoint():
+            m.num_timesteps += 4  # a new step: a new checkpoint name, and the oldest one deleted
+            return trainer.checkpoint()
+
+        for k in _moments(bumped_checkpoint, ("common.py", "sb3_trainer.py", "shutil.py"), 6, 10):
+            before = (ck / "latest").read_text().strip()
+            assert _interrupted(bumped_checkpoint, k), f"the signal at line event {k} was lost"
+            name = f"step_{trainer.env_steps:010d}"
+            latest = (ck / "latest").read_text().strip()
+            assert latest in (before, name) and _complete(ck / latest), (k, latest)
+            assert all(_complete(p) for p in ck.glob("step_*")), (k, sorted(p.name for p in ck.iterdir()))
+            assert trainer.checkpoint() == ck / name and (ck / "latest").read_text().strip() == name
+            assert _complete(ck / name)
+        for k in _moments(lambda: trainer.save(run / "best"), ("common.py",), 2, 5):
+            assert _interrupted(lambda: trainer.save(run / "best"), k), f"the signal at line event {k} was lost"
+            assert _complete(run / "best"), (k, sorted(p.name for p in run.iterdir()))
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@pytest.fixture
+def python_sigint():
+    """Python's own Ctrl-C handler (KeyboardInterrupt) for the test, whatever the runner set."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+def test_deferred_signals_hold_a_signal_at_any_moment_and_deliver_it_once(python_sigint) -> None:
+    """A SIGINT at any line event of two nested blocks (and of their own set-up and clean-up) ends in
+    exactly one KeyboardInterrupt, with the handlers and the module state as before; inside, the
+    body runs to its end."""
+    from train import common
+
+    done = []
+
+    def call():
+        with common.deferred_signals():
+            with common.deferred_signals():
+                done.append(1)
+            done.append(2)
+
+    call()
+    with _SignalAt() as rec:
+        call()
+    handlers = [signal.getsignal(s) for s in common.STOP_SIGNALS]
+    for k in range(1, len(rec.files) + 1):
+        assert _interrupted(call, k), f"the signal at line event {k} ({rec.files[k - 1]}) was lost"
+        assert [signal.getsignal(s) for s in common.STOP_SIGNALS] == handlers and common._held is None, k
+    with pytest.raises(KeyboardInterrupt):
+        with common.deferred_signals():
+            signal.raise_signal(signal.SIGINT)
+            done.append("after the signal")
+    assert done[-1] == "after the signal"
+    with common.deferred_signals(reraise=False) as held:
+        signal.raise_signal(signal.SIGINT)
+    assert held == [signal.SIGINT]
+
+
+def test_interrupt_before_training_says_there_is_no_checkpoint(tmp_path: Path, monkeypatch, capsys) -> None:
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("train.sb3_train.Trainer", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train("td3", "centralised", "paper", 200, out=tmp_path, hp=HP, run_name="r")
+    assert capsys.readouterr().err.strip() == "[hmrc train] interrupted before training: no checkpoint yet"
+
+
+def test_a_second_signal_while_the_last_checkpoint_is_written_is_ignored(
+    tmp_path: Path, monkeypatch, capsys, python_sigint
+) -> None:
+    """Ctrl-C, then Ctrl-C again while ``hmrc train`` writes its last checkpoint: it is written whole,
+    and the one line says where; one KeyboardInterrupt comes out."""
+    save = sb3_trainer.Trainer.save
+
+    def learn(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    def save_interrupted(self, *args, **kwargs):
+        signal.raise_signal(signal.SIGINT)  # the second Ctrl-C, before the copy is written
+        return save(self, *args, **kwargs)
+
+    monkeypatch.setattr(sb3_trainer.Trainer, "learn", learn)
+    monkeypatch.setattr(sb3_trainer.Trainer, "save", save_interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        train("td3", "centralised", "paper", 200, out=tmp_path, hp=HP, run_name="r")
+    ck = tmp_path / "r" / "checkpoints"
+    assert (ck / "latest").read_text().strip() == "step_0000000000" and _complete(ck / "step_0000000000")
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("[hmrc train] interrupted at 0 env steps: checkpoint ") and len(err.splitlines()) == 1, err
