@@ -222,11 +222,12 @@ class _SignalAt:
         return self._trace
 
     def __enter__(self) -> _SignalAt:
+        self.previous = sys.gettrace()  # (a coverage tool's, say: put back after)
         sys.settrace(self._trace)
         return self
 
     def __exit__(self, *exc) -> None:
-        sys.settrace(None)
+        sys.settrace(self.previous)
 
 
 def _interrupted(call, k: int) -> bool:
