@@ -227,7 +227,9 @@ class HMRCParallelEnv(ParallelEnv):
         self.observation = observation
         self.render_mode = render_mode
         # One observation copy per agent, plus the buffer.
-        self.simulator = Simulator(p, 1, observation, obs_copies=p.n_robots + 1, memory_budget_gib=memory_budget_gib)
+        self.simulator = Simulator(
+            p, 1, observation, obs_copies=p.n_robots + 1, info_rows=True, memory_budget_gib=memory_budget_gib
+        )
         self.possible_agents = [f"robot_{i}" for i in range(p.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -287,8 +289,9 @@ class HMRCParallelEnv(ParallelEnv):
         obs = self._observations()
         self._J = 0.0
         self._ref = cached_reference(self.episode_params, self.sampled_systems()) if self.optimum_info else None
-        N = self.params.n_robots
-        infos = self._infos(np.zeros(N), 0.0, 0.0, np.zeros(N), np.zeros(N, bool))
+        zeros = [0.0] * self.params.n_robots
+        quantities = np.concatenate(sim.info_quantities(), axis=1)[0]
+        infos = self._infos(quantities, zeros, 0.0, 0.0, zeros, [False] * len(zeros))
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -297,22 +300,28 @@ class HMRCParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended (or before reset): call reset() first")
         u = self._joint_action(actions)
-        beyond = None
-        if self.scaling is not None:  # action units -> newtons (hmrc_env.scaling)
-            u, beyond = self.scaling.forces(u)
-            beyond = beyond.reshape(self.params.n_robots, -1).any(axis=1)
-        res = self.simulator.step(u[None])
+        scaling = self.scaling
+        if scaling is not None:  # action units -> newtons (hmrc_env.scaling)
+            u, beyond = scaling.forces(u)
+        res = self.simulator.step_one(u)
         obs = self._observations()
-        truncated = bool(res.truncated[0])
-        costs = res.costs[0]
-        self._J += float(costs[0] if self._team else costs.sum())
-        clipped = res.clipped[0] if beyond is None else beyond | res.clipped[0]
-        infos = self._infos(costs, float(res.cost_position[0]), float(res.cost_velocity[0]), res.cost_force[0], clipped)
-        if self.scaling is None:
-            rewards = dict(zip(self.agents, (-costs).tolist(), strict=True))
+        truncated = res.truncated
+        self._J += res.total
+        costs = res.robot_costs
+        clipped = res.clipped
+        if scaling is not None:
+            beyond = beyond.reshape(self.params.n_robots, -1).any(axis=1).tolist()
+            clipped = [a or b for a, b in zip(beyond, clipped, strict=True)]
+        if costs is None:  # team: every robot's cost is the team's
+            costs = [res.total] * len(clipped)
+            r = -res.total if scaling is None else -res.total / scaling.cost_unit
+            rewards = dict.fromkeys(self.agents, r)
+        elif scaling is None:
+            rewards = {a: -c for a, c in zip(self.agents, costs, strict=True)}
         else:
-            unit = self.scaling.cost_unit
-            rewards = {a: -c / unit for a, c in zip(self.agents, costs.tolist(), strict=True)}
+            unit = scaling.cost_unit
+            rewards = {a: -c / unit for a, c in zip(self.agents, costs, strict=True)}
+        infos = self._infos(res.info, costs, res.cost_position, res.cost_velocity, res.cost_force, clipped)
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, truncated)
         if truncated:
@@ -353,38 +362,40 @@ class HMRCParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------------------ helpers
     def _observations(self) -> dict[str, np.ndarray]:
         """One new read-only observation array, shared by every agent (they all see the same vector)."""
-        o = self.simulator.observe(np.empty((1, self.simulator.n_obs), np.float32))[0]
+        sim = self.simulator
+        if sim.observation == "output" and not sim._noisy:
+            o = sim._x1.take(sim._obs_rows).astype(np.float32)  # observe()'s gather, for B = 1
+        else:
+            o = sim.observe(np.empty((1, sim.n_obs), np.float32))[0]
         if self.scaling is not None:
             o = o / self.scaling.obs
         o.flags.writeable = False
         return dict.fromkeys(self.agents, o)
 
     def _infos(
-        self, costs: np.ndarray, c_pos: float, c_vel: float, c_force: np.ndarray, clipped: np.ndarray
+        self,
+        quantities: np.ndarray,
+        costs: list[float],
+        c_pos: float,
+        c_vel: float,
+        c_force: list[float],
+        clipped: list[bool],
     ) -> dict[str, dict[str, Any]]:
         """Every agent's info, with its own arrays; reset passes zero costs (same keys and types).
 
-        The arrays are built for all agents at once: agent i's are rows i of ``(N, dim)`` arrays,
-        views that share no memory with another agent's."""
-        sim, N = self.simulator, self.params.n_robots
-        l1, xd, xd1 = sim.info_quantities()
-        forces = sim.u_prev[0].astype(np.float32).reshape(N, -1)
-        columns = (
-            self.agents,
-            l1.repeat(N, axis=0),
-            xd.repeat(N, axis=0),
-            xd1.repeat(N, axis=0),
-            c_force.tolist(),
-            costs.tolist(),
-            clipped.tolist(),
-            forces,
-        )
-        # One template per call, copied per agent (a dict copy and seven stores beat building a dict).
+        ``quantities`` is ``[human force, x_d, x_d1]`` ``(3 dim,)``. The arrays are built for all
+        agents at once: agent i's are rows i of ``(N, dim)`` arrays, views that share no memory with
+        another agent's."""
+        sim, N, d = self.simulator, self.params.n_robots, self.params.dim
+        l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)  # each (N, dim)
+        forces = sim._uc1.astype(np.float32).reshape(N, d)
+        # One template per call, copied per agent (a dict copy and a few stores beat building a dict).
         base = dict.fromkeys(_INFO_KEYS)
         base["cost_position"], base["cost_velocity"], base["J"] = c_pos, c_vel, self._J
         if self._ref is not None:
             base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
         infos = {}
+        columns = (self.agents, l1, xd, xd1, c_force, costs, clipped, forces)
         for a, h, x, x1, cf, c, cl, f in zip(*columns, strict=True):
             info = base.copy()
             info["human_force"], info["x_d"], info["x_d1"] = h, x, x1

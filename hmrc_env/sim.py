@@ -11,6 +11,7 @@ import math
 import numbers
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -66,6 +67,23 @@ _clip = getattr(getattr(np, "_core", None) and np._core.umath, "clip", np.clip)
 
 def _sum0(a: np.ndarray) -> np.ndarray:
     return np.add.reduce(a, axis=0)  # the ufunc itself: no wrapper overhead on the hot path
+
+
+def _sum1(a: np.ndarray) -> np.ndarray:
+    return np.add.reduce(a, axis=1)
+
+
+class OneStep(NamedTuple):
+    """What :meth:`Simulator.step_one` produced, as Python numbers (see :class:`StepResult`)."""
+
+    total: float  # the team's cost, or the sum of the robots' individual costs
+    robot_costs: list[float] | None  # each robot's cost under individual costs, else None
+    cost_position: float
+    cost_velocity: float
+    cost_force: list[float]
+    clipped: list[bool]
+    truncated: bool
+    info: np.ndarray  # (3 dim,) [human force, x_d, x_d1] at the new sample (absolute positions)
 
 
 def psd_factor(M: np.ndarray, what: str) -> np.ndarray:
@@ -168,6 +186,8 @@ class Simulator:
 
     ``cost_terms=False`` computes only each robot's total cost (faster; team scenarios).
     ``obs_copies``: observation vectors the caller keeps per env (for the memory estimate).
+    ``info_rows``: the step table also gives the info quantities of the new sample, for
+    :meth:`step_one` (the ``ParallelEnv``'s step).
     ``memory_budget_gib``: the estimated allocation above which construction raises ``ValueError``
     (see :mod:`hmrc_env.limits`). Construction also rejects motion that would leave the float32
     range of the observations (:func:`hmrc_env.limits.check_representable`).
@@ -185,6 +205,7 @@ class Simulator:
         cost_terms: bool = True,
         *,
         obs_copies: int = 3,
+        info_rows: bool = False,
         memory_budget_gib: float = limits.DEFAULT_MEMORY_BUDGET_GIB,
     ) -> None:
         num_envs = integer("num_envs", num_envs)
@@ -201,7 +222,12 @@ class Simulator:
         self._team = params.cost == "team"
         self._tables = Tables(params, cost_terms or not self._team)  # individual costs need the terms
         self._mode = self._tables.mode
-        limits.check_memory(params, B, self._tables.rows, obs_copies, float(memory_budget_gib))
+        # With info_rows the table also gives (human force, x_d, x_d1) at the new sample (3 dim rows
+        # after the cost rows): one product steps the state, the cost and the infos. Not for a human
+        # varying in time: the new sample's human force is then the next step's system's.
+        self._cost_end = self._tables.rows
+        rows = self._cost_end + (3 * lay.dim if info_rows and not params.time_varying else 0)
+        limits.check_memory(params, B, rows, obs_copies, float(memory_budget_gib))
         limits.check_representable(params)
         self.n_obs = (lay.n if observation == "state" else lay.n_y) + lay.n_u
         self.n_steps = params.n_steps
@@ -214,7 +240,7 @@ class Simulator:
         S, T = self._profile[0].shape[0], (self.n_steps if params.time_varying else 1)
         self._S = S
         self._sys = np.zeros((E, T), dtype=np.int64) + np.arange(E)[:, None] * S + self._profile[1][None, :T]
-        self._WT = np.zeros((E * S, self._tables.rows, n + m))
+        self._WT = np.zeros((E * S, rows, n + m))
         self._INFO = np.zeros((E * S, 3 * lay.dim, n))  # rows: human force, x_d, x_d1 (from the target)
         self._z0 = np.zeros((E, n))
         self._scales = np.ones((E, len(model.SCALE_FIELDS)))
@@ -236,6 +262,9 @@ class Simulator:
         self._WT_one = self._WT[self._sys[0, 0]] if one else None
         self._INFO_one = self._INFO[self._sys[0, 0]] if one else None
         self._xt2 = np.tile(params.x_target, 2)
+        self._info_off = np.r_[np.zeros(lay.dim), self._xt2]  # info rows are from the target
+        # step_one's 1-D views of env 0's [z; u_prev], z and u_prev (fixed: XT is never reallocated)
+        self._x1, self._z1, self._uc1 = self.XT[:, 0], self.XT[:n, 0], self.XT[n:, 0]
         self._obs_rows = np.r_[np.arange(2 * lay.dim), np.arange(n)[lay.w1], np.arange(n, n + m)]
         self.k = np.zeros(B, dtype=np.int64)
         # Sensor noise, drawn NOISE_CHUNK rows at a time from each env's generator (the same stream
@@ -285,10 +314,13 @@ class Simulator:
             A, Bm = model.state_matrices(p, m, p.Kp * kp, p.Kd * kd, U1)
             what = _describe(p) if self._shared else _describe(model.episode_params(p, sc[0]), "a drawn human: ")
             slots = (e[:, None] * S + np.arange(S)).ravel()
-            self._WT[slots] = self._tables.build(A, Bm, what)
+            R = self._cost_end
+            self._WT[slots, :R] = self._tables.build(A, Bm, what)
             self._INFO[slots, : lay.dim] = m[:, None, None] * A[:, lay.vel]  # m xdd - sum f = l1
             self._INFO[slots, lay.dim : 2 * lay.dim, lay.w] = p.V1
             self._INFO[slots, 2 * lay.dim :, lay.w1] = p.V2
+            if self._WT.shape[1] > R:  # info_rows: INFO z+ = (INFO WT_z) [z; u]
+                self._WT[slots, R:] = self._INFO[slots] @ self._WT[slots, : lay.n]
             if self._shared:
                 self._z0[e] = model.initial_state(p)
                 continue
@@ -396,7 +428,7 @@ class Simulator:
         # YT = [z+; F_1 X; ...] (see Tables); each cost integral is |F_j X|^2.
         YT = WT @ XT if WT.ndim == 2 else np.einsum("bji,ib->jb", WT, XT)
         c_pos = c_vel = c_force = robot_costs = None
-        FX = YT[n:]
+        FX = YT[n : self._cost_end]
         FX2 = FX * FX
         if self._mode == "full":
             total = _sum0(FX2)
@@ -430,6 +462,47 @@ class Simulator:
                 self._draw_noise(refill)
         team = total if self._team else None
         return StepResult(team, robot_costs, p.n_robots, c_pos, c_vel, c_force, flags, k >= self.n_steps)
+
+    def step_one(self, u: np.ndarray) -> OneStep:
+        """:meth:`step` of a single env (B = 1, built with ``info_rows``), for the ``ParallelEnv``:
+        forces ``u`` ``(n_u,)`` float64 [N], results as Python numbers and the info rows. The same
+        operations on the same tables as :meth:`step`, in fewer NumPy calls (each one costs more than
+        its arithmetic at this size): the outputs are bit-identical to :meth:`step`'s."""
+        p, n, R, k = self.params, self._n, self._cost_end, self.k
+        uc = self._uc1
+        _clip(u, -p.force_limit, p.force_limit, out=uc)
+        flags = uc != u
+        if p.dim > 1:
+            flags = flags.reshape(p.n_robots, p.dim).any(axis=1)
+        # y = [z+; F_1 X; F_2 X; info] (see Tables)
+        if self._WT_one is not None:
+            y = self._WT_one @ self._x1
+        else:  # the time-varying human's system of this step, in step's einsum (the same rounding)
+            y = np.einsum("bji,ib->jb", self._select(self._WT), self.XT)[:, 0]
+        F = y[n:R]
+        F2 = F * F
+        c_pos, c_vel = _sum1(F2.reshape(2, -1)).tolist()  # position and velocity factors, 2 n rows each
+        sq = uc * uc
+        if p.dim > 1:
+            sq = sq.reshape(p.n_robots, p.dim).sum(axis=1)
+        c_force = sq * self._dtR
+        if self._team:
+            total = p.q_pos * c_pos + p.q_vel * c_vel + float(np.add.reduce(c_force))
+            costs = None
+        else:
+            rc = self._qp * c_pos + self._qv * c_vel + c_force  # step's expression
+            total, costs = float(np.add.reduce(rc)), rc.tolist()
+        if not math.isfinite(c_pos + c_vel + total):
+            self._diverged(np.array([total]))
+        self._z1[:] = y[:n]
+        k += 1
+        if self._noisy and k[0] - self._chunk0[0] >= self._noise.shape[1]:
+            self._draw_noise(self._all)
+        if self._WT_one is not None:
+            info = y[R:] + self._info_off
+        else:
+            info = np.concatenate(self.info_quantities(), axis=1)[0]
+        return OneStep(total, costs, c_pos, c_vel, c_force.tolist(), flags.tolist(), bool(k[0] >= self.n_steps), info)
 
     def _diverged(self, total: np.ndarray) -> None:
         bad = np.flatnonzero(~np.isfinite(total))
