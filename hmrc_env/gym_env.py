@@ -18,7 +18,7 @@ class HMRCJointEnv(gymnasium.Env):
 
     * Observation: the robots' common observation ``[y, previous forces]`` (float32).
     * Action: the joint force ``[f_1, ..., f_N]`` in newtons, ``Box(-force_limit, force_limit,
-      (N dim,), float32)`` (``normalize=True``: in units of ``force_scale``, ``Box(-1, 1)``).
+      (N dim,), float32)`` (``normalize=True``: in units of each robot's force scale ``s_i``, ``Box(-1, 1)``).
     * Reward: the team reward; with ``cost="individual"`` the sum of the robots' rewards.
     * ``truncated`` at the horizon, never ``terminated``. ``info`` holds the team ``cost``, the
       human's force, both references, the cost terms, ``force_clipped`` (any robot) and the

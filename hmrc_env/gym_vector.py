@@ -21,7 +21,7 @@ from gymnasium.vector.utils import batch_space
 from hmrc_env.optimum import cached_reference
 from hmrc_env.parallel import env_params, resolve_optimum_info
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import FORCE_SCALE, Scaling
+from hmrc_env.scaling import Scaling
 from hmrc_env.sim import OBSERVATIONS, Simulator
 
 __all__ = ["HMRCGymVectorEnv"]
@@ -56,7 +56,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         observation: str = "output",
         max_cycles: int | None = None,
         normalize: bool = False,
-        force_scale: float | None = None,
+        force_scale: float | Sequence[float] | None = None,
         optimum_info: bool | None = None,
         **overrides: Any,
     ) -> None:
@@ -68,8 +68,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         self.sim = Simulator(p, num_envs, observation, cost_terms=False)
         self.num_envs = num_envs
         self.optimum_info = resolve_optimum_info(optimum_info, p)
-        scale = FORCE_SCALE if force_scale is None else force_scale
-        self.scaling = Scaling.of(p, observation, scale) if normalize else None
+        self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
         bound = 1.0 if normalize else p.force_limit
         self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.sim.n_obs,), np.float32)
         self.single_action_space = gymnasium.spaces.Box(-bound, bound, (p.n_robots * p.dim,), np.float32)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import operator
 import warnings
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
@@ -16,7 +17,7 @@ from hmrc_env import model
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import FORCE_SCALE, Scaling
+from hmrc_env.scaling import Scaling
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, Simulator, check_seed
 
@@ -88,7 +89,7 @@ class HMRCParallelEnv(ParallelEnv):
     Robot i's force ``f_i`` in newtons (a ``dim``-vector). A finite value beyond ``force_limit``
     is clipped per component (actuator saturation) and ``infos[agent]["force_clipped"]`` is
     True. NaN or inf, a wrong shape, or a missing or unknown agent raise ``ValueError`` naming
-    the agent. With ``normalize=True`` (below) the action is ``a = f / force_scale`` instead.
+    the agent. With ``normalize=True`` (below) robot i's action is ``a_i = f_i / s_i`` instead.
 
     ## Observation space
 
@@ -112,12 +113,15 @@ class HMRCParallelEnv(ParallelEnv):
 
     The same physics in O(1) numbers, for off-the-shelf learners (``hmrc_env.scaling``):
 
-    * action ``a`` in ``[-1, 1]^dim`` is the force ``force_scale * a`` (``force_scale`` = 10 N by
-      default, above the optimum's 7.8 N peak on ``paper``); ``|a| > 1`` is clipped to 1 and
-      reported as ``force_clipped``; ``force_limit`` still applies;
+    * robot i's action ``a_i`` in ``[-1, 1]^dim`` is the force ``s_i a_i``, by default
+      ``s_i = 10 N sqrt(R_min / R_i)`` (``env.scaling.force``): every robot's action unit costs
+      the same, ``R_i s_i^2 = R_min (10 N)^2`` (``paper``: 3.16 N and 10 N, above the optimum's
+      0.78 N and 7.8 N peaks). ``force_scale`` gives one scale [N] for every robot, or one per
+      robot. ``|a| > 1`` is clipped to 1 and reported as ``force_clipped``; ``force_limit`` still
+      applies;
     * observations are divided entrywise by ``env.scaling.obs``: velocities by ``x_scale`` per
       second, positions and reference states by ``x_scale = max |x_start - x_target|`` (0.2 m on
-      ``paper``), forces by ``force_scale``;
+      ``paper``), robot i's forces by ``s_i``;
     * rewards are the exact negative cost in units of ``env.scaling.cost_unit = J* / n_steps``
       (the nominal episode's optimum's mean cost per step), so on a fixed-system scenario an
       episode's mean reward per step is exactly ``-J/J*``.
@@ -177,10 +181,10 @@ class HMRCParallelEnv(ParallelEnv):
     raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
     horizon must be a whole number of control periods), and so do parameters whose motion would
     leave the float32 range of the observations within the horizon (``hmrc_env.limits``).
-    ``max_cycles`` (steps) and ``horizon`` together are an error; ``force_scale`` (N) needs
-    ``normalize=True``. ``memory_budget_gib``: the estimated memory of the simulator and the
-    observations (from ``n_robots``, ``horizon / dt``) above which construction raises
-    ``ValueError`` with the estimate.
+    ``max_cycles`` (steps) and ``horizon`` together are an error; ``force_scale`` (N: one number,
+    or one per robot; default per robot, above) needs ``normalize=True``. ``memory_budget_gib``:
+    the estimated memory of the simulator and the observations (from ``n_robots``,
+    ``horizon / dt``) above which construction raises ``ValueError`` with the estimate.
     ``reset(seed=None, options=None)``: ``seed`` is None or a Python or NumPy integer >= 0 (else
     ``TypeError``/``ValueError`` naming ``seed``). The env takes no reset options; any given are
     reported with a warning (PettingZoo's API test passes a dummy one, so they are not an error).
@@ -202,7 +206,7 @@ class HMRCParallelEnv(ParallelEnv):
         render_mode: str | None = None,
         max_cycles: int | None = None,
         normalize: bool = False,
-        force_scale: float | None = None,
+        force_scale: float | Sequence[float] | None = None,
         optimum_info: bool | None = None,
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
@@ -221,8 +225,7 @@ class HMRCParallelEnv(ParallelEnv):
         # The learner-friendly units (hmrc_env.scaling); None in SI units.
         if force_scale is not None and not normalize:
             raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
-        scale = FORCE_SCALE if force_scale is None else force_scale
-        self.scaling = Scaling.of(p, observation, scale) if normalize else None
+        self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
         self.scenario = scenario if isinstance(scenario, str) else "custom"
         self.observation = observation
         self.render_mode = render_mode
