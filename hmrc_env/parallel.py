@@ -25,7 +25,8 @@ __all__ = ["HMRCParallelEnv", "env_params"]
 
 _NDARRAY = {np.ndarray}
 _DTYPE = operator.attrgetter("dtype")
-_REAL = set("iuf")
+#: Real dtypes: a joint action of these is converted in one go (others go through the checked loop).
+_REAL = frozenset(map(np.dtype, np.typecodes["AllInteger"] + np.typecodes["Float"]))
 #: Every agent's info keys, in order (J_star and J_ratio only with optimum_info).
 _INFO_KEYS = ("human_force", "x_d", "x_d1", "cost_position", "cost_velocity", "cost_force", "cost")
 _INFO_KEYS += ("force_clipped", "force", "J")
@@ -252,6 +253,8 @@ class HMRCParallelEnv(ParallelEnv):
         self._np_random: np.random.Generator | None = None
         self._renderer = None
         self._J = 0.0  # the episode's cost so far (team, or summed individual costs)
+        self._plain_output = observation == "output" and not self.simulator._noisy
+        self._info_template = dict.fromkeys(_INFO_KEYS)
         self._ref = None  # this episode's hmrc_env.optimum.Reference, with optimum_info
         if self.optimum_info and p.randomization is None:  # one solve for every episode: refuse now if it fails
             cached_reference(self.episode_params, self.sampled_systems())
@@ -366,7 +369,7 @@ class HMRCParallelEnv(ParallelEnv):
     def _observations(self) -> dict[str, np.ndarray]:
         """One new read-only observation array, shared by every agent (they all see the same vector)."""
         sim = self.simulator
-        if sim.observation == "output" and not sim._noisy:
+        if self._plain_output:
             o = sim._x1.take(sim._obs_rows).astype(np.float32)  # observe()'s gather, for B = 1
         else:
             o = sim.observe(np.empty((1, sim.n_obs), np.float32))[0]
@@ -393,7 +396,7 @@ class HMRCParallelEnv(ParallelEnv):
         l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)  # each (N, dim)
         forces = sim._uc1.astype(np.float32).reshape(N, d)
         # One template per call, copied per agent (a dict copy and a few stores beat building a dict).
-        base = dict.fromkeys(_INFO_KEYS)
+        base = self._info_template.copy()
         base["cost_position"], base["cost_velocity"], base["J"] = c_pos, c_vel, self._J
         if self._ref is not None:
             base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
@@ -417,7 +420,7 @@ class HMRCParallelEnv(ParallelEnv):
             missing = sorted(set(self.agents) - set(actions))
             raise ValueError(f"actions: unknown agent(s) {unknown}, missing agent(s) {missing}; expected {self.agents}")
         values = self._in_order(actions)
-        if set(map(type, values)) == _NDARRAY and {t.kind for t in set(map(_DTYPE, values))} <= _REAL:
+        if set(map(type, values)) == _NDARRAY and set(map(_DTYPE, values)) <= _REAL:
             try:
                 u = np.array(values, dtype=np.float64)
             except ValueError:  # ragged shapes: the loop below names the robot

@@ -69,10 +69,6 @@ def _sum0(a: np.ndarray) -> np.ndarray:
     return np.add.reduce(a, axis=0)  # the ufunc itself: no wrapper overhead on the hot path
 
 
-def _sum1(a: np.ndarray) -> np.ndarray:
-    return np.add.reduce(a, axis=1)
-
-
 class OneStep(NamedTuple):
     """What :meth:`Simulator.step_one` produced, as Python numbers (see :class:`StepResult`)."""
 
@@ -481,7 +477,7 @@ class Simulator:
             y = np.einsum("bji,ib->jb", self._select(self._WT), self.XT)[:, 0]
         F = y[n:R]
         F2 = F * F
-        c_pos, c_vel = _sum1(F2.reshape(2, -1)).tolist()  # position and velocity factors, 2 n rows each
+        c_pos, c_vel = np.add.reduce(F2.reshape(2, -1), axis=1).tolist()  # position, velocity: 2 n rows each
         sq = uc * uc
         if p.dim > 1:
             sq = sq.reshape(p.n_robots, p.dim).sum(axis=1)
@@ -498,7 +494,7 @@ class Simulator:
         k += 1
         if self._noisy and k[0] - self._chunk0[0] >= self._noise.shape[1]:
             self._draw_noise(self._all)
-        if self._WT_one is not None:
+        if self._WT.shape[1] > R:  # the folded info rows
             info = y[R:] + self._info_off
         else:
             info = np.concatenate(self.info_quantities(), axis=1)[0]
