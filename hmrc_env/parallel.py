@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import operator
 import warnings
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
@@ -16,7 +17,7 @@ from hmrc_env import model
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import FORCE_SCALE, Scaling
+from hmrc_env.scaling import Scaling
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, Simulator, check_seed
 
@@ -24,7 +25,8 @@ __all__ = ["HMRCParallelEnv", "env_params"]
 
 _NDARRAY = {np.ndarray}
 _DTYPE = operator.attrgetter("dtype")
-_REAL = set("iuf")
+#: Real dtypes: a joint action of these is converted in one go (others go through the checked loop).
+_REAL = frozenset(map(np.dtype, np.typecodes["AllInteger"] + np.typecodes["Float"]))
 #: Every agent's info keys, in order (J_star and J_ratio only with optimum_info).
 _INFO_KEYS = ("human_force", "x_d", "x_d1", "cost_position", "cost_velocity", "cost_force", "cost")
 _INFO_KEYS += ("force_clipped", "force", "J")
@@ -88,7 +90,7 @@ class HMRCParallelEnv(ParallelEnv):
     Robot i's force ``f_i`` in newtons (a ``dim``-vector). A finite value beyond ``force_limit``
     is clipped per component (actuator saturation) and ``infos[agent]["force_clipped"]`` is
     True. NaN or inf, a wrong shape, or a missing or unknown agent raise ``ValueError`` naming
-    the agent. With ``normalize=True`` (below) the action is ``a = f / force_scale`` instead.
+    the agent. With ``normalize=True`` (below) robot i's action is ``a_i = f_i / s_i`` instead.
 
     ## Observation space
 
@@ -112,12 +114,15 @@ class HMRCParallelEnv(ParallelEnv):
 
     The same physics in O(1) numbers, for off-the-shelf learners (``hmrc_env.scaling``):
 
-    * action ``a`` in ``[-1, 1]^dim`` is the force ``force_scale * a`` (``force_scale`` = 10 N by
-      default, above the optimum's 7.8 N peak on ``paper``); ``|a| > 1`` is clipped to 1 and
-      reported as ``force_clipped``; ``force_limit`` still applies;
+    * robot i's action ``a_i`` in ``[-1, 1]^dim`` is the force ``s_i a_i``, by default
+      ``s_i = 10 N sqrt(R_min / R_i)`` (``env.scaling.force``): every robot's action unit costs
+      the same, ``R_i s_i^2 = R_min (10 N)^2`` (``paper``: 3.16 N and 10 N, above the optimum's
+      0.78 N and 7.8 N peaks). ``force_scale`` gives one scale [N] for every robot, or one per
+      robot. ``|a| > 1`` is clipped to 1 and reported as ``force_clipped``; ``force_limit`` still
+      applies;
     * observations are divided entrywise by ``env.scaling.obs``: velocities by ``x_scale`` per
       second, positions and reference states by ``x_scale = max |x_start - x_target|`` (0.2 m on
-      ``paper``), forces by ``force_scale``;
+      ``paper``), robot i's forces by ``s_i``;
     * rewards are the exact negative cost in units of ``env.scaling.cost_unit = J* / n_steps``
       (the nominal episode's optimum's mean cost per step), so on a fixed-system scenario an
       episode's mean reward per step is exactly ``-J/J*``.
@@ -177,10 +182,10 @@ class HMRCParallelEnv(ParallelEnv):
     raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
     horizon must be a whole number of control periods), and so do parameters whose motion would
     leave the float32 range of the observations within the horizon (``hmrc_env.limits``).
-    ``max_cycles`` (steps) and ``horizon`` together are an error; ``force_scale`` (N) needs
-    ``normalize=True``. ``memory_budget_gib``: the estimated memory of the simulator and the
-    observations (from ``n_robots``, ``horizon / dt``) above which construction raises
-    ``ValueError`` with the estimate.
+    ``max_cycles`` (steps) and ``horizon`` together are an error; ``force_scale`` (N: one number,
+    or one per robot; default per robot, above) needs ``normalize=True``. ``memory_budget_gib``:
+    the estimated memory of the simulator and the observations (from ``n_robots``,
+    ``horizon / dt``) above which construction raises ``ValueError`` with the estimate.
     ``reset(seed=None, options=None)``: ``seed`` is None or a Python or NumPy integer >= 0 (else
     ``TypeError``/``ValueError`` naming ``seed``). The env takes no reset options; any given are
     reported with a warning (PettingZoo's API test passes a dummy one, so they are not an error).
@@ -202,7 +207,7 @@ class HMRCParallelEnv(ParallelEnv):
         render_mode: str | None = None,
         max_cycles: int | None = None,
         normalize: bool = False,
-        force_scale: float | None = None,
+        force_scale: float | Sequence[float] | None = None,
         optimum_info: bool | None = None,
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
@@ -221,13 +226,14 @@ class HMRCParallelEnv(ParallelEnv):
         # The learner-friendly units (hmrc_env.scaling); None in SI units.
         if force_scale is not None and not normalize:
             raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
-        scale = FORCE_SCALE if force_scale is None else force_scale
-        self.scaling = Scaling.of(p, observation, scale) if normalize else None
+        self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
         self.scenario = scenario if isinstance(scenario, str) else "custom"
         self.observation = observation
         self.render_mode = render_mode
         # One observation copy per agent, plus the buffer.
-        self.simulator = Simulator(p, 1, observation, obs_copies=p.n_robots + 1, memory_budget_gib=memory_budget_gib)
+        self.simulator = Simulator(
+            p, 1, observation, obs_copies=p.n_robots + 1, info_rows=True, memory_budget_gib=memory_budget_gib
+        )
         self.possible_agents = [f"robot_{i}" for i in range(p.n_robots)]
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
@@ -247,6 +253,8 @@ class HMRCParallelEnv(ParallelEnv):
         self._np_random: np.random.Generator | None = None
         self._renderer = None
         self._J = 0.0  # the episode's cost so far (team, or summed individual costs)
+        self._plain_output = observation == "output" and not self.simulator._noisy
+        self._info_template = dict.fromkeys(_INFO_KEYS)
         self._ref = None  # this episode's hmrc_env.optimum.Reference, with optimum_info
         if self.optimum_info and p.randomization is None:  # one solve for every episode: refuse now if it fails
             cached_reference(self.episode_params, self.sampled_systems())
@@ -287,8 +295,9 @@ class HMRCParallelEnv(ParallelEnv):
         obs = self._observations()
         self._J = 0.0
         self._ref = cached_reference(self.episode_params, self.sampled_systems()) if self.optimum_info else None
-        N = self.params.n_robots
-        infos = self._infos(np.zeros(N), 0.0, 0.0, np.zeros(N), np.zeros(N, bool))
+        zeros = [0.0] * self.params.n_robots
+        quantities = np.concatenate(sim.info_quantities(), axis=1)[0]
+        infos = self._infos(quantities, zeros, 0.0, 0.0, zeros, [False] * len(zeros))
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -297,22 +306,28 @@ class HMRCParallelEnv(ParallelEnv):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended (or before reset): call reset() first")
         u = self._joint_action(actions)
-        beyond = None
-        if self.scaling is not None:  # action units -> newtons (hmrc_env.scaling)
-            u, beyond = self.scaling.forces(u)
-            beyond = beyond.reshape(self.params.n_robots, -1).any(axis=1)
-        res = self.simulator.step(u[None])
+        scaling = self.scaling
+        if scaling is not None:  # action units -> newtons (hmrc_env.scaling)
+            u, beyond = scaling.forces(u)
+        res = self.simulator.step_one(u)
         obs = self._observations()
-        truncated = bool(res.truncated[0])
-        costs = res.costs[0]
-        self._J += float(costs[0] if self._team else costs.sum())
-        clipped = res.clipped[0] if beyond is None else beyond | res.clipped[0]
-        infos = self._infos(costs, float(res.cost_position[0]), float(res.cost_velocity[0]), res.cost_force[0], clipped)
-        if self.scaling is None:
-            rewards = dict(zip(self.agents, (-costs).tolist(), strict=True))
+        truncated = res.truncated
+        self._J += res.total
+        costs = res.robot_costs
+        clipped = res.clipped
+        if scaling is not None:
+            beyond = beyond.reshape(self.params.n_robots, -1).any(axis=1).tolist()
+            clipped = [a or b for a, b in zip(beyond, clipped, strict=True)]
+        if costs is None:  # team: every robot's cost is the team's
+            costs = [res.total] * len(clipped)
+            r = -res.total if scaling is None else -res.total / scaling.cost_unit
+            rewards = dict.fromkeys(self.agents, r)
+        elif scaling is None:
+            rewards = {a: -c for a, c in zip(self.agents, costs, strict=True)}
         else:
-            unit = self.scaling.cost_unit
-            rewards = {a: -c / unit for a, c in zip(self.agents, costs.tolist(), strict=True)}
+            unit = scaling.cost_unit
+            rewards = {a: -c / unit for a, c in zip(self.agents, costs, strict=True)}
+        infos = self._infos(res.info, costs, res.cost_position, res.cost_velocity, res.cost_force, clipped)
         terminations = dict.fromkeys(self.agents, False)
         truncations = dict.fromkeys(self.agents, truncated)
         if truncated:
@@ -353,38 +368,40 @@ class HMRCParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------------------ helpers
     def _observations(self) -> dict[str, np.ndarray]:
         """One new read-only observation array, shared by every agent (they all see the same vector)."""
-        o = self.simulator.observe(np.empty((1, self.simulator.n_obs), np.float32))[0]
+        sim = self.simulator
+        if self._plain_output:
+            o = sim._x1.take(sim._obs_rows).astype(np.float32)  # observe()'s gather, for B = 1
+        else:
+            o = sim.observe(np.empty((1, sim.n_obs), np.float32))[0]
         if self.scaling is not None:
             o = o / self.scaling.obs
         o.flags.writeable = False
         return dict.fromkeys(self.agents, o)
 
     def _infos(
-        self, costs: np.ndarray, c_pos: float, c_vel: float, c_force: np.ndarray, clipped: np.ndarray
+        self,
+        quantities: np.ndarray,
+        costs: list[float],
+        c_pos: float,
+        c_vel: float,
+        c_force: list[float],
+        clipped: list[bool],
     ) -> dict[str, dict[str, Any]]:
         """Every agent's info, with its own arrays; reset passes zero costs (same keys and types).
 
-        The arrays are built for all agents at once: agent i's are rows i of ``(N, dim)`` arrays,
-        views that share no memory with another agent's."""
-        sim, N = self.simulator, self.params.n_robots
-        l1, xd, xd1 = sim.info_quantities()
-        forces = sim.u_prev[0].astype(np.float32).reshape(N, -1)
-        columns = (
-            self.agents,
-            l1.repeat(N, axis=0),
-            xd.repeat(N, axis=0),
-            xd1.repeat(N, axis=0),
-            c_force.tolist(),
-            costs.tolist(),
-            clipped.tolist(),
-            forces,
-        )
-        # One template per call, copied per agent (a dict copy and seven stores beat building a dict).
-        base = dict.fromkeys(_INFO_KEYS)
+        ``quantities`` is ``[human force, x_d, x_d1]`` ``(3 dim,)``. The arrays are built for all
+        agents at once: agent i's are rows i of ``(N, dim)`` arrays, views that share no memory with
+        another agent's."""
+        sim, N, d = self.simulator, self.params.n_robots, self.params.dim
+        l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)  # each (N, dim)
+        forces = sim._uc1.astype(np.float32).reshape(N, d)
+        # One template per call, copied per agent (a dict copy and a few stores beat building a dict).
+        base = self._info_template.copy()
         base["cost_position"], base["cost_velocity"], base["J"] = c_pos, c_vel, self._J
         if self._ref is not None:
             base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
         infos = {}
+        columns = (self.agents, l1, xd, xd1, c_force, costs, clipped, forces)
         for a, h, x, x1, cf, c, cl, f in zip(*columns, strict=True):
             info = base.copy()
             info["human_force"], info["x_d"], info["x_d1"] = h, x, x1
@@ -403,7 +420,7 @@ class HMRCParallelEnv(ParallelEnv):
             missing = sorted(set(self.agents) - set(actions))
             raise ValueError(f"actions: unknown agent(s) {unknown}, missing agent(s) {missing}; expected {self.agents}")
         values = self._in_order(actions)
-        if set(map(type, values)) == _NDARRAY and {t.kind for t in set(map(_DTYPE, values))} <= _REAL:
+        if set(map(type, values)) == _NDARRAY and set(map(_DTYPE, values)) <= _REAL:
             try:
                 u = np.array(values, dtype=np.float64)
             except ValueError:  # ragged shapes: the loop below names the robot
