@@ -6,8 +6,9 @@
 
 ParallelEnv at N = 2, 64 and 256 (one ``step`` per env step, random forces prepared beforehand);
 the vectorised simulator ``HMRCVectorEnv`` at B = 1, 1024, 16384 and 65536 with N = 2 (env-steps/s =
-B x steps/s). Each case but B = 1 is followed by its floor, the same step's math in bare NumPy
-(:func:`parallel_floor_runner`, :func:`vector_floor_runner`), and the case's ratio to it. Peak
+B x steps/s). Each case but B = 1 is timed in alternation with its floor, the same step's math in
+bare NumPy (:func:`parallel_floor_runner`, :func:`vector_floor_runner`), round by round so that
+both see the same load, and the case's ratio to it is printed. Peak
 memory is measured in a separate pass under tracemalloc (which slows code), so it does not
 distort the timings; the process's max RSS is printed at the end.
 
@@ -143,17 +144,28 @@ def vector_case(num_envs: int, steps: int) -> Callable[[], float]:
     return vector_runner(num_envs)(steps)
 
 
-def measure(name: str, run: Callable[[], float], env_steps_per_step: int, steps: int, repeats: int) -> dict:
-    run()  # warm-up
-    times = [run() for _ in range(repeats)]
-    tracemalloc.start()
-    run()
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    med = statistics.median(times)
-    rate = env_steps_per_step * steps / med
-    print(f"{name:<34} {rate:>14,.0f} env-steps/s   wall {med:7.3f} s   peak {peak / 2**20:8.2f} MiB")
-    return {"case": name, "env_steps_per_s": rate, "wall_s": med, "peak_mib": peak / 2**20}
+def measure(
+    names: list[str], runs: list[Callable[[], float]], env_steps_per_step: int, steps: int, repeats: int
+) -> list[float]:
+    """Time ``runs`` (a case and its floor) in alternating order within each of ``repeats`` rounds,
+    so that both see the same machine load; print and return their median env-steps/s."""
+    for run in runs:
+        run()  # warm-up
+    times: list[list[float]] = [[] for _ in runs]
+    for k in range(repeats):
+        order = range(len(runs)) if k % 2 == 0 else reversed(range(len(runs)))
+        for i in order:
+            times[i].append(runs[i]())
+    rates = []
+    for name, run, ts in zip(names, runs, times, strict=True):
+        tracemalloc.start()
+        run()
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
+        med = statistics.median(ts)
+        rates.append(env_steps_per_step * steps / med)
+        print(f"{name:<34} {rates[-1]:>14,.0f} env-steps/s   wall {med:7.3f} s   peak {peak / 2**20:8.2f} MiB")
+    return rates
 
 
 # ----------------------------------------------------------------------------------- peers
@@ -289,7 +301,10 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if args.peers:
         return compare_peers(args.repeats, args.seconds)
-    print(f"median of {args.repeats} repeats; 'floor': the same step's math in bare NumPy (no API, no checks)")
+    print(
+        f"median of {args.repeats} rounds, each case alternating with its 'floor' (the same step's math in "
+        "bare NumPy: no API, no checks)"
+    )
     cases = [
         (f"ParallelEnv N={n}", parallel_runner(n), parallel_floor_runner(n), 1, s)
         for n, s in ((2, args.steps), (64, args.steps // 10), (256, args.steps // 40))
@@ -300,10 +315,12 @@ def main(argv: list[str] | None = None) -> int:
         for b in (1024, 16384, 65536)
     ]
     for name, runner, floor, per_step, steps in cases:
-        case = measure(name, runner(steps), per_step, steps, args.repeats)
-        if floor is not None:
-            base = measure(f"  floor ({name.split()[1]})", floor(steps), per_step, steps, args.repeats)
-            print(f"  {name} / floor: {case['env_steps_per_s'] / base['env_steps_per_s']:.3f}")
+        if floor is None:
+            measure([name], [runner(steps)], per_step, steps, args.repeats)
+            continue
+        names = [name, f"  floor ({name.split()[1]})"]
+        case, base = measure(names, [runner(steps), floor(steps)], per_step, steps, args.repeats)
+        print(f"  {name} / floor: {case / base:.3f}")
     print(f"max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")
     return 0
 
