@@ -253,7 +253,6 @@ class HMRCParallelEnv(ParallelEnv):
         self._np_random: np.random.Generator | None = None
         self._renderer = None
         self._J = 0.0  # the episode's cost so far (team, or summed individual costs)
-        self._plain_output = observation == "output" and not self.simulator._noisy
         self._info_template = dict.fromkeys(_INFO_KEYS)
         self._ref = None  # this episode's hmrc_env.optimum.Reference, with optimum_info
         if self.optimum_info and p.randomization is None:  # one solve for every episode: refuse now if it fails
@@ -368,11 +367,7 @@ class HMRCParallelEnv(ParallelEnv):
     # ------------------------------------------------------------------------------ helpers
     def _observations(self) -> dict[str, np.ndarray]:
         """One new read-only observation array, shared by every agent (they all see the same vector)."""
-        sim = self.simulator
-        if self._plain_output:
-            o = sim._x1.take(sim._obs_rows).astype(np.float32)  # observe()'s gather, for B = 1
-        else:
-            o = sim.observe(np.empty((1, sim.n_obs), np.float32))[0]
+        o = self.simulator.observe_one()
         if self.scaling is not None:
             o = o / self.scaling.obs
         o.flags.writeable = False

@@ -36,11 +36,9 @@ from hmrc_env import model
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 
-__all__ = ["FORCE_SCALE", "FORCE_UNIT", "Scaling", "default_force_scale"]
+__all__ = ["FORCE_UNIT", "Scaling", "default_force_scale"]
 
 FORCE_UNIT = 10.0  # N per action unit of the robot with the smallest force weight R_i
-# The default ``force_scale`` of the envs: None, i.e. per robot, :func:`default_force_scale`.
-FORCE_SCALE = None
 
 
 def default_force_scale(params: HMRCParams) -> np.ndarray:
@@ -88,9 +86,7 @@ class Scaling:
     cost_unit: float
 
     @classmethod
-    def of(
-        cls, params: HMRCParams, observation: str, force_scale: float | Sequence[float] | None = FORCE_SCALE
-    ) -> Scaling:
+    def of(cls, params: HMRCParams, observation: str, force_scale: float | Sequence[float] | None = None) -> Scaling:
         """The scaling of ``params`` for observation kind ``"output"`` or ``"state"``.
 
         ``force_scale``: None (per robot, :func:`default_force_scale`), one number of newtons per

@@ -222,7 +222,8 @@ class Simulator:
         # after the cost rows): one product steps the state, the cost and the infos. Not for a human
         # varying in time: the new sample's human force is then the next step's system's.
         self._cost_end = self._tables.rows
-        rows = self._cost_end + (3 * lay.dim if info_rows and not params.time_varying else 0)
+        self._info_folded = info_rows and not params.time_varying
+        rows = self._cost_end + (3 * lay.dim if self._info_folded else 0)
         limits.check_memory(params, B, rows, obs_copies, float(memory_budget_gib))
         limits.check_representable(params)
         self.n_obs = (lay.n if observation == "state" else lay.n_y) + lay.n_u
@@ -315,7 +316,7 @@ class Simulator:
             self._INFO[slots, : lay.dim] = m[:, None, None] * A[:, lay.vel]  # m xdd - sum f = l1
             self._INFO[slots, lay.dim : 2 * lay.dim, lay.w] = p.V1
             self._INFO[slots, 2 * lay.dim :, lay.w1] = p.V2
-            if self._WT.shape[1] > R:  # info_rows: INFO z+ = (INFO WT_z) [z; u]
+            if self._info_folded:  # INFO z+ = (INFO WT_z) [z; u]
                 self._WT[slots, R:] = self._INFO[slots] @ self._WT[slots, : lay.n]
             if self._shared:
                 self._z0[e] = model.initial_state(p)
@@ -393,6 +394,12 @@ class Simulator:
         if self._noisy:
             out[:, : lay.n_y] += self._noise[self._all, self.k - self._chunk0]
         return out
+
+    def observe_one(self) -> np.ndarray:
+        """:meth:`observe` of a single env (B = 1) as a new float32 ``(n_obs,)`` array."""
+        if self.observation == "output" and not self._noisy:
+            return self._x1.take(self._obs_rows).astype(np.float32)  # observe's gather, in one call
+        return self.observe(np.empty((1, self.n_obs), np.float32))[0]
 
     def _select(self, table: np.ndarray) -> np.ndarray:
         """This step's entry of ``table``: one 2-D matrix when every env shares it, else ``(B, r, c)``."""
@@ -494,7 +501,7 @@ class Simulator:
         k += 1
         if self._noisy and k[0] - self._chunk0[0] >= self._noise.shape[1]:
             self._draw_noise(self._all)
-        if self._WT.shape[1] > R:  # the folded info rows
+        if self._info_folded:
             info = y[R:] + self._info_off
         else:
             info = np.concatenate(self.info_quantities(), axis=1)[0]

@@ -144,7 +144,6 @@ def test_randomized_reset_draws_every_env_as_its_parallel_env_would():
 def test_step_one_is_the_batched_step_bit_for_bit(scenario, overrides):
     """The ParallelEnv's single-env step gives exactly what the batched step gives at B = 1, and its
     folded info rows equal the info quantities of the new state to rounding."""
-    from hmrc_env.params import HMRCParams  # noqa: F401  (the scenario's parameters below)
     from hmrc_env.scenarios import make_params
     from hmrc_env.sim import Simulator
 
