@@ -25,6 +25,8 @@ __all__ = ["HMRCParallelEnv", "env_params"]
 
 _NDARRAY = {np.ndarray}
 _DTYPE = operator.attrgetter("dtype")
+_NDIM = operator.attrgetter("ndim")
+_ONE = {1}
 #: Real dtypes: a joint action of these is converted in one go (others go through the checked loop).
 _REAL = frozenset(map(np.dtype, np.typecodes["AllInteger"] + np.typecodes["Float"]))
 #: Every agent's info keys, in order (J_star and J_ratio only with optimum_info).
@@ -240,7 +242,7 @@ class HMRCParallelEnv(ParallelEnv):
         # The joint action's values in robot order, as a tuple (itemgetter of one key returns the value).
         getter = operator.itemgetter(*self.possible_agents)
         self._in_order = getter if p.n_robots > 1 else (lambda actions: (getter(actions),))
-        self._action_shape = (p.n_robots, p.dim)
+        self._dim_set = {p.dim}
         self._team = p.cost == "team"
         d = p.dim
         self.observation_spaces = {
@@ -254,6 +256,8 @@ class HMRCParallelEnv(ParallelEnv):
         self._renderer = None
         self._J = 0.0  # the episode's cost so far (team, or summed individual costs)
         self._info_template = dict.fromkeys(_INFO_KEYS)
+        self._all_false = dict.fromkeys(self.possible_agents, False)
+        self._all_true = dict.fromkeys(self.possible_agents, True)
         self._ref = None  # this episode's hmrc_env.optimum.Reference, with optimum_info
         if self.optimum_info and p.randomization is None:  # one solve for every episode: refuse now if it fails
             cached_reference(self.episode_params, self.sampled_systems())
@@ -327,8 +331,9 @@ class HMRCParallelEnv(ParallelEnv):
             unit = scaling.cost_unit
             rewards = {a: -c / unit for a, c in zip(self.agents, costs, strict=True)}
         infos = self._infos(res.info, costs, res.cost_position, res.cost_velocity, res.cost_force, clipped)
-        terminations = dict.fromkeys(self.agents, False)
-        truncations = dict.fromkeys(self.agents, truncated)
+        # No robot terminates, so every live step's agents are possible_agents: copy prebuilt dicts.
+        terminations = self._all_false.copy()
+        truncations = (self._all_true if truncated else self._all_false).copy()
         if truncated:
             self.agents = []
         if self.render_mode == "human":
@@ -385,11 +390,12 @@ class HMRCParallelEnv(ParallelEnv):
         """Every agent's info, with its own arrays; reset passes zero costs (same keys and types).
 
         ``quantities`` is ``[human force, x_d, x_d1]`` ``(3 dim,)``. The arrays are built for all
-        agents at once: agent i's are rows i of ``(N, dim)`` arrays, views that share no memory with
-        another agent's."""
+        agents at once: agent i's are rows of ``(3 N, dim)`` and ``(N, dim)`` arrays, views that share
+        no memory with another agent's."""
         sim, N, d = self.simulator, self.params.n_robots, self.params.dim
-        l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)  # each (N, dim)
-        forces = sim._uc1.astype(np.float32).reshape(N, d)
+        rows = list(quantities.reshape(3, 1, d).repeat(N, axis=1).reshape(3 * N, d))
+        l1, xd, xd1 = rows[:N], rows[N : 2 * N], rows[2 * N :]
+        forces = list(sim._uc1.astype(np.float32).reshape(N, d))
         # One template per call, copied per agent (a dict copy and a few stores beat building a dict).
         base = self._info_template.copy()
         base["cost_position"], base["cost_velocity"], base["J"] = c_pos, c_vel, self._J
@@ -405,9 +411,9 @@ class HMRCParallelEnv(ParallelEnv):
         return infos
 
     def _joint_action(self, actions: dict[str, Any]) -> np.ndarray:
-        """The forces ``(N dim,)`` float64 of a joint action: converted and checked in one go when
-        every robot gives a real NumPy array; the per-robot loop only for other inputs and to name
-        the robot at fault."""
+        """The forces ``(N dim,)`` float64 of a joint action: when every robot gives a C-contiguous
+        ``(dim,)`` NumPy array of one real dtype, their bytes are joined and converted in one go;
+        the per-robot loop only for other inputs and to name the robot at fault."""
         if not isinstance(actions, dict):
             raise TypeError(f"actions must be a dict from agent id to force, got {type(actions).__name__}")
         if actions.keys() != self._index.keys():
@@ -415,14 +421,20 @@ class HMRCParallelEnv(ParallelEnv):
             missing = sorted(set(self.agents) - set(actions))
             raise ValueError(f"actions: unknown agent(s) {unknown}, missing agent(s) {missing}; expected {self.agents}")
         values = self._in_order(actions)
-        if set(map(type, values)) == _NDARRAY and set(map(_DTYPE, values)) <= _REAL:
-            try:
-                u = np.array(values, dtype=np.float64)
-            except ValueError:  # ragged shapes: the loop below names the robot
-                u = None
-            # A finite sum means every force is finite (NaN and inf propagate); else the loop decides.
-            if u is not None and u.shape == self._action_shape and math.isfinite(np.add.reduce(u, axis=None)):
-                return u.reshape(-1)
+        if set(map(type, values)) == _NDARRAY:
+            dtypes = set(map(_DTYPE, values))
+            one_shape = set(map(_NDIM, values)) == _ONE and set(map(len, values)) == self._dim_set  # all (dim,)
+            # One real dtype and one shape: the arrays' bytes, joined, are the joint action.
+            if len(dtypes) == 1 and dtypes <= _REAL and one_shape:
+                try:
+                    raw = b"".join(values)  # the buffer protocol, without a copy per array
+                except (BufferError, TypeError, ValueError):  # a strided array exports no bytes
+                    raw = None
+                if raw is not None:
+                    u = np.frombuffer(raw, dtypes.pop()).astype(np.float64)
+                    # A finite sum means every force is finite (NaN and inf propagate); else the loop decides.
+                    if math.isfinite(np.add.reduce(u)):
+                        return u
         return self._joint_action_checked(actions)
 
     def _joint_action_checked(self, actions: dict[str, Any]) -> np.ndarray:

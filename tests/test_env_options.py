@@ -154,6 +154,29 @@ def test_observations_are_one_new_read_only_array_per_call_shared_by_the_agents(
     assert seen[1][3] == 0.0 and not np.array_equal(seen[1], seen[2])  # a new array each step
 
 
+def test_joint_action_from_any_real_layout_is_the_checked_conversion():
+    # The one-go path joins the arrays' bytes: byte order, integer dtypes, mixed dtypes and strided
+    # arrays (which export no bytes) must give what the per-robot loop gives, bit for bit.
+    env = parallel_env("spatial")  # dim 3
+    env.reset(seed=0)
+    base = np.array([0.1, -2.5, 7.0])
+    layouts = {
+        "float32": lambda i: (base * (i + 1)).astype(np.float32),
+        "big-endian": lambda i: (base * (i + 1)).astype(">f8"),
+        "int": lambda i: np.array([1, -2, 3 + i]),
+        "mixed": lambda i: (base * (i + 1)).astype(np.float32 if i else np.float64),
+        "strided": lambda i: np.repeat(base * (i + 1), 2)[::2],
+    }
+    for name, make in layouts.items():
+        actions = {a: make(i) for i, a in enumerate(env.agents)}
+        expected = env._joint_action_checked(actions)
+        np.testing.assert_array_equal(env._joint_action(actions), expected, err_msg=name)
+        assert np.array_equal(expected, np.concatenate([np.asarray(v, np.float64) for v in actions.values()]))
+    for bad, match in [(np.zeros((3, 1)), r"shape \(3, 1\)"), (np.zeros((1, 3)), r"shape \(1, 3\)")]:
+        with pytest.raises(ValueError, match=match):
+            env._joint_action({"robot_0": np.zeros(3), "robot_1": bad})
+
+
 def test_joint_action_fast_path_and_checked_path_agree():
     # NumPy arrays take the one-go conversion, lists the per-robot loop: the same forces either way.
     a, b = parallel_env("many_robots", n_robots=5, max_cycles=4), parallel_env("many_robots", n_robots=5, max_cycles=4)
