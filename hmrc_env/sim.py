@@ -498,7 +498,7 @@ class Simulator:
         if not math.isfinite(c_pos + c_vel + total):
             self._diverged(np.array([total]))
         self._z1[:] = y[:n]
-        k += 1
+        k[0] += 1  # an item update: about a tenth of the instructions of the array's in-place add
         if self._noisy and k[0] - self._chunk0[0] >= self._noise.shape[1]:
             self._draw_noise(self._all)
         if self._info_folded:
