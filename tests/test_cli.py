@@ -32,11 +32,24 @@ def test_remove_stale_temps_removes_only_what_atomic_writes_leave(tmp_path):
     with pytest.raises(RuntimeError), atomic_dir(tmp_path / "step_0000000800") as d:
         (d / "meta.json").write_text("{}")
         raise RuntimeError  # an exception: atomic_dir removes its own copy; a kill -9 leaves these:
-    stale = [".step_0000000800.tmp4242", ".step_0000000800.old4242", ".latest.abc123.tmp"]
+    stale = [".step_0000000800.tmp4242", ".step_0000000400.old4242", ".latest.abc123.tmp"]
     for name in stale:
         (tmp_path / name).mkdir() if name.startswith(".step") else (tmp_path / name).write_text("step_0000000800")
-    assert sorted(remove_stale_temps(tmp_path)) == sorted(stale)
+    assert sorted(remove_stale_temps(tmp_path)) == sorted(stale)  # the old copy of an existing target too
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(keep)
+
+
+def test_remove_stale_temps_moves_back_a_directory_killed_between_the_renames(tmp_path):
+    """A kill -9 between atomic_dir's two renames leaves the previous copy aside and no target: it
+    is whole, so it comes back (a run's best/ model is never lost); the new, unfinished copy goes."""
+    (tmp_path / "best").mkdir()
+    (tmp_path / "best" / "model_0.zip").write_text("the previous best")
+    os.replace(tmp_path / "best", tmp_path / ".best.old4242")  # atomic_dir's first rename, then the kill
+    (tmp_path / ".best.tmp4242").mkdir()
+    (tmp_path / ".best.tmp4242" / "model_0.zip").write_text("half writ")
+    assert remove_stale_temps(tmp_path) == [".best.tmp4242"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best"]
+    assert (tmp_path / "best" / "model_0.zip").read_text() == "the previous best"
 
 
 @pytest.fixture

@@ -153,22 +153,31 @@ def deferred_signals(reraise: bool = True) -> Iterator[list[int]]:
 
 #: What an interrupted :func:`atomic_dir` (``.<name>.tmp<pid>``, ``.<name>.old<pid>``) or
 #: :func:`atomic_write` (``.<name>.<random>.tmp``) leaves behind.
-_STALE_TEMP = re.compile(r"\..+\.(?:tmp|old)\d+|\..+\.tmp")
+_STALE_TEMP = re.compile(r"\.(?P<name>.+)\.(?P<kind>tmp|old)\d+|\..+\.tmp")
 
 
 def remove_stale_temps(folder: str | Path) -> list[str]:
     """Delete the temporary siblings that interrupted :func:`atomic_write` / :func:`atomic_dir`
-    calls left in ``folder`` (a kill -9 mid-write); returns their names. Only for a folder no other
-    process is writing to at the time (a run directory is written by its one training process)."""
+    calls left in ``folder`` (a kill -9 mid-write); returns their names. A kill between
+    :func:`atomic_dir`'s two renames leaves ``<name>`` moved aside as ``.<name>.old<pid>`` and
+    no ``<name>``: that copy is whole (it was the target), so it is moved back, not deleted.
+    Only for a folder no other process is writing to at the time (a run directory is written by
+    its one training process)."""
     removed = []
     for p in sorted(Path(folder).glob(".*")):
-        if _STALE_TEMP.fullmatch(p.name):
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p, ignore_errors=True)
-            else:
-                with contextlib.suppress(FileNotFoundError):
-                    p.unlink()
-            removed.append(p.name)
+        m = _STALE_TEMP.fullmatch(p.name)
+        if m is None:
+            continue
+        target = p.with_name(m["name"]) if m["kind"] == "old" else None
+        if target is not None and not target.exists() and not target.is_symlink():
+            os.replace(p, target)
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            with contextlib.suppress(FileNotFoundError):
+                p.unlink()
+        removed.append(p.name)
     return removed
 
 
