@@ -32,10 +32,11 @@ def test_remove_stale_temps_removes_only_what_atomic_writes_leave(tmp_path):
     with pytest.raises(RuntimeError), atomic_dir(tmp_path / "step_0000000800") as d:
         (d / "meta.json").write_text("{}")
         raise RuntimeError  # an exception: atomic_dir removes its own copy; a kill -9 leaves these:
-    stale = [".step_0000000800.tmp4242", ".step_0000000400.old4242", ".latest.abc123.tmp"]
+    stale = [".step_0000000800.tmp4242", ".step_0000000400.old4242", ".step_0000000200.del4242", ".latest.abc123.tmp"]
     for name in stale:
         (tmp_path / name).mkdir() if name.startswith(".step") else (tmp_path / name).write_text("step_0000000800")
-    assert sorted(remove_stale_temps(tmp_path)) == sorted(stale)  # the old copy of an existing target too
+    # The old copy of an existing target goes too, and so does a deletion's leftover (remove_dir).
+    assert sorted(remove_stale_temps(tmp_path)) == sorted(stale)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(keep)
 
 

@@ -146,13 +146,13 @@ def test_kill_9_then_resume_from_a_time_based_checkpoint(tmp_path: Path) -> None
 
 @pytest.mark.slow
 def test_stale_temporary_checkpoints_are_removed_never_read(run_dir: Path, tmp_path: Path) -> None:
-    """What a checkpoint killed mid-write leaves (.step_N.tmpPID, .step_N.oldPID, .latest.*.tmp) is
+    """What a checkpoint killed mid-write or mid-delete leaves (.step_N.tmpPID, .step_N.delPID, .latest.*.tmp) is
     never taken for a checkpoint, even a complete-looking newer one, and is removed at resume and at
     the next checkpoint."""
     run = Path(shutil.copytree(run_dir, tmp_path / "r"))
     ck = run / "checkpoints"
     newest = ck / f"step_{_steps(ck)[-1]:010d}"
-    planted = [ck / ".step_9999999999.tmp4242", ck / ".step_0000000001.old4242", run / ".final.tmp4242"]
+    planted = [ck / ".step_9999999999.tmp4242", ck / ".step_0000000001.del4242", run / ".final.tmp4242"]
     for p in planted:
         shutil.copytree(newest, p)  # complete and loadable: only the name says it is not a checkpoint
     meta = json.loads((planted[0] / "meta.json").read_text())

@@ -36,6 +36,7 @@ __all__ = [
     "plain_name",
     "positive",
     "positive_int",
+    "remove_dir",
     "remove_stale_temps",
     "versions",
     "write_csv",
@@ -151,9 +152,19 @@ def deferred_signals(reraise: bool = True) -> Iterator[list[int]]:
                 signal.raise_signal(held[0])  # the default action (the process ends), now that it is back
 
 
-#: What an interrupted :func:`atomic_dir` (``.<name>.tmp<pid>``, ``.<name>.old<pid>``) or
-#: :func:`atomic_write` (``.<name>.<random>.tmp``) leaves behind.
-_STALE_TEMP = re.compile(r"\.(?P<name>.+)\.(?P<kind>tmp|old)\d+|\..+\.tmp")
+#: What an interrupted :func:`atomic_dir` (``.<name>.tmp<pid>``, ``.<name>.old<pid>``),
+#: :func:`atomic_write` (``.<name>.<random>.tmp``) or :func:`remove_dir` (``.<name>.del<pid>``)
+#: leaves behind.
+_STALE_TEMP = re.compile(r"\.(?P<name>.+)\.(?P<kind>tmp|old|del)\d+|\..+\.tmp")
+
+
+def remove_dir(path: str | Path) -> None:
+    """Delete a directory under a temporary name first: a kill -9 midway leaves ``.<name>.del<pid>``
+    (removed by :func:`remove_stale_temps`), never a half-deleted ``<name>``."""
+    path = Path(path)
+    gone = path.with_name(f".{path.name}.del{os.getpid()}")
+    os.replace(path, gone)
+    shutil.rmtree(gone, ignore_errors=True)
 
 
 def remove_stale_temps(folder: str | Path) -> list[str]:

@@ -9,9 +9,7 @@ import contextlib
 import csv
 import errno
 import json
-import os
 import random
-import shutil
 import time
 import warnings
 from pathlib import Path
@@ -32,7 +30,7 @@ from agents.sb3_common import (
 )
 from hmrc_env.optimum import reference
 from hmrc_env.scenarios import make_params
-from train.common import atomic_dir, atomic_write, deferred_signals, remove_stale_temps
+from train.common import atomic_dir, atomic_write, deferred_signals, remove_dir, remove_stale_temps
 from train.evaluate import run_batch
 from train.sb3_config import hyperparams, policy_kwargs
 
@@ -391,10 +389,7 @@ class Trainer:
         keep = int(self.cfg["keep_checkpoints"])
         old = sorted(p for p in ck.glob("step_*") if p.is_dir() and p.name != name)
         for p in old[: max(0, len(old) - max(keep - 1, 0))]:
-            # Renamed first: a kill -9 while deleting leaves a temporary name, never a half checkpoint.
-            gone = p.with_name(f".{p.name}.old{os.getpid()}")
-            os.replace(p, gone)
-            shutil.rmtree(gone, ignore_errors=True)
+            remove_dir(p)  # a kill -9 while deleting leaves a temporary name, never a half checkpoint
         self._checkpointed = name
         return ck / name
 
