@@ -256,6 +256,7 @@ class HMRCParallelEnv(ParallelEnv):
         self._renderer = None
         self._J = 0.0  # the episode's cost so far (team, or summed individual costs)
         self._info_template = dict.fromkeys(_INFO_KEYS)
+        self._info_template["force_clipped"] = False
         self._all_false = dict.fromkeys(self.possible_agents, False)
         self._all_true = dict.fromkeys(self.possible_agents, True)
         self._ref = None  # this episode's hmrc_env.optimum.Reference, with optimum_info
@@ -300,7 +301,7 @@ class HMRCParallelEnv(ParallelEnv):
         self._ref = cached_reference(self.episode_params, self.sampled_systems()) if self.optimum_info else None
         zeros = [0.0] * self.params.n_robots
         quantities = np.concatenate(sim.info_quantities(), axis=1)[0]
-        infos = self._infos(quantities, zeros, 0.0, 0.0, zeros, [False] * len(zeros))
+        infos = self._infos(quantities, 0.0, 0.0, 0.0, zeros, [False] * len(zeros))
         if self.render_mode == "human":
             self.render()
         return obs, infos
@@ -322,9 +323,9 @@ class HMRCParallelEnv(ParallelEnv):
             beyond = beyond.reshape(self.params.n_robots, -1).any(axis=1).tolist()
             clipped = [a or b for a, b in zip(beyond, clipped, strict=True)]
         if costs is None:  # team: every robot's cost is the team's
-            costs = [res.total] * len(clipped)
+            costs = res.total
             r = -res.total if scaling is None else -res.total / scaling.cost_unit
-            rewards = dict.fromkeys(self.agents, r)
+            rewards = dict.fromkeys(self._all_false, r)  # from a dict: presized, no hashing
         elif scaling is None:
             rewards = {a: -c for a, c in zip(self.agents, costs, strict=True)}
         else:
@@ -376,12 +377,12 @@ class HMRCParallelEnv(ParallelEnv):
         if self.scaling is not None:
             o = o / self.scaling.obs
         o.flags.writeable = False
-        return dict.fromkeys(self.agents, o)
+        return dict.fromkeys(self._all_false, o)  # every agent is live when this is called
 
     def _infos(
         self,
         quantities: np.ndarray,
-        costs: list[float],
+        cost: float | list[float],
         c_pos: float,
         c_vel: float,
         c_force: list[float],
@@ -389,25 +390,33 @@ class HMRCParallelEnv(ParallelEnv):
     ) -> dict[str, dict[str, Any]]:
         """Every agent's info, with its own arrays; reset passes zero costs (same keys and types).
 
-        ``quantities`` is ``[human force, x_d, x_d1]`` ``(3 dim,)``. The arrays are built for all
-        agents at once: agent i's are rows of ``(3 N, dim)`` and ``(N, dim)`` arrays, views that share
-        no memory with another agent's."""
+        ``quantities`` is ``[human force, x_d, x_d1]`` ``(3 dim,)``; ``cost`` is the team's cost, or
+        each robot's. The arrays are built for all agents at once: agent i's are rows of ``(3 N, dim)``
+        and ``(N, dim)`` arrays, views that share no memory with another agent's. Values common to
+        every agent are set once in a template that each agent's info copies."""
         sim, N, d = self.simulator, self.params.n_robots, self.params.dim
         rows = list(quantities.reshape(3, 1, d).repeat(N, axis=1).reshape(3 * N, d))
         l1, xd, xd1 = rows[:N], rows[N : 2 * N], rows[2 * N :]
         forces = list(sim._uc1.astype(np.float32).reshape(N, d))
-        # One template per call, copied per agent (a dict copy and a few stores beat building a dict).
-        base = self._info_template.copy()
+        base = self._info_template.copy()  # force_clipped is False in it
         base["cost_position"], base["cost_velocity"], base["J"] = c_pos, c_vel, self._J
+        team = not isinstance(cost, list)
+        if team:
+            base["cost"] = cost
         if self._ref is not None:
             base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
         infos = {}
-        columns = (self.agents, l1, xd, xd1, c_force, costs, clipped, forces)
-        for a, h, x, x1, cf, c, cl, f in zip(*columns, strict=True):
+        for a, h, x, x1, cf, f in zip(self.agents, l1, xd, xd1, c_force, forces, strict=True):
             info = base.copy()
-            info["human_force"], info["x_d"], info["x_d1"] = h, x, x1
-            info["cost_force"], info["cost"], info["force_clipped"], info["force"] = cf, c, cl, f
+            info["human_force"], info["x_d"], info["x_d1"], info["cost_force"], info["force"] = h, x, x1, cf, f
             infos[a] = info
+        # The values that differ between agents but are rarely not the template's.
+        if not team:
+            for info, c in zip(infos.values(), cost, strict=True):
+                info["cost"] = c
+        if True in clipped:
+            for info, cl in zip(infos.values(), clipped, strict=True):
+                info["force_clipped"] = cl
         return infos
 
     def _joint_action(self, actions: dict[str, Any]) -> np.ndarray:
