@@ -391,13 +391,12 @@ class HMRCParallelEnv(ParallelEnv):
         """Every agent's info, with its own arrays; reset passes zero costs (same keys and types).
 
         ``quantities`` is ``[human force, x_d, x_d1]`` ``(3 dim,)``; ``cost`` is the team's cost, or
-        each robot's. The arrays are built for all agents at once: agent i's are rows of ``(3 N, dim)``
-        and ``(N, dim)`` arrays, views that share no memory with another agent's. Values common to
-        every agent are set once in a template that each agent's info copies."""
+        each robot's. The arrays are built for all agents at once: agent i's are rows i of ``(N, dim)``
+        arrays, views that share no memory with another agent's. Values common to every agent are set
+        once in a template that each agent's info copies."""
         sim, N, d = self.simulator, self.params.n_robots, self.params.dim
-        rows = list(quantities.reshape(3, 1, d).repeat(N, axis=1).reshape(3 * N, d))
-        l1, xd, xd1 = rows[:N], rows[N : 2 * N], rows[2 * N :]
-        forces = list(sim._uc1.astype(np.float32).reshape(N, d))
+        l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)
+        forces = sim._uc1.astype(np.float32).reshape(N, d)
         base = self._info_template.copy()  # force_clipped is False in it
         base["cost_position"], base["cost_velocity"], base["J"] = c_pos, c_vel, self._J
         team = not isinstance(cost, list)
@@ -406,7 +405,10 @@ class HMRCParallelEnv(ParallelEnv):
         if self._ref is not None:
             base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
         infos = {}
-        for a, h, x, x1, cf, f in zip(self.agents, l1, xd, xd1, c_force, forces, strict=True):
+        # Every column has N entries. Not strict, and the agents first: zip then stops without asking
+        # the arrays' iterators for a row past the end, whose IndexError (formatted, then discarded)
+        # costs as much as 5 rows.
+        for a, h, x, x1, cf, f in zip(self.agents, l1, xd, xd1, c_force, forces, strict=False):
             info = base.copy()
             info["human_force"], info["x_d"], info["x_d1"], info["cost_force"], info["force"] = h, x, x1, cf, f
             infos[a] = info
