@@ -412,7 +412,7 @@ class HMRCParallelEnv(ParallelEnv):
             info = base.copy()
             info["human_force"], info["x_d"], info["x_d1"], info["cost_force"], info["force"] = h, x, x1, cf, f
             infos[a] = info
-        # The values that differ between agents but are rarely not the template's.
+        # Per-robot costs, and the clip flags once any robot was clipped: the loop above stays short.
         if not team:
             for info, c in zip(infos.values(), cost, strict=True):
                 info["cost"] = c
