@@ -23,10 +23,8 @@ from hmrc_env.sim import OBSERVATIONS, Simulator, check_seed
 
 __all__ = ["HMRCParallelEnv", "env_params"]
 
-_NDARRAY = {np.ndarray}
 _DTYPE = operator.attrgetter("dtype")
 _NDIM = operator.attrgetter("ndim")
-_ONE = {1}
 #: Real dtypes: a joint action of these is converted in one go (others go through the checked loop).
 _REAL = frozenset(map(np.dtype, np.typecodes["AllInteger"] + np.typecodes["Float"]))
 #: Every agent's info keys, in order (J_star and J_ratio only with optimum_info).
@@ -242,7 +240,7 @@ class HMRCParallelEnv(ParallelEnv):
         # The joint action's values in robot order, as a tuple (itemgetter of one key returns the value).
         getter = operator.itemgetter(*self.possible_agents)
         self._in_order = getter if p.n_robots > 1 else (lambda actions: (getter(actions),))
-        self._dim_set = {p.dim}
+        self._dim = p.dim
         self._team = p.cost == "team"
         d = p.dim
         self.observation_spaces = {
@@ -432,17 +430,20 @@ class HMRCParallelEnv(ParallelEnv):
             missing = sorted(set(self.agents) - set(actions))
             raise ValueError(f"actions: unknown agent(s) {unknown}, missing agent(s) {missing}; expected {self.agents}")
         values = self._in_order(actions)
-        if set(map(type, values)) == _NDARRAY:
-            dtypes = set(map(_DTYPE, values))
-            one_shape = set(map(_NDIM, values)) == _ONE and set(map(len, values)) == self._dim_set  # all (dim,)
-            # One real dtype and one shape: the arrays' bytes, joined, are the joint action.
-            if len(dtypes) == 1 and dtypes <= _REAL and one_shape:
+        n = len(values)
+        # Every value an ndarray of one real dtype and shape (dim,): their bytes, joined, are the joint
+        # action. Each check counts matches in a list (equality tests identity first: no hashing).
+        if list(map(type, values)).count(np.ndarray) == n:
+            dtypes = list(map(_DTYPE, values))
+            dt = dtypes[0]
+            one_shape = list(map(_NDIM, values)).count(1) == n and list(map(len, values)).count(self._dim) == n
+            if dtypes.count(dt) == n and dt in _REAL and one_shape:
                 try:
                     raw = b"".join(values)  # the buffer protocol, without a copy per array
                 except (BufferError, TypeError, ValueError):  # a strided array exports no bytes
                     raw = None
                 if raw is not None:
-                    u = np.frombuffer(raw, dtypes.pop()).astype(np.float64)
+                    u = np.frombuffer(raw, dt).astype(np.float64)
                     # A finite sum means every force is finite (NaN and inf propagate); else the loop decides.
                     if math.isfinite(np.add.reduce(u)):
                         return u
