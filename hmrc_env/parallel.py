@@ -240,7 +240,6 @@ class HMRCParallelEnv(ParallelEnv):
         # The joint action's values in robot order, as a tuple (itemgetter of one key returns the value).
         getter = operator.itemgetter(*self.possible_agents)
         self._in_order = getter if p.n_robots > 1 else (lambda actions: (getter(actions),))
-        self._dim = p.dim
         self._team = p.cost == "team"
         d = p.dim
         self.observation_spaces = {
@@ -315,21 +314,21 @@ class HMRCParallelEnv(ParallelEnv):
         obs = self._observations()
         truncated = res.truncated
         self._J += res.total
-        costs = res.robot_costs
+        cost = res.robot_costs  # each robot's; None in team scenarios
         clipped = res.clipped
         if scaling is not None:
             beyond = beyond.reshape(self.params.n_robots, -1).any(axis=1).tolist()
             clipped = [a or b for a, b in zip(beyond, clipped, strict=True)]
-        if costs is None:  # team: every robot's cost is the team's
-            costs = res.total
+        if cost is None:  # team: every robot's cost is the team's
+            cost = res.total
             r = -res.total if scaling is None else -res.total / scaling.cost_unit
             rewards = dict.fromkeys(self._all_false, r)  # from a dict: presized, no hashing
         elif scaling is None:
-            rewards = {a: -c for a, c in zip(self.agents, costs, strict=True)}
+            rewards = {a: -c for a, c in zip(self.agents, cost, strict=True)}
         else:
             unit = scaling.cost_unit
-            rewards = {a: -c / unit for a, c in zip(self.agents, costs, strict=True)}
-        infos = self._infos(res.info, costs, res.cost_position, res.cost_velocity, res.cost_force, clipped)
+            rewards = {a: -c / unit for a, c in zip(self.agents, cost, strict=True)}
+        infos = self._infos(res.info, cost, res.cost_position, res.cost_velocity, res.cost_force, clipped)
         # No robot terminates, so every live step's agents are possible_agents: copy prebuilt dicts.
         terminations = self._all_false.copy()
         truncations = (self._all_true if truncated else self._all_false).copy()
@@ -436,7 +435,7 @@ class HMRCParallelEnv(ParallelEnv):
         if list(map(type, values)).count(np.ndarray) == n:
             dtypes = list(map(_DTYPE, values))
             dt = dtypes[0]
-            one_shape = list(map(_NDIM, values)).count(1) == n and list(map(len, values)).count(self._dim) == n
+            one_shape = list(map(_NDIM, values)).count(1) == n and list(map(len, values)).count(self.params.dim) == n
             if dtypes.count(dt) == n and dt in _REAL and one_shape:
                 try:
                     raw = b"".join(values)  # the buffer protocol, without a copy per array
