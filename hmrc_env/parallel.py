@@ -401,13 +401,17 @@ class HMRCParallelEnv(ParallelEnv):
             base["cost"] = cost
         if self._ref is not None:
             base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
-        infos = {}
+        infos = self._all_false.copy()  # presized, in agent order: each store below replaces a value
         # Every column has N entries. Not strict, and the agents first: zip then stops without asking
         # the arrays' iterators for a row past the end, whose IndexError (formatted, then discarded)
-        # costs as much as 5 rows.
+        # costs as much as 5 rows. One store a statement: a tuple assignment would build a tuple.
         for a, h, x, x1, cf, f in zip(self.agents, l1, xd, xd1, c_force, forces, strict=False):
             info = base.copy()
-            info["human_force"], info["x_d"], info["x_d1"], info["cost_force"], info["force"] = h, x, x1, cf, f
+            info["human_force"] = h
+            info["x_d"] = x
+            info["x_d1"] = x1
+            info["cost_force"] = cf
+            info["force"] = f
             infos[a] = info
         # Per-robot costs, and the clip flags once any robot was clipped: the loop above stays short.
         if not team:
