@@ -37,7 +37,7 @@ from hmrc_env.scenarios import scenario_names
 __all__ = ["HMRCTask", "HMRCTaskClass", "main"]
 
 # parallel_env keywords that are not HMRCParams fields
-_ENV_OPTIONS = ("observation", "render_mode", "max_cycles", "normalize", "force_scale", "optimum_info")
+_ENV_OPTIONS = ("observation", "render_mode", "max_cycles", "normalize", "force_scale", "optimum_info", "info")
 
 
 class HMRCTaskClass(PettingZooClass):

@@ -22,7 +22,8 @@ class HMRCJointEnv(gymnasium.Env):
     * Reward: the team reward; with ``cost="individual"`` the sum of the robots' rewards.
     * ``truncated`` at the horizon, never ``terminated``. ``info`` holds the team ``cost``, the
       human's force, both references, the cost terms, ``force_clipped`` (any robot) and the
-      episode's ``J`` so far, ``J_star`` and ``J_ratio`` (see the ``ParallelEnv``).
+      episode's ``J`` so far, ``J_star`` and ``J_ratio`` (see the ``ParallelEnv``); with
+      ``info="episode"`` only the last three.
 
     Same arguments as the ``ParallelEnv``; registered with Gymnasium as ``hmrc/HMRC-v0``.
     """

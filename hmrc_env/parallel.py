@@ -32,6 +32,9 @@ _INFO_KEYS = ("human_force", "x_d", "x_d1", "cost_position", "cost_velocity", "c
 _INFO_KEYS += ("force_clipped", "force", "J")
 
 
+#: The ``info`` levels: every quantity of the step, or only the episode's figures (J, J*, J/J*).
+INFOS = ("full", "episode")
+
 #: The default ``optimum_info`` is off for episodes longer than this (J* costs O(steps) to solve).
 OPTIMUM_INFO_MAX_STEPS = 100_000
 
@@ -173,10 +176,17 @@ class HMRCParallelEnv(ParallelEnv):
     ``reset`` returns infos with the same keys, types and shapes (zero costs, zero forces), as
     TorchRL builds its info spec from them. Every agent's info holds its own arrays.
 
+    ``info="episode"`` keeps only ``J`` (and, with ``optimum_info``, ``J_star`` and ``J_ratio``),
+    the keys of ``HMRCGymVectorEnv``'s infos; everything else about the env is unchanged (the same
+    observations and rewards, bit for bit). It is meant for training with many robots, where the
+    per-agent infos are most of the cost: at N = 256 a step takes 2.5 times fewer instructions, and
+    TorchRL's ``PettingZooWrapper``, which turns every info entry of every agent into a tensor at
+    each step, runs about twice as fast at N = 64.
+
     ## Arguments
 
     ``parallel_env(scenario="paper", *, observation="output", render_mode=None, max_cycles=None,
-    normalize=False, force_scale=None, optimum_info=None, memory_budget_gib=8.0, **overrides)``:
+    normalize=False, force_scale=None, optimum_info=None, info="full", memory_budget_gib=8.0, **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
     raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
@@ -209,6 +219,7 @@ class HMRCParallelEnv(ParallelEnv):
         normalize: bool = False,
         force_scale: float | Sequence[float] | None = None,
         optimum_info: bool | None = None,
+        info: str = "full",
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
@@ -218,11 +229,14 @@ class HMRCParallelEnv(ParallelEnv):
             )
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
+        if not isinstance(info, str) or info not in INFOS:
+            raise ValueError(f"info={info!r} is invalid: expected one of {INFOS}")
         if not isinstance(normalize, bool):
             raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.max_cycles = p.n_steps
         self.optimum_info = resolve_optimum_info(optimum_info, p)
+        self.info = info
         # The learner-friendly units (hmrc_env.scaling); None in SI units.
         if force_scale is not None and not normalize:
             raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
@@ -385,12 +399,18 @@ class HMRCParallelEnv(ParallelEnv):
         c_force: list[float],
         clipped: list[bool],
     ) -> dict[str, dict[str, Any]]:
-        """Every agent's info, with its own arrays; reset passes zero costs (same keys and types).
+        """Every agent's info, with its own arrays (``info="full"``); reset passes zero costs (same keys
+        and types).
 
         ``quantities`` is ``[human force, x_d, x_d1]`` ``(3 dim,)``; ``cost`` is the team's cost, or
         each robot's. The arrays are built for all agents at once: agent i's are rows i of ``(N, dim)``
         arrays, views that share no memory with another agent's. Values common to every agent are set
         once in a template that each agent's info copies."""
+        if self.info == "episode":  # the episode's figures only; still a dict of its own per agent
+            base = {"J": self._J}
+            if self._ref is not None:
+                base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
+            return {a: base.copy() for a in self.agents}
         sim, N, d = self.simulator, self.params.n_robots, self.params.dim
         l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)
         forces = sim._uc1.astype(np.float32).reshape(N, d)

@@ -1,5 +1,7 @@
 """The env's library-facing options: reset infos, max_cycles, per-agent infos, J/J* and normalize."""
 
+import re
+
 import numpy as np
 import pytest
 from pettingzoo.test import max_cycles_test, parallel_api_test
@@ -8,15 +10,17 @@ from hmrc_env import hmrc_v0, parallel_env, scenario_names
 from hmrc_env.gym_env import HMRCJointEnv
 from hmrc_env.model import initial_state
 from hmrc_env.optimum import reference
+from hmrc_env.parallel import INFOS
 
 
 def _zero(env):
     return {a: np.zeros(env.action_space(a).shape, np.float32) for a in env.agents}
 
 
+@pytest.mark.parametrize("info", INFOS)
 @pytest.mark.parametrize("scenario", scenario_names())
-def test_reset_infos_have_the_keys_types_and_shapes_of_step_infos(scenario):
-    e = parallel_env(scenario, max_cycles=3)
+def test_reset_infos_have_the_keys_types_and_shapes_of_step_infos(scenario, info):
+    e = parallel_env(scenario, max_cycles=3, info=info)
     _, reset_infos = e.reset(seed=0)
     _, _, _, _, step_infos = e.step(_zero(e))
     assert reset_infos.keys() == step_infos.keys() == set(e.possible_agents)
@@ -35,6 +39,56 @@ def test_each_agent_info_holds_its_own_arrays():
         arrays = [v for info in infos.values() for v in info.values() if isinstance(v, np.ndarray)]
         assert len({id(v) for v in arrays}) == len(arrays)
         assert not any(np.shares_memory(u, v) for i, u in enumerate(arrays) for v in arrays[i + 1 :])
+
+
+@pytest.mark.parametrize(
+    ("scenario", "kwargs"),
+    [
+        ("paper", {}),
+        ("individual_costs", {}),
+        ("randomized_human", {"optimum_info": True}),
+        ("spatial", {"normalize": True}),
+    ],
+)
+def test_info_episode_keeps_the_episode_figures_and_the_physics(scenario, kwargs):
+    full = parallel_env(scenario, max_cycles=12, **kwargs)
+    lean = parallel_env(scenario, max_cycles=12, info="episode", **kwargs)
+    keys = ["J", "J_star", "J_ratio"] if full.optimum_info else ["J"]
+    rng = np.random.default_rng(1)
+    bound = float(full.action_space("robot_0").high[0])
+    steps = [full.reset(seed=4)]
+    lean_steps = [lean.reset(seed=4)]
+    while full.agents:
+        # Up to 1.5 times the bound: some forces are clipped.
+        act = {a: rng.uniform(-1.5, 1.5, full.action_space(a).shape).astype(np.float32) * bound for a in full.agents}
+        steps.append(full.step(act))
+        lean_steps.append(lean.step(act))
+    assert not lean.agents and any(i["force_clipped"] for i in steps[-1][-1].values())
+    for out, lean_out in zip(steps, lean_steps, strict=True):
+        *rest, infos = out
+        *lean_rest, lean_infos = lean_out
+        for a in full.possible_agents:
+            assert np.array_equal(rest[0][a], lean_rest[0][a])  # observations
+            assert [d[a] for d in rest[1:]] == [d[a] for d in lean_rest[1:]]  # rewards, terminations, truncations
+            assert lean_infos[a] == {k: infos[a][k] for k in keys}
+        assert len({id(i) for i in lean_infos.values()}) == len(lean_infos)  # a dict of its own per agent
+    parallel_api_test(parallel_env(scenario, max_cycles=12, info="episode", **kwargs), num_cycles=20)
+
+
+def test_info_level_is_validated_and_reaches_every_view():
+    for bad in ("none", None, ["episode"]):
+        expected = f"info={bad!r} is invalid: expected one of ('full', 'episode')"
+        with pytest.raises(ValueError, match=re.escape(expected)):
+            parallel_env("paper", info=bad)
+    aec = hmrc_v0.env(max_cycles=2, info="episode")
+    aec.reset(seed=0)
+    info = aec.infos["robot_0"]
+    assert sorted(info) == ["J", "J_ratio", "J_star"] and info["J"] == info["J_ratio"] == 0.0
+    assert info["J_star"] == pytest.approx(reference(aec.unwrapped.episode_params).J_star, rel=1e-12)
+    joint = HMRCJointEnv("paper", max_cycles=2, info="episode")
+    joint.reset(seed=0)
+    _, reward, _, _, info = joint.step(np.zeros(joint.action_space.shape, np.float32))
+    assert sorted(info) == ["J", "J_ratio", "J_star"] and info["J"] == pytest.approx(-reward, rel=1e-15)
 
 
 def test_max_cycles():

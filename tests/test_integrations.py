@@ -22,24 +22,32 @@ def need(module: str) -> None:
         pytest.importorskip(module)
 
 
-@pytest.mark.parametrize("scenario", ["paper", "spatial", "individual_costs", "randomized_human"])
+@pytest.mark.parametrize(
+    ("scenario", "info"),
+    [
+        *[(s, "full") for s in ("paper", "spatial", "individual_costs", "randomized_human")],
+        *[(s, "episode") for s in ("paper", "individual_costs")],
+    ],
+)
 @pytest.mark.parametrize("normalize", [False, True])
-def test_torchrl_check_env_specs_and_rollout(scenario, normalize):
+def test_torchrl_check_env_specs_and_rollout(scenario, info, normalize):
     need("torchrl")
     from torchrl.envs import PettingZooWrapper
     from torchrl.envs.utils import check_env_specs
 
     env = PettingZooWrapper(
-        parallel_env(scenario, max_cycles=6, normalize=normalize, optimum_info=True), return_state=True, use_mask=False
+        parallel_env(scenario, max_cycles=6, normalize=normalize, optimum_info=True, info=info),
+        return_state=True,
+        use_mask=False,
     )
     check_env_specs(env, seed=0)
     td = env.rollout(10, break_when_any_done=False)  # crosses an episode end and the auto-reset
     group = next(iter(env.group_map))
-    info = td.get(("next", group, "info"))
+    infos = td.get(("next", group, "info"))
     assert td.batch_size == (10,)
     done = td.get(("next", "done")).squeeze(-1)
     assert done.sum() == 1 and bool(done[5])
-    ratio = info.get("J_ratio")[5]
+    ratio = infos.get("J_ratio")[5]
     assert np.isfinite(ratio.numpy()).all() and (ratio > 0).all()
 
 
@@ -84,6 +92,7 @@ def test_benchmarl_lists_every_scenario():
 
     assert [t.name.lower() for t in HMRCTask] == scenario_names()
     assert HMRCTask.MANY_ROBOTS.get_task({"max_cycles": 9}).max_steps(None) == 9
+    assert HMRCTask.MANY_ROBOTS.get_task({"max_cycles": 9, "info": "episode"}).max_steps(None) == 9
 
 
 def test_rllib_multi_agent_env_check_and_ppo_iteration():
