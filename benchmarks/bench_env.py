@@ -4,7 +4,8 @@
     python benchmarks/bench_env.py --repeats 7 --steps 20000
     python benchmarks/bench_env.py --peers    # HMRC / MPE, multiwalker, VMAS, interleaved, with the ratios
 
-ParallelEnv at N = 2, 64 and 256 (one ``step`` per env step, random forces prepared beforehand);
+ParallelEnv at N = 2, 64 and 256 (one ``step`` per env step, random forces prepared beforehand),
+and at N = 64 and 256 with ``info="episode"`` (only J, J*, J/J* in the infos);
 the vectorised simulator ``HMRCVectorEnv`` at B = 1, 1024, 16384 and 65536 with N = 2 (env-steps/s =
 B x steps/s). Each case but B = 1 is timed in alternation with its floor, the same step's math in
 bare NumPy (:func:`parallel_floor_runner`, :func:`vector_floor_runner`), round by round so that
@@ -62,8 +63,8 @@ def _timer(
 Runner = Callable[[int], Callable[[], float]]
 
 
-def parallel_runner(n_robots: int) -> Runner:
-    env = parallel_env("many_robots" if n_robots > 2 else "paper", n_robots=n_robots, horizon=1e6)
+def parallel_runner(n_robots: int, info: str = "full") -> Runner:
+    env = parallel_env("many_robots" if n_robots > 2 else "paper", n_robots=n_robots, horizon=1e6, info=info)
     env.reset(seed=0)
     rng = np.random.default_rng(0)
     acts = [{a: rng.uniform(-1, 1, 1).astype(np.float32) for a in env.agents} for _ in range(64)]
@@ -308,6 +309,10 @@ def main(argv: list[str] | None = None) -> int:
     cases = [
         (f"ParallelEnv N={n}", parallel_runner(n), parallel_floor_runner(n), 1, s)
         for n, s in ((2, args.steps), (64, args.steps // 10), (256, args.steps // 40))
+    ]
+    cases += [
+        (f"ParallelEnv N={n} info=episode", parallel_runner(n, "episode"), parallel_floor_runner(n), 1, s)
+        for n, s in ((64, args.steps // 4), (256, args.steps // 16))
     ]
     cases.append(("HMRCVectorEnv B=1 N=2", vector_runner(1), None, 1, args.steps))
     cases += [
