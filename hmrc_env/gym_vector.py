@@ -43,7 +43,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
       on unless every episode draws a new human or is very long).
 
     Same keyword arguments as the ``ParallelEnv`` (``max_cycles``, ``normalize``, ``force_scale``,
-    ``optimum_info``, ``observation`` and any ``HMRCParams`` field); no rendering.
+    ``optimum_info``, ``observation`` and any ``HMRCParams`` field); no rendering. ``info`` can only
+    be ``"episode"``, the keys above (``HMRCJointEnv(info="episode")`` gives the same ones).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
@@ -58,8 +59,13 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         normalize: bool = False,
         force_scale: float | Sequence[float] | None = None,
         optimum_info: bool | None = None,
+        info: str = "episode",
         **overrides: Any,
     ) -> None:
+        if info != "episode":
+            raise ValueError(
+                f"info={info!r} is invalid: the vector env's infos hold only J, J_star, J_ratio; expected 'episode'"
+            )
         if observation not in OBSERVATIONS:
             raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
         if force_scale is not None and not normalize:

@@ -16,6 +16,7 @@ from hmrc_env.gym_vector import HMRCGymVectorEnv
         ("noisy", {"normalize": True}),
         ("individual_costs", {}),
         ("spatial", {}),
+        ("paper", {"info": "episode"}),
     ],
 )
 def test_matches_sync_vector_env_through_autoresets(scenario, kwargs):
@@ -72,3 +73,5 @@ def test_bad_arguments():
         v.reset(options={"x": 1})
     with pytest.raises(ValueError, match="max_cycles"):
         HMRCGymVectorEnv(2, max_cycles=3, horizon=1.0)
+    with pytest.raises(ValueError, match=r"info='full' is invalid: .* expected 'episode'"):
+        HMRCGymVectorEnv(2, info="full")
