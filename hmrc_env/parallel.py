@@ -181,7 +181,7 @@ class HMRCParallelEnv(ParallelEnv):
     observations and rewards, bit for bit). It is meant for training with many robots, where the
     per-agent infos are most of the cost: at N = 256 a step takes 2.5 times fewer instructions, and
     TorchRL's ``PettingZooWrapper``, which turns every info entry of every agent into a tensor at
-    each step, runs about twice as fast at N = 64.
+    each step, runs 1.7 (N = 64) to 2.1 (N = 256) times as fast.
 
     ## Arguments
 
@@ -406,21 +406,20 @@ class HMRCParallelEnv(ParallelEnv):
         each robot's. The arrays are built for all agents at once: agent i's are rows i of ``(N, dim)``
         arrays, views that share no memory with another agent's. Values common to every agent are set
         once in a template that each agent's info copies."""
-        if self.info == "episode":  # the episode's figures only; still a dict of its own per agent
-            base = {"J": self._J}
-            if self._ref is not None:
-                base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
-            return {a: base.copy() for a in self.agents}
+        episode = {"J": self._J}
+        if self._ref is not None:
+            episode["J_star"], episode["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
+        if self.info == "episode":  # the episode's figures only, still in a dict of its own per agent
+            return {a: episode.copy() for a in self.agents}
         sim, N, d = self.simulator, self.params.n_robots, self.params.dim
         l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)
         forces = sim._uc1.astype(np.float32).reshape(N, d)
         base = self._info_template.copy()  # force_clipped is False in it
-        base["cost_position"], base["cost_velocity"], base["J"] = c_pos, c_vel, self._J
+        base["cost_position"], base["cost_velocity"] = c_pos, c_vel
         team = not isinstance(cost, list)
         if team:
             base["cost"] = cost
-        if self._ref is not None:
-            base["J_star"], base["J_ratio"] = self._ref.J_star, self._ref.ratio(self._J)
+        base.update(episode)  # J in its place (last of the template), then J_star and J_ratio
         infos = self._all_false.copy()  # presized, in agent order: each store below replaces a value
         # Every column has N entries. Not strict, and the agents first: zip then stops without asking
         # the arrays' iterators for a row past the end, whose IndexError (formatted, then discarded)
