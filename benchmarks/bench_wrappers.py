@@ -21,6 +21,7 @@ import argparse
 import statistics
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -34,16 +35,20 @@ def _env(n_robots: int, info: str):
     return parallel_env("many_robots", n_robots=n_robots, horizon=1e6, info=info)
 
 
-def env_run(n_robots: int, info: str) -> Callable[[int], None]:
-    env = _env(n_robots, info)
-    env.reset(seed=0)
-    action = {a: np.full(env.action_space(a).shape, 0.1, np.float32) for a in env.agents}
+def _repeat(step: Callable[[Any], object], action: Any) -> Callable[[int], None]:
+    """``steps -> None``: ``steps`` calls of ``step(action)``."""
 
     def run(steps: int) -> None:
         for _ in range(steps):
-            env.step(action)
+            step(action)
 
     return run
+
+
+def env_run(n_robots: int, info: str) -> Callable[[int], None]:
+    env = _env(n_robots, info)
+    env.reset(seed=0)
+    return _repeat(env.step, {a: np.full(env.action_space(a).shape, 0.1, np.float32) for a in env.agents})
 
 
 def torchrl_run(n_robots: int, info: str) -> Callable[[int], None] | None:
@@ -52,13 +57,7 @@ def torchrl_run(n_robots: int, info: str) -> Callable[[int], None] | None:
     except ImportError:
         return None
     env = PettingZooWrapper(_env(n_robots, info), return_state=True, use_mask=False)
-    td = env.rand_action(env.reset())
-
-    def run(steps: int) -> None:
-        for _ in range(steps):
-            env.step(td)
-
-    return run
+    return _repeat(env.step, env.rand_action(env.reset()))
 
 
 def rllib_run(n_robots: int, info: str) -> Callable[[int], None] | None:
