@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import inspect
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -36,8 +37,10 @@ from hmrc_env.scenarios import scenario_names
 
 __all__ = ["HMRCTask", "HMRCTaskClass", "main"]
 
-# parallel_env keywords that are not HMRCParams fields
-_ENV_OPTIONS = ("observation", "render_mode", "max_cycles", "normalize", "force_scale", "optimum_info", "info")
+# parallel_env keywords that are not HMRCParams fields: the env's keyword-only arguments
+_ENV_OPTIONS = frozenset(
+    name for name, q in inspect.signature(HMRCParallelEnv).parameters.items() if q.kind is q.KEYWORD_ONLY
+)
 
 
 class HMRCTaskClass(PettingZooClass):

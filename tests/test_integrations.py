@@ -92,7 +92,8 @@ def test_benchmarl_lists_every_scenario():
 
     assert [t.name.lower() for t in HMRCTask] == scenario_names()
     assert HMRCTask.MANY_ROBOTS.get_task({"max_cycles": 9}).max_steps(None) == 9
-    assert HMRCTask.MANY_ROBOTS.get_task({"max_cycles": 9, "info": "episode"}).max_steps(None) == 9
+    options = {"max_cycles": 9, "info": "episode", "memory_budget_gib": 4.0, "optimum_info": False}
+    assert HMRCTask.MANY_ROBOTS.get_task(options).max_steps(None) == 9
 
 
 def test_rllib_multi_agent_env_check_and_ppo_iteration():
