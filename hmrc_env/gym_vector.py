@@ -18,11 +18,12 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
-from hmrc_env.parallel import env_params, resolve_optimum_info
+from hmrc_env.parallel import check_env_options, env_params, resolve_optimum_info
 from hmrc_env.params import HMRCParams
 from hmrc_env.scaling import Scaling
-from hmrc_env.sim import OBSERVATIONS, Simulator
+from hmrc_env.sim import Simulator
 
 __all__ = ["HMRCGymVectorEnv"]
 
@@ -43,7 +44,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
       on unless every episode draws a new human or is very long).
 
     Same keyword arguments as the ``ParallelEnv`` (``max_cycles``, ``normalize``, ``force_scale``,
-    ``optimum_info``, ``observation`` and any ``HMRCParams`` field); no rendering. ``info`` can only
+    ``optimum_info``, ``observation``, ``memory_budget_gib`` and any ``HMRCParams`` field); no
+    rendering. ``info`` can only
     be ``"episode"``, the keys above (``HMRCJointEnv(info="episode")`` gives the same ones).
     """
 
@@ -60,18 +62,16 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         force_scale: float | Sequence[float] | None = None,
         optimum_info: bool | None = None,
         info: str = "episode",
+        memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
+        check_env_options(observation, info, normalize, force_scale)
         if info != "episode":
             raise ValueError(
                 f"info={info!r} is invalid: the vector env's infos hold only J, J_star, J_ratio; expected 'episode'"
             )
-        if observation not in OBSERVATIONS:
-            raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
-        if force_scale is not None and not normalize:
-            raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
         self.params = p = env_params(scenario, max_cycles, **overrides)
-        self.sim = Simulator(p, num_envs, observation, cost_terms=False)
+        self.sim = Simulator(p, num_envs, observation, cost_terms=False, memory_budget_gib=memory_budget_gib)
         self.num_envs = num_envs
         self.optimum_info = resolve_optimum_info(optimum_info, p)
         self.scaling = Scaling.of(p, observation, force_scale) if normalize else None

@@ -49,6 +49,21 @@ def resolve_optimum_info(optimum_info: bool | None, p: HMRCParams) -> bool:
     return optimum_info
 
 
+def check_env_options(
+    observation: str, info: str, normalize: bool, force_scale: float | Sequence[float] | None
+) -> None:
+    """The checks of the options every Gymnasium and PettingZoo view takes, in one place."""
+    for name, value, valid in (("observation", observation, OBSERVATIONS), ("info", info, INFOS)):
+        if not isinstance(value, str):
+            raise TypeError(f"{name}={value!r} is invalid: expected one of {valid}")
+        if value not in valid:
+            raise ValueError(f"{name}={value!r} is invalid: expected one of {valid}")
+    if not isinstance(normalize, bool):
+        raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
+    if force_scale is not None and not normalize:
+        raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
+
+
 def env_params(scenario: str | HMRCParams, max_cycles: int | None = None, **overrides: Any) -> HMRCParams:
     """``make_params(scenario, **overrides)``, with ``max_cycles`` (steps) setting ``horizon = max_cycles dt``."""
     if max_cycles is None:
@@ -227,19 +242,12 @@ class HMRCParallelEnv(ParallelEnv):
             raise ValueError(
                 f"render_mode={render_mode!r} is invalid: expected None or one of {self.metadata['render_modes']}"
             )
-        if observation not in OBSERVATIONS:
-            raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
-        if not isinstance(info, str) or info not in INFOS:
-            raise ValueError(f"info={info!r} is invalid: expected one of {INFOS}")
-        if not isinstance(normalize, bool):
-            raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
+        check_env_options(observation, info, normalize, force_scale)
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.max_cycles = p.n_steps
         self.optimum_info = resolve_optimum_info(optimum_info, p)
         self.info = info
         # The learner-friendly units (hmrc_env.scaling); None in SI units.
-        if force_scale is not None and not normalize:
-            raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
         self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
         self.scenario = scenario if isinstance(scenario, str) else "custom"
         self.observation = observation

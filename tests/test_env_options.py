@@ -2,6 +2,7 @@
 
 import re
 
+import gymnasium
 import numpy as np
 import pytest
 from pettingzoo.test import max_cycles_test, parallel_api_test
@@ -11,6 +12,7 @@ from hmrc_env.gym_env import HMRCJointEnv
 from hmrc_env.model import initial_state
 from hmrc_env.optimum import reference
 from hmrc_env.parallel import INFOS
+from hmrc_env.sim import OBSERVATIONS
 
 
 def _zero(env):
@@ -26,7 +28,7 @@ def test_reset_infos_have_the_keys_types_and_shapes_of_step_infos(scenario, info
     assert reset_infos.keys() == step_infos.keys() == set(e.possible_agents)
     for a in e.possible_agents:
         r, s = reset_infos[a], step_infos[a]
-        assert r.keys() == s.keys()
+        assert list(r) == list(s)  # the same keys in the same order
         for k in r:
             assert type(r[k]) is type(s[k]), k
             assert np.shape(r[k]) == np.shape(s[k]), k
@@ -75,11 +77,34 @@ def test_info_episode_keeps_the_episode_figures_and_the_physics(scenario, kwargs
     parallel_api_test(parallel_env(scenario, max_cycles=12, info="episode", **kwargs), num_cycles=20)
 
 
-def test_info_level_is_validated_and_reaches_every_view():
-    for bad in ("none", None, ["episode"]):
-        expected = f"info={bad!r} is invalid: expected one of ('full', 'episode')"
-        with pytest.raises(ValueError, match=re.escape(expected)):
-            parallel_env("paper", info=bad)
+@pytest.mark.parametrize(
+    "make",
+    [
+        parallel_env,
+        hmrc_v0.raw_env,
+        lambda **kw: gymnasium.make("hmrc/HMRC-v0", **kw),
+        lambda **kw: gymnasium.make_vec("hmrc/HMRC-v0", num_envs=2, **kw),
+    ],
+    ids=["parallel_env", "raw_env", "make", "make_vec"],
+)
+def test_every_view_checks_the_options_alike(make):
+    for error, option, bad in [
+        (ValueError, "info", "none"),
+        (TypeError, "info", None),
+        (TypeError, "info", ["episode"]),
+        (ValueError, "observation", "pixels"),
+        (TypeError, "observation", 3),
+    ]:
+        valid = INFOS if option == "info" else OBSERVATIONS
+        with pytest.raises(error, match=re.escape(f"{option}={bad!r} is invalid: expected one of {valid}")):
+            make(**{option: bad})
+    with pytest.raises(TypeError, match=re.escape("normalize='yes' is invalid: expected True or False")):
+        make(normalize="yes")
+    with pytest.raises(ValueError, match=re.escape("force_scale=2.0 is only meaningful with normalize=True")):
+        make(force_scale=2.0)
+
+
+def test_info_level_reaches_every_view():
     aec = hmrc_v0.env(max_cycles=2, info="episode")
     aec.reset(seed=0)
     info = aec.infos["robot_0"]

@@ -25,9 +25,11 @@ def test_matches_sync_vector_env_through_autoresets(scenario, kwargs):
     sync = gymnasium.vector.SyncVectorEnv([lambda: HMRCJointEnv(scenario, max_cycles=n, **kwargs)] * B)
     assert vec.metadata["autoreset_mode"] == sync.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.NEXT_STEP
     assert vec.single_action_space == sync.single_action_space
-    o1, _ = vec.reset(seed=3)
-    o2, _ = sync.reset(seed=3)
+    o1, i1 = vec.reset(seed=3)
+    o2, i2 = sync.reset(seed=3)
     np.testing.assert_allclose(o1, o2, rtol=1e-6)
+    same_keys = kwargs.get("info") == "episode"  # else HMRCJointEnv's infos hold every quantity of the step
+    assert not same_keys or list(i1) == list(i2)
     rng = np.random.default_rng(0)
     truncations = 0
     for _ in range(3 * n + 2):  # three episodes and the reset steps between them
@@ -37,6 +39,7 @@ def test_matches_sync_vector_env_through_autoresets(scenario, kwargs):
             np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-8)
         for key in ("J", "J_star", "J_ratio"):
             np.testing.assert_allclose(r1[4][key], r2[4][key], rtol=1e-9)
+        assert not same_keys or list(r1[4]) == list(r2[4])
         truncations += int(r1[3].sum())
     assert truncations == 3 * B
 

@@ -3,6 +3,7 @@ or the configuration is refused naming its fields; the issue's probes, each as a
 
 import warnings
 
+import gymnasium
 import numpy as np
 import pytest
 import scipy.integrate
@@ -171,6 +172,7 @@ def test_a_nonfinite_state_during_a_step_names_the_step():
     [
         (lambda b: parallel_env("paper", n_robots=10**6, memory_budget_gib=b), r"n_robots=1000000.*GiB"),
         (lambda b: HMRCVectorEnv("paper", 2**31, memory_budget_gib=b), r"num_envs=2147483648.*GiB"),
+        (lambda b: gymnasium.make_vec("hmrc/HMRC-v0", 2**31, memory_budget_gib=b), r"num_envs=2147483648.*GiB"),
         (lambda b: parallel_env("adaptive_human", horizon=1e7, memory_budget_gib=b), r"horizon/dt=1000000000.*GiB"),
     ],
 )
