@@ -204,7 +204,8 @@ class HMRCParallelEnv(ParallelEnv):
     normalize=False, force_scale=None, optimum_info=None, info="full", memory_budget_gib=8.0, **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
-    raise ``TypeError`` with the list of valid ones; impossible values raise ``ValueError`` (the
+    and values of the wrong type (``normalize="yes"``, ``info=None``) raise ``TypeError`` naming
+    what is valid; impossible values raise ``ValueError`` (the
     horizon must be a whole number of control periods), and so do parameters whose motion would
     leave the float32 range of the observations within the horizon (``hmrc_env.limits``).
     ``max_cycles`` (steps) and ``horizon`` together are an error; ``force_scale`` (N: one number,
