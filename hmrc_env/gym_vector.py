@@ -44,9 +44,9 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
       on unless every episode draws a new human or is very long).
 
     Same keyword arguments as the ``ParallelEnv`` (``max_cycles``, ``normalize``, ``force_scale``,
-    ``optimum_info``, ``observation``, ``memory_budget_gib`` and any ``HMRCParams`` field); no
-    rendering. ``info`` can only
-    be ``"episode"``, the keys above (``HMRCJointEnv(info="episode")`` gives the same ones).
+    ``optimum_info``, ``observation``, ``memory_budget_gib`` and any ``HMRCParams`` field), checked
+    alike; no rendering. ``info`` can only be ``"episode"``, the keys above
+    (``HMRCJointEnv(info="episode")`` gives the same ones).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
