@@ -19,7 +19,7 @@ from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 from hmrc_env.scaling import Scaling
 from hmrc_env.scenarios import make_params
-from hmrc_env.sim import OBSERVATIONS, Simulator, check_seed
+from hmrc_env.sim import OBSERVATIONS, Simulator, check_choice, check_seed
 
 __all__ = ["HMRCParallelEnv", "env_params"]
 
@@ -53,11 +53,8 @@ def check_env_options(
     observation: str, info: str, normalize: bool, force_scale: float | Sequence[float] | None
 ) -> None:
     """The checks of the options every Gymnasium and PettingZoo view takes, in one place."""
-    for name, value, valid in (("observation", observation, OBSERVATIONS), ("info", info, INFOS)):
-        if not isinstance(value, str):
-            raise TypeError(f"{name}={value!r} is invalid: expected one of {valid}")
-        if value not in valid:
-            raise ValueError(f"{name}={value!r} is invalid: expected one of {valid}")
+    check_choice("observation", observation, OBSERVATIONS)
+    check_choice("info", info, INFOS)
     if not isinstance(normalize, bool):
         raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
     if force_scale is not None and not normalize:

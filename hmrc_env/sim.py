@@ -39,6 +39,14 @@ def check_seed(seed: object, name: str = "seed") -> int | None:
     return int(seed)
 
 
+def check_choice(name: str, value: object, valid: tuple[str, ...]) -> None:
+    """A string option: ``TypeError`` unless a string, ``ValueError`` unless one of ``valid``."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name}={value!r} is invalid: expected one of {valid}")
+    if value not in valid:
+        raise ValueError(f"{name}={value!r} is invalid: expected one of {valid}")
+
+
 @dataclass
 class StepResult:
     """What one step of B envs produced (arrays of the applied, clipped forces' consequences)."""
@@ -205,8 +213,7 @@ class Simulator:
         memory_budget_gib: float = limits.DEFAULT_MEMORY_BUDGET_GIB,
     ) -> None:
         num_envs = integer("num_envs", num_envs)
-        if observation not in OBSERVATIONS:
-            raise ValueError(f"observation={observation!r} is invalid: expected one of {OBSERVATIONS}")
+        check_choice("observation", observation, OBSERVATIONS)
         if isinstance(memory_budget_gib, bool) or not isinstance(memory_budget_gib, numbers.Real):
             raise TypeError(f"memory_budget_gib={memory_budget_gib!r} is invalid: expected a number of GiB")
         if not memory_budget_gib > 0:

@@ -13,6 +13,7 @@ from hmrc_env.model import initial_state
 from hmrc_env.optimum import reference
 from hmrc_env.parallel import INFOS
 from hmrc_env.sim import OBSERVATIONS
+from hmrc_env.vector import HMRCVectorEnv
 
 
 def _zero(env):
@@ -102,6 +103,13 @@ def test_every_view_checks_the_options_alike(make):
         make(normalize="yes")
     with pytest.raises(ValueError, match=re.escape("force_scale=2.0 is only meaningful with normalize=True")):
         make(force_scale=2.0)
+
+
+def test_the_batched_simulator_checks_the_observation_alike():
+    with pytest.raises(TypeError, match=re.escape(f"observation=3 is invalid: expected one of {OBSERVATIONS}")):
+        HMRCVectorEnv("paper", 2, observation=3)
+    with pytest.raises(ValueError, match=re.escape(f"observation='pixels' is invalid: expected one of {OBSERVATIONS}")):
+        HMRCVectorEnv("paper", 2, observation="pixels")
 
 
 def test_info_level_reaches_every_view():
