@@ -14,16 +14,13 @@ from typing import Any
 
 import gymnasium
 import numpy as np
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from hmrc_env.batch import Episodes
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
-from hmrc_env.optimum import cached_reference
-from hmrc_env.parallel import check_env_options, env_params, resolve_optimum_info
+from hmrc_env.parallel import check_env_options
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import Scaling
-from hmrc_env.sim import Simulator
 
 __all__ = ["HMRCGymVectorEnv"]
 
@@ -65,87 +62,62 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
-        check_env_options(observation, info, normalize, force_scale)
+        check_env_options(observation, info, normalize, force_scale)  # first, so a bad value gets its own message
         if info != "episode":
             raise ValueError(
                 f"info={info!r} is invalid: the vector env's infos hold only J, J_star, J_ratio; expected 'episode'"
             )
-        self.params = p = env_params(scenario, max_cycles, **overrides)
-        self.sim = Simulator(p, num_envs, observation, cost_terms=False, memory_budget_gib=memory_budget_gib)
-        self.num_envs = num_envs
-        self.optimum_info = resolve_optimum_info(optimum_info, p)
-        self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
-        bound = 1.0 if normalize else p.force_limit
+        self._episodes = e = Episodes(
+            num_envs,
+            scenario,
+            observation=observation,
+            max_cycles=max_cycles,
+            normalize=normalize,
+            force_scale=force_scale,
+            optimum_info=optimum_info,
+            info=info,
+            memory_budget_gib=memory_budget_gib,
+            **overrides,
+        )
+        self.params, self.sim, self.num_envs = e.params, e.sim, num_envs
+        self.optimum_info, self.scaling = e.optimum_info, e.scaling
+        bound, p = e.bound, e.params
         self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.sim.n_obs,), np.float32)
         self.single_action_space = gymnasium.spaces.Box(-bound, bound, (p.n_robots * p.dim,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
         self.render_mode = None
         self._done = np.zeros(num_envs, dtype=bool)  # episodes that ended on the previous step
-        self._J = np.zeros(num_envs)
-        self._J_star = np.full(num_envs, np.nan)
         self._started = False
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
         if options:
             raise ValueError(f"options={options!r} is invalid: HMRC takes no reset options")
-        B = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * B
-        elif isinstance(seed, int | np.integer):
-            seeds = [int(seed) + b for b in range(B)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != B:
-                raise ValueError(f"seed has {len(seeds)} entries: expected one per env ({B})")
-        for b, s in enumerate(seeds):
-            if s is not None or self.sim.rngs[b] is None:
-                self.sim.rngs[b] = seeding.np_random(s)[0]
-        self._reset_envs(np.arange(B))
+        self.sim.seed(seed)
+        self._episodes.reset(np.arange(self.num_envs))
         self._done[:] = False
         self._started = True
-        return self._observe(), self._infos()
+        return self._episodes.observe(), self._infos()
 
     def step(self, actions: np.ndarray):
         if not self._started:
             raise RuntimeError("step() called before reset()")
-        B, m = self.num_envs, self.single_action_space.shape[0]
-        u = np.asarray(actions)
-        if u.dtype.kind not in "iuf" or u.shape != (B, m):
-            raise ValueError(f"actions: dtype {u.dtype}, shape {u.shape}; expected real numbers of shape ({B}, {m})")
-        u = u.astype(np.float64)
-        if not np.isfinite(u).all():
-            b, j = np.argwhere(~np.isfinite(u))[0]
-            raise ValueError(f"action {j} of env {b} is not finite: {u[b, j]}")
-        if self.scaling is not None:
-            u, _ = self.scaling.forces(u)
+        u = self._episodes.forces(actions)
         restart = np.flatnonzero(self._done)
-        res = self.sim.step(u, clipped=False)
-        costs = res.team_cost if self.params.cost == "team" else res.costs.sum(axis=1)
-        self._J += costs
+        costs, res = self._episodes.step(u)
         rewards = -costs if self.scaling is None else -costs / self.scaling.cost_unit
         truncated = res.truncated.copy()
         if restart.size:  # next-step autoreset: these envs start over and their action is ignored
-            self._reset_envs(restart)
+            self._episodes.reset(restart)
             rewards[restart], truncated[restart] = 0.0, False
         self._done = truncated
-        return self._observe(), rewards, np.zeros(B, dtype=bool), truncated, self._infos()
-
-    def _reset_envs(self, envs: np.ndarray) -> None:
-        self.sim.reset(envs)
-        self._J[envs] = 0.0
-        if self.optimum_info:
-            for b in envs.tolist():
-                self._J_star[b] = cached_reference(self.sim.episode_params[b], self.sim.systems_for(b)).J_star
-
-    def _observe(self) -> np.ndarray:
-        obs = self.sim.observe(np.empty((self.num_envs, self.sim.n_obs), np.float32))
-        return obs if self.scaling is None else obs / self.scaling.obs
+        return self._episodes.observe(), rewards, np.zeros(self.num_envs, dtype=bool), truncated, self._infos()
 
     def _infos(self) -> dict[str, np.ndarray]:
         every = np.ones(self.num_envs, dtype=bool)
-        out = {"J": self._J.copy(), "_J": every}
+        e = self._episodes
+        out = {"J": e.J.copy(), "_J": every}
         if self.optimum_info:
-            out |= {"J_star": self._J_star.copy(), "_J_star": every, "J_ratio": self._J / self._J_star}
+            out |= {"J_star": e.J_star.copy(), "_J_star": every, "J_ratio": e.J / e.J_star}
             out["_J_ratio"] = every.copy()
         return out

@@ -345,6 +345,27 @@ class Simulator:
         return model.sampled_systems(self.episode_params[b])
 
     # ------------------------------------------------------------------------------- episode
+    def seed(self, seed: int | Sequence[int | None] | np.ndarray | None) -> None:
+        """Seed the generators the next :meth:`reset` draws from: env b from ``seed + b`` (a Python
+        or NumPy int >= 0), from ``seed[b]`` (a sequence or 1-D array, one int >= 0 or None per env),
+        or kept (None; fresh entropy where an env has no generator yet). Env b then draws what
+        ``parallel_env(...).reset(seed=seed + b)`` draws."""
+        B = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * B
+        elif isinstance(seed, numbers.Integral) and not isinstance(seed, bool):
+            base = check_seed(seed)
+            seeds = [base + b for b in range(B)]
+        else:
+            if isinstance(seed, str | bytes) or not hasattr(seed, "__len__") or np.ndim(seed) != 1:
+                raise TypeError(f"seed={seed!r} is invalid: expected None, an int or a sequence of ints")
+            seeds = [check_seed(s, f"seed[{b}]") for b, s in enumerate(seed)]
+            if len(seeds) != B:
+                raise ValueError(f"seed has {len(seeds)} entries: expected one per env ({B})")
+        for b, s in enumerate(seeds):
+            if s is not None or self.rngs[b] is None:
+                self.rngs[b] = np.random.default_rng(s)  # = gymnasium.utils.seeding.np_random(s)
+
     def reset(self, envs: np.ndarray | None = None) -> None:
         """Start new episodes in ``envs`` (default all), drawing from ``self.rngs[b]``: first the
         human (randomisation, in field order), then the noise, step by step."""

@@ -11,18 +11,16 @@ action, or one sub-env per robot with its id in the observation).
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
 import numpy as np
-from gymnasium.utils import seeding
 
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.params import HMRCParams
 from hmrc_env.scenarios import make_params
-from hmrc_env.sim import Simulator, check_seed
+from hmrc_env.sim import Simulator
 
 __all__ = ["HMRCVectorEnv"]
 
@@ -65,21 +63,7 @@ class HMRCVectorEnv:
     def reset(self, seed: int | Sequence[int] | np.ndarray | None = None) -> np.ndarray:
         """Reset every env; ``seed`` a Python or NumPy int >= 0 (env b gets ``seed + b``), one seed
         per env (a sequence or 1-D array of ints >= 0, or None entries), or None."""
-        B = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * B
-        elif isinstance(seed, numbers.Integral) and not isinstance(seed, bool):
-            base = check_seed(seed)
-            seeds = [base + b for b in range(B)]
-        else:
-            if isinstance(seed, str | bytes) or not hasattr(seed, "__len__") or np.ndim(seed) != 1:
-                raise TypeError(f"seed={seed!r} is invalid: expected None, an int or a sequence of ints")
-            seeds = [check_seed(s, f"seed[{b}]") for b, s in enumerate(seed)]
-            if len(seeds) != B:
-                raise ValueError(f"seed has {len(seeds)} entries: expected one per env ({B})")
-        for b, s in enumerate(seeds):
-            if s is not None or self.sim.rngs[b] is None:
-                self.sim.rngs[b] = seeding.np_random(s)[0]
+        self.sim.seed(seed)
         self.sim.reset()
         self._started = True
         return self.sim.observe(self._obs).copy()
