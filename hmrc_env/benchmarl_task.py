@@ -1,7 +1,11 @@
 """BenchMARL tasks for the HMRC scenarios (``pip install "hmrc[benchmarl]"``), and a runner.
 
 Every scenario is a member of :class:`HMRCTask`; its config holds any ``parallel_env`` keyword
-(``max_cycles``, ``normalize``, ``n_robots``, ...)::
+(``max_cycles``, ``normalize``, ``n_robots``, ...) and ``batched``. By default (``batched=True``)
+BenchMARL's ``n_envs_per_worker`` episodes are stepped together by
+:class:`~hmrc_env.torchrl_env.HMRCTorchRLEnv`, as its VMAS tasks are; ``batched=False`` gives
+TorchRL's ``PettingZooWrapper`` over one ``ParallelEnv`` per episode (BenchMARL then runs them in a
+``SerialEnv``), which is slower but offers ``info="full"``::
 
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
@@ -30,34 +34,70 @@ import torch
 from benchmarl.environments.common import Task
 from benchmarl.environments.pettingzoo.common import PettingZooClass
 from tensordict import TensorDictBase
+from torchrl.data import Composite
 from torchrl.envs import EnvBase, PettingZooWrapper
 
 from hmrc_env.parallel import HMRCParallelEnv, env_params
 from hmrc_env.scenarios import scenario_names
+from hmrc_env.torchrl_env import HMRCTorchRLEnv
 
 __all__ = ["HMRCTask", "HMRCTaskClass", "main"]
 
-# parallel_env keywords that are not HMRCParams fields: the env's keyword-only arguments
+# Config keys that are not HMRCParams fields: the env's keyword-only arguments, and the task's own.
 _ENV_OPTIONS = frozenset(
     name for name, q in inspect.signature(HMRCParallelEnv).parameters.items() if q.kind is q.KEYWORD_ONLY
-)
+) | {"batched"}
+
+
+class _Unbatched:
+    """What :class:`PettingZooClass`'s spec methods read of an env, without its batch dimensions."""
+
+    def __init__(self, env: EnvBase) -> None:
+        self.observation_spec = env.full_observation_spec_unbatched
+        self.group_map = env.group_map
 
 
 class HMRCTaskClass(PettingZooClass):
-    """How BenchMARL builds an HMRC scenario: TorchRL's ``PettingZooWrapper``, no other glue.
+    """How BenchMARL builds an HMRC scenario: :class:`~hmrc_env.torchrl_env.HMRCTorchRLEnv`, or
+    TorchRL's ``PettingZooWrapper`` with ``batched=False``.
 
-    The specs (observation, state, info, action) are PettingZoo's, so :class:`PettingZooClass`
-    provides them; this class says how to make the env and how long an episode is.
+    Both have the wrapper's keys (observation, state, info, action), so :class:`PettingZooClass`
+    provides the specs; this class says how to make the env and how long an episode is.
     """
 
-    def _make(self, device: Any = "cpu", seed: int | None = None) -> EnvBase:
-        env = HMRCParallelEnv(self.name.lower(), **copy.deepcopy(self.config))
-        return PettingZooWrapper(env, return_state=True, use_mask=False, device=device, seed=seed)
+    def _make(self, device: Any = "cpu", seed: int | None = None, num_envs: int = 1) -> EnvBase:
+        config = copy.deepcopy(self.config)
+        batched = config.pop("batched", True)
+        if not isinstance(batched, bool):
+            raise TypeError(f"batched={batched!r} is invalid: expected True or False")
+        if not batched:
+            env = HMRCParallelEnv(self.name.lower(), **config)
+            return PettingZooWrapper(env, return_state=True, use_mask=False, device=device, seed=seed)
+        env = HMRCTorchRLEnv(self.name.lower(), num_envs, device=device, **config)
+        if seed is not None:
+            env.set_seed(seed)
+        return env
 
     def get_env_fun(
         self, num_envs: int, continuous_actions: bool, seed: int | None, device: Any
     ) -> Callable[[], EnvBase]:
-        return lambda: self._make(device, seed)
+        return lambda: self._make(device, seed, num_envs)
+
+    # BenchMARL wants the specs of one env, as PettingZooClass reads them from an unbatched env.
+    def observation_spec(self, env: EnvBase) -> Composite:
+        return super().observation_spec(_Unbatched(env))
+
+    def info_spec(self, env: EnvBase) -> Composite | None:
+        return super().info_spec(_Unbatched(env))
+
+    def state_spec(self, env: EnvBase) -> Composite | None:
+        return super().state_spec(_Unbatched(env))
+
+    def action_mask_spec(self, env: EnvBase) -> Composite | None:
+        return super().action_mask_spec(_Unbatched(env))
+
+    def action_spec(self, env: EnvBase) -> Composite:
+        return env.full_action_spec_unbatched
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -117,15 +157,18 @@ assert sorted(t.name.lower() for t in HMRCTask) == sorted(scenario_names()), "HM
 
 
 def evaluate_policy(task: HMRCTaskClass, policy: Any, seed: int = 0, episodes: int = 1) -> list[float]:
-    """``J/J*`` of ``episodes`` deterministic episodes of ``policy`` (a BenchMARL experiment's)."""
+    """``J/J*`` of ``episodes`` deterministic episodes of ``policy`` (a BenchMARL experiment's); with
+    ``batched`` (the default) episode b is seeded ``seed + b`` and all are run together."""
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    env, out = task._make(seed=seed), []
+    batched = task.config.get("batched", True)
+    env, out = task._make(seed=seed, num_envs=episodes if batched else 1), []
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(episodes):
+        for _ in range(1 if batched else episodes):
             td = env.rollout(task.max_steps(env), policy=policy, break_when_any_done=True)
             group = next(iter(env.group_map))
-            out.append(float(td.get(("next", group, "info", "J_ratio"))[-1].mean()))
+            ratio = td.get(("next", group, "info", "J_ratio"))[..., -1, :]  # each episode's last step
+            out += ratio.mean(dim=-1).reshape(-1).tolist()
     env.close()
     return out
 

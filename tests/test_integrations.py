@@ -51,7 +51,100 @@ def test_torchrl_check_env_specs_and_rollout(scenario, info, normalize):
     assert np.isfinite(ratio.numpy()).all() and (ratio > 0).all()
 
 
-def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch):
+NATIVE_CASES = [
+    ("paper", {}),
+    ("individual_costs", {"normalize": True}),
+    ("spatial", {"normalize": True}),
+    ("randomized_human", {"optimum_info": True}),
+    ("noisy", {}),
+    ("adaptive_human", {"observation": "state"}),
+    ("many_robots", {"n_robots": 5}),
+]
+
+
+@pytest.mark.parametrize(("scenario", "kwargs"), NATIVE_CASES)
+def test_native_torchrl_env_equals_the_parallel_env_episode_by_episode(scenario, kwargs):
+    """B = 3 episodes of HMRCTorchRLEnv, seeded with s, against three ParallelEnvs seeded s + b, with
+    the same forces (some beyond the box), over two episodes with TorchRL's own partial resets."""
+    need("torchrl")
+    import torch
+    from torchrl.envs.utils import check_env_specs, step_mdp
+
+    from hmrc_env.torchrl_env import HMRCTorchRLEnv
+
+    B, T, seed = 3, 7, 11
+    native = HMRCTorchRLEnv(scenario, B, max_cycles=T, **kwargs)
+    check_env_specs(native, seed=0)
+    native.set_seed(seed)
+    refs = [parallel_env(scenario, max_cycles=T, info="episode", **kwargs) for _ in range(B)]
+    obs = [ref.reset(seed=seed + b)[0] for b, ref in enumerate(refs)]
+    td = native.reset()
+    agents = refs[0].possible_agents
+    bound = float(native.action_spec[("robot", "action")].space.high.max())
+    rng = np.random.default_rng(0)
+    # env 1 starts one step late: its episodes end at other times than the others'
+    late = torch.tensor([False, True, False])
+    for k in range(2 * T + 1):
+        a = rng.uniform(-1.4 * bound, 1.4 * bound, native.action_spec[("robot", "action")].shape).astype(np.float32)
+        for b, ref in enumerate(refs):
+            expect_obs = np.stack([obs[b][i] for i in agents])
+            assert np.array_equal(td["robot", "observation"][b].numpy(), expect_obs), (k, b)
+            assert np.array_equal(td["state"][b].numpy(), ref.state()), (k, b)
+        td["robot", "action"] = torch.from_numpy(a)
+        td = native.step(td)
+        nxt = td["next"]
+        for b, ref in enumerate(refs):
+            o, r, _, trunc, info = ref.step({i: a[b, j] for j, i in enumerate(agents)})
+            assert np.array_equal(nxt["robot", "reward"][b, :, 0].numpy(), np.float32([r[i] for i in agents]))
+            assert bool(nxt["done"][b]) == bool(nxt["truncated"][b]) == trunc[agents[0]]
+            assert not nxt["terminated"].any() and nxt["robot", "done"][b].eq(nxt["done"][b]).all()
+            for key in info[agents[0]]:
+                got = nxt["robot", "info", key][b].numpy()
+                np.testing.assert_allclose(got, np.float32([info[i][key] for i in agents]), rtol=2e-7, err_msg=key)
+            obs[b] = o if not trunc[agents[0]] else ref.reset()[0]
+        td = step_mdp(td)
+        if k == 0:  # one env restarts by hand: the others must go on untouched
+            td["_reset"] = late[:, None]
+            td.update(native.reset(td.clone()))
+            obs[1] = refs[1].reset()[0]
+        elif td["done"].any():
+            td["_reset"] = td["done"].clone()
+            td.update(native.reset(td.clone()))
+
+
+def test_native_torchrl_env_is_reproducible_and_checks_its_input():
+    need("torchrl")
+    import torch
+
+    from hmrc_env.torchrl_env import HMRCTorchRLEnv
+
+    def rollout(seed):  # zero forces: only the seeded draws of the human differ
+        env = HMRCTorchRLEnv("randomized_human", 4, max_cycles=5, optimum_info=True)
+        env.set_seed(seed)
+        zero = env.action_spec.zero()
+        return env.rollout(12, policy=lambda td: td.update(zero), break_when_any_done=False)
+
+    a, b, c = rollout(3), rollout(3), rollout(4)
+    assert a.batch_size == (4, 12)
+    assert torch.equal(a["next", "robot", "reward"], b["next", "robot", "reward"])
+    assert not torch.equal(a["next", "robot", "reward"], c["next", "robot", "reward"])
+    # every episode ended after 5 steps and its J/J* is that episode's
+    assert a["next", "done"][:, :, 0].sum(dim=1).tolist() == [2] * 4
+    ratio = a["next", "robot", "info", "J_ratio"][:, 4, 0]
+    assert torch.isfinite(ratio).all() and (ratio > 0).all()
+    env = HMRCTorchRLEnv("paper", 2)
+    td = env.reset()
+    td["robot", "action"] = torch.full((2, 2, 1), float("nan"))
+    with pytest.raises(ValueError, match="action 0 of env 0 is not finite: nan"):
+        env.step(td)
+    with pytest.raises(TypeError, match=r"unknown parameter\(s\) \['bogus'\]"):
+        HMRCTorchRLEnv("paper", 2, bogus=1)
+    with pytest.raises(TypeError, match="normalize='yes' is invalid"):
+        HMRCTorchRLEnv("paper", 2, normalize="yes")
+
+
+@pytest.mark.parametrize("batched", [True, False])
+def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch, batched):
     need("benchmarl")
     from benchmarl.algorithms import MappoConfig
     from benchmarl.experiment import Experiment, ExperimentConfig
@@ -59,7 +152,7 @@ def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch):
 
     from hmrc_env.benchmarl_task import HMRCTask, HMRCTaskClass, evaluate_policy
 
-    task = HMRCTask.PAPER.get_task({"max_cycles": 20, "normalize": True})
+    task = HMRCTask.PAPER.get_task({"max_cycles": 20, "normalize": True, "batched": batched})
     cfg = ExperimentConfig.get_from_yaml()
     cfg.max_n_frames = cfg.on_policy_collected_frames_per_batch = 200
     cfg.on_policy_n_envs_per_worker, cfg.on_policy_n_minibatch_iters, cfg.on_policy_minibatch_size = 2, 1, 100
@@ -78,11 +171,17 @@ def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch):
         critic_model_config=MlpConfig.get_from_yaml(),
     )  # fmt: skip
     assert exp.max_steps == 20
+    assert exp.test_env.batch_size == ((cfg.evaluation_episodes,) if batched else ())
     exp.run()
     assert exp.total_frames == 200
     assert logged["collection/info/J_ratio"] > 0
     (ratio,) = evaluate_policy(task, exp.policy)
     assert np.isfinite(ratio) and ratio > 0
+    ratios = evaluate_policy(task, exp.policy, episodes=3)
+    assert len(ratios) == 3 and ratios[0] == ratio and np.isfinite(ratios).all()
+    if batched:  # the batched env runs the policy on what the ParallelEnv would show it
+        (unbatched,) = evaluate_policy(HMRCTask.PAPER.get_task({**task.config, "batched": False}), exp.policy)
+        assert unbatched == pytest.approx(ratio, rel=1e-5)
 
 
 def test_benchmarl_lists_every_scenario():
