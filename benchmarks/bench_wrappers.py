@@ -12,6 +12,10 @@ Run it in the MARL virtualenv (``hmrc[marl]``; docs/integrations.md). For each N
 * ``RLlib``: the local env runner's ``sample`` of RLlib's default PPO with one shared policy
   (``hmrc_env.rllib_example.ppo_config``), per env step; it includes the policy's forward pass.
 
+Then, with TorchRL, µs per env step (frame) of the batched :class:`~hmrc_env.torchrl_env.HMRCTorchRLEnv`
+at ``--batch`` sizes B (one ``step`` moves B episodes), beside ``PettingZooWrapper`` at
+``info="episode"``, in the same alternating rounds.
+
 Libraries that are not installed are skipped. Peak memory is not measured (the libraries dominate it).
 """
 
@@ -60,6 +64,16 @@ def torchrl_run(n_robots: int, info: str) -> Callable[[int], None] | None:
     return _repeat(env.step, env.rand_action(env.reset()))
 
 
+def native_run(n_robots: int, num_envs: int) -> Callable[[int], None]:
+    """``HMRCTorchRLEnv.step``: one call steps ``num_envs`` episodes."""
+    from hmrc_env.torchrl_env import HMRCTorchRLEnv
+
+    scenario = {"scenario": "paper"} if n_robots == 2 else {"scenario": "many_robots", "n_robots": n_robots}
+    env = HMRCTorchRLEnv(**scenario, num_envs=num_envs, horizon=1e6)
+    env.set_seed(0)
+    return _repeat(env.step, env.rand_action(env.reset()))
+
+
 def rllib_run(n_robots: int, info: str) -> Callable[[int], None] | None:
     try:
         from hmrc_env.rllib_example import ppo_config
@@ -83,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--robots", type=int, nargs="+", default=[64, 256], help="values of N")
     ap.add_argument("--repeats", type=int, default=5, help="timed rounds (median reported)")
     ap.add_argument("--steps", type=int, default=4000, help="steps per round of the bare env, divided by N")
+    ap.add_argument("--batch", type=int, nargs="+", default=[1, 8, 64, 512], help="B of the batched TorchRL env")
     args = ap.parse_args(argv)
     try:
         import torch
@@ -111,7 +126,28 @@ def main(argv: list[str] | None = None) -> int:
         libs = [f"{us[k]:,.0f}" if k in us else "-" for k in ("TorchRL", "RLlib")]
         ratios = [f"{us[k] / us['env']:,.0f}x" if k in us else "-" for k in ("TorchRL", "RLlib")]
         print(f"{n:>4} {info:<8} {us['env']:>9,.0f} {libs[0]:>10} {libs[1]:>10} {ratios[0]:>14} {ratios[1]:>12}")
+    if torchrl_run(2, "episode") is not None:
+        batched(args.robots, args.batch, args.repeats)
     return 0
+
+
+def batched(robots: list[int], batch: list[int], repeats: int) -> None:
+    """µs per frame: PettingZooWrapper (info="episode") against HMRCTorchRLEnv at each B."""
+    print(f"\nµs per frame (env step), median of {repeats} alternating rounds")
+    print(f"{'N':>4} {'PettingZooWrapper':>18} " + " ".join(f"{f'B={b}':>10}" for b in batch) + "   wrapper / B=max")
+    for n in robots:
+        runs = {"wrapper": (torchrl_run(n, "episode"), 1)} | {b: (native_run(n, b), b) for b in batch}
+        steps = {k: max(3, 200 // n) for k in runs}
+        times: dict[Any, list[float]] = {k: [] for k in runs}
+        for k in range(repeats + 1):  # the first round warms up
+            for name in runs if k % 2 == 0 else reversed(runs):
+                run, frames = runs[name]
+                t = _time(run, steps[name]) / frames
+                if k:
+                    times[name].append(t)
+        us = {k: 1e6 * statistics.median(v) for k, v in times.items()}
+        cells = " ".join(f"{us[b]:>10,.2f}" for b in batch)
+        print(f"{n:>4} {us['wrapper']:>18,.0f} {cells}   {us['wrapper'] / us[batch[-1]]:,.0f}x")
 
 
 if __name__ == "__main__":
