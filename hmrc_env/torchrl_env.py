@@ -119,7 +119,7 @@ class HMRCTorchRLEnv(EnvBase):
         group_done = Composite({k: flag(N, 1) for k in ("done", "terminated", "truncated")}, shape=(B, N))
         self.done_spec = Composite({**done, GROUP: group_done}, shape=(B,))
         self._group_map = {GROUP: [f"robot_{i}" for i in range(N)]}
-        self._seeded = False
+        self._started = False
 
     @property
     def group_map(self) -> dict[str, list[str]]:
@@ -128,27 +128,30 @@ class HMRCTorchRLEnv(EnvBase):
 
     # ------------------------------------------------------------------------------ EnvBase
     def _set_seed(self, seed: int | None) -> None:
-        self._episodes.sim.seed(seed)
-        self._seeded = True
+        self._episodes.sim.seed(seed)  # env b from seed + b; unseeded envs draw fresh entropy at reset
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         if kwargs:
             raise TypeError(f"unknown reset argument(s) {sorted(kwargs)}")
         e, B = self._episodes, self.batch_size[0]
-        mask = None
-        if tensordict is not None:  # TorchRL asks for some envs: "_reset" at the root or in the group
-            masks = [tensordict.get(k, None) for k in ("_reset", (GROUP, "_reset"))]
-            masks = [m.reshape(B, -1).any(dim=1) for m in masks if m is not None]
-            mask = masks[0] if len(masks) == 1 else (masks[0] | masks[1]) if masks else None
-        if not self._seeded:  # fresh entropy, as an unseeded PettingZoo reset
-            e.sim.seed(None)
-            self._seeded = True
-        envs = np.arange(B) if mask is None else np.flatnonzero(mask.reshape(B).cpu().numpy())
-        e.reset(envs)
+        masks = []  # TorchRL asks for some envs with "_reset", at the root or in the group; else all
+        if tensordict is not None:
+            masks = [
+                m.reshape(B, -1).any(dim=1)
+                for k in ("_reset", (GROUP, "_reset"))
+                if (m := tensordict.get(k, None)) is not None
+            ]
+        self._started = True
+        e.reset(np.flatnonzero(torch.stack(masks).any(dim=0).cpu().numpy()) if masks else np.arange(B))
         return self._out(None, np.zeros(B, dtype=bool))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         e, B = self._episodes, self.batch_size[0]
+        if not self._started:
+            raise RuntimeError("step() called before reset()")
+        ended = np.flatnonzero(e.sim.k >= self.params.n_steps)
+        if ended.size:
+            raise RuntimeError(f"env(s) {ended.tolist()} ended: reset them first (TorchRL's '_reset' key)")
         a = tensordict.get((GROUP, "action")).detach().cpu().numpy().reshape(B, e.n_joint)
         cost, res = e.step(e.forces(a))
         if res.robot_costs is None:  # team: every robot's reward is the team's

@@ -132,7 +132,12 @@ def test_native_torchrl_env_is_reproducible_and_checks_its_input():
     assert a["next", "done"][:, :, 0].sum(dim=1).tolist() == [2] * 4
     ratio = a["next", "robot", "info", "J_ratio"][:, 4, 0]
     assert torch.isfinite(ratio).all() and (ratio > 0).all()
-    env = HMRCTorchRLEnv("paper", 2)
+    env = HMRCTorchRLEnv("paper", 2, max_cycles=1)
+    with pytest.raises(RuntimeError, match=r"step\(\) called before reset\(\)"):
+        env.step(env.rand_action())
+    td = env.step(env.rand_action(env.reset()))
+    with pytest.raises(RuntimeError, match=r"env\(s\) \[0, 1\] ended: reset them first"):
+        env.step(env.rand_action())
     td = env.reset()
     td["robot", "action"] = torch.full((2, 2, 1), float("nan"))
     with pytest.raises(ValueError, match="action 0 of env 0 is not finite: nan"):
