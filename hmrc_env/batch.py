@@ -24,7 +24,8 @@ __all__ = ["Episodes"]
 
 
 class Episodes:
-    """``num_envs`` episodes of ``scenario``, with the ``ParallelEnv``'s options (checked alike).
+    """``num_envs`` episodes of ``scenario``, with the ``ParallelEnv``'s options (checked alike;
+    ``info`` can only be ``"episode"``).
 
     ``J`` is each episode's cost so far (the team's, or the robots' summed individual costs) and
     ``J_star`` its optimum's (NaN without ``optimum_info``).
@@ -45,6 +46,11 @@ class Episodes:
         **overrides: Any,
     ) -> None:
         check_env_options(observation, info, normalize, force_scale)
+        if info != "episode":
+            raise ValueError(
+                f"info={info!r} is invalid: the batched views' infos hold only J, J_star, J_ratio; expected "
+                "'episode' (parallel_env(..., info='full') has the per-step quantities)"
+            )
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.sim = Simulator(p, num_envs, observation, cost_terms=False, memory_budget_gib=memory_budget_gib)
         self.num_envs = num_envs

@@ -19,7 +19,6 @@ from gymnasium.vector.utils import batch_space
 
 from hmrc_env.batch import Episodes
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
-from hmrc_env.parallel import check_env_options
 from hmrc_env.params import HMRCParams
 
 __all__ = ["HMRCGymVectorEnv"]
@@ -62,11 +61,6 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
-        check_env_options(observation, info, normalize, force_scale)  # first, so a bad value gets its own message
-        if info != "episode":
-            raise ValueError(
-                f"info={info!r} is invalid: the vector env's infos hold only J, J_star, J_ratio; expected 'episode'"
-            )
         self._episodes = e = Episodes(
             num_envs,
             scenario,

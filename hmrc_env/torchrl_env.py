@@ -24,7 +24,6 @@ from torchrl.envs import EnvBase
 
 from hmrc_env.batch import Episodes
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
-from hmrc_env.parallel import check_env_options
 from hmrc_env.params import HMRCParams
 
 __all__ = ["HMRCTorchRLEnv"]
@@ -74,12 +73,6 @@ class HMRCTorchRLEnv(EnvBase):
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
-        check_env_options(observation, info, normalize, force_scale)  # first, so a bad value gets its own message
-        if info != "episode":
-            raise ValueError(
-                f"info={info!r} is invalid: the batched env's infos hold only J, J_star, J_ratio; expected 'episode' "
-                "(PettingZooWrapper over parallel_env(..., info='full') has the per-step quantities)"
-            )
         self._episodes = e = Episodes(
             num_envs,
             scenario,

@@ -146,6 +146,8 @@ def test_native_torchrl_env_is_reproducible_and_checks_its_input():
         HMRCTorchRLEnv("paper", 2, bogus=1)
     with pytest.raises(TypeError, match="normalize='yes' is invalid"):
         HMRCTorchRLEnv("paper", 2, normalize="yes")
+    with pytest.raises(ValueError, match=r"info='full' is invalid: .* expected 'episode'"):
+        HMRCTorchRLEnv("paper", 2, info="full")
 
 
 @pytest.mark.parametrize("batched", [True, False])
