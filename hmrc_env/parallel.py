@@ -360,8 +360,7 @@ class HMRCParallelEnv(ParallelEnv):
 
     def state(self) -> np.ndarray:
         """The centralised view: ``[z, every robot's previous force]`` (float32)."""
-        sim = self.simulator
-        return np.concatenate([sim.z[0], sim.u_prev[0]]).astype(np.float32)
+        return self.simulator.state()[0]
 
     def render(self):
         if self.render_mode is None:

@@ -423,6 +423,10 @@ class Simulator:
             out[:, : lay.n_y] += self._noise[self._all, self.k - self._chunk0]
         return out
 
+    def state(self) -> np.ndarray:
+        """Every env's centralised state ``[z, u_prev]`` ``(B, n + n_u)`` as a new float32 array."""
+        return self.XT.T.astype(np.float32)
+
     def observe_one(self) -> np.ndarray:
         """:meth:`observe` of a single env (B = 1) as a new float32 ``(n_obs,)`` array."""
         if self.observation == "output" and not self._noisy:

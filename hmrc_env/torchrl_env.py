@@ -91,7 +91,6 @@ class HMRCTorchRLEnv(EnvBase):
         B, N, d = num_envs, p.n_robots, p.dim
         L = e.sim.layout
         self.n_state = L.n + L.n_u
-        self._info_keys = ("J", "J_star", "J_ratio") if e.optimum_info else ("J",)
         dev = self.device
 
         def real(*shape: int) -> Unbounded:
@@ -100,7 +99,8 @@ class HMRCTorchRLEnv(EnvBase):
         def flag(*shape: int) -> Categorical:
             return Categorical(n=2, shape=(B, *shape), dtype=torch.bool, device=dev)
 
-        info = Composite({k: real(N) for k in self._info_keys}, shape=(B, N), device=dev)
+        keys = ("J", "J_star", "J_ratio") if e.optimum_info else ("J",)
+        info = Composite({k: real(N) for k in keys}, shape=(B, N), device=dev)
         self.observation_spec = Composite(
             {GROUP: Composite(observation=real(N, e.sim.n_obs), info=info, shape=(B, N)), "state": real(self.n_state)},
             shape=(B,),
@@ -146,14 +146,9 @@ class HMRCTorchRLEnv(EnvBase):
         if ended.size:
             raise RuntimeError(f"env(s) {ended.tolist()} ended: reset them first (TorchRL's '_reset' key)")
         a = tensordict.get((GROUP, "action")).detach().cpu().numpy().reshape(B, e.n_joint)
-        cost, res = e.step(e.forces(a))
-        if res.robot_costs is None:  # team: every robot's reward is the team's
-            costs = np.broadcast_to(cost[:, None], (B, self.params.n_robots))
-        else:
-            costs = res.robot_costs
-        if e.scaling is not None:
-            costs = costs / e.scaling.cost_unit
-        return self._out(-costs, res.truncated)
+        _, res = e.step(e.forces(a))
+        costs = res.costs  # (B, N): each robot's, or the team's for every robot
+        return self._out(-costs if e.scaling is None else -costs / e.scaling.cost_unit, res.truncated)
 
     def _out(self, rewards: np.ndarray | None, truncated: np.ndarray) -> TensorDictBase:
         """The tensordict of every env's current observation, state, infos and done flags (and
@@ -165,10 +160,9 @@ class HMRCTorchRLEnv(EnvBase):
             return torch.as_tensor(np.asarray(x, np.float32), device=dev)[:, None].expand(B, N).contiguous()
 
         obs = torch.as_tensor(e.observe(), device=dev)
-        sim = e.sim
-        state = torch.as_tensor(np.concatenate([sim.z, sim.u_prev], axis=1).astype(np.float32), device=dev)
+        state = torch.as_tensor(e.sim.state(), device=dev)
         info = {"J": per_robot(e.J)}
-        if len(self._info_keys) > 1:
+        if e.optimum_info:
             info["J_star"], info["J_ratio"] = per_robot(e.J_star), per_robot(e.J / e.J_star)
         trunc = torch.as_tensor(truncated, device=dev)[:, None]
         group = {
