@@ -48,3 +48,6 @@ register_agent("adp_q", "agents.adp_q:ADPQAgent")
 register_agent("adp_q_decentralised", "agents.adp_q:ADPQAgent", mode="decentralised")
 # Within-episode adaptation for a changing human, from a prior learned on paper (agents/adp_q/online.py).
 register_agent("adp_q_online", "agents.adp_q.online:ADPQOnline")
+# Certainty-equivalent adaptive control: identify the human within the episode (docs/adaptive.md).
+register_agent("adaptive", "agents.adaptive:AdaptiveAgent")
+register_agent("adaptive_decentralised", "agents.adaptive:AdaptiveAgent", mode="decentralised")
