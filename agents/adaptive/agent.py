@@ -10,7 +10,7 @@ import numpy as np
 
 from agents.adaptive.config import FIELDS, AdaptiveConfig
 from agents.adaptive.control import exogenous_dlqr
-from agents.adaptive.identify import HumanIdentifier, physical, theta_of
+from agents.adaptive.identify import HumanIdentifier, HumanModel, ThetaLayout, physical, theta_of
 from agents.base import Agent, EnvConfig
 from hmrc_env import model
 from hmrc_env.optimum import spectral_radius, stationary_nash
@@ -116,16 +116,22 @@ class AdaptiveAgent(Agent):
         )
         self._team = team
         self._Q_pos, self._Q_vel = model.cost_blocks(self._template)
+        self._lay = model.layout(self._template)
         noise = np.asarray(env.obs_noise_std, float)[: 2 * d]
         p = self._template
-        prior = theta_of(p.m, p.Kp, p.Kd, float(p.U1[0, 0]), np.zeros(d))
+        t = self._t = ThetaLayout(d)
+        u1 = float(p.U1[0, 0])
+        prior = theta_of(HumanModel(p.m, p.Kp, p.Kd, p.Kp + u1 * p.Kd, u1, np.zeros(d)))
         scale = np.abs(prior)
-        # Off-diagonal entries of Kp/m, Kd/m (zero in the prior) get the scale of their diagonal.
-        for off in (1, 1 + d * d):
-            block = scale[off : off + d * d].reshape(d, d)
+        # Off-diagonal entries of the gains (zero in the prior) get the scale of their diagonal.
+        for sl in (t.kp, t.kd, t.g):
+            block = scale[sl].reshape(d, d)
             block[block == 0] = np.max(np.diag(block))
-        scale[-d:] = 1.0  # c: its prior is the first measured position, with its noise (set at k = 0)
+        scale[t.c] = 1.0  # its prior is the first measured position, with its noise (set at k = 0)
         self._prior0, self._scale0 = prior, scale
+        self._tie = (
+            None if c.coupling_std is None else c.coupling_std * np.abs(p.Kp + u1 * p.Kd).max() * np.ones((d, d))
+        )
         self._agents = env.agents
         n_copies = 1 if self.mode == "centralised" else env.n_robots
         self._learners = [
@@ -152,25 +158,19 @@ class AdaptiveAgent(Agent):
     # ------------------------------------------------------------------------------------------- checks
     def _valid(self, theta: np.ndarray) -> bool:
         """Where the model is defined: a positive mass and a converging reference, not too fast."""
-        u1 = theta[1 + 2 * self.d * self.d]
-        return bool(np.isfinite(theta).all() and theta[0] > 0 and u1 < 0 and -u1 * self.dt < 20.0)
+        u1 = theta[self._t.u1]
+        return bool(np.isfinite(theta).all() and theta[self._t.beta] > 0 and u1 < 0 and -u1 * self.dt < 20.0)
 
     def _implausible(self, theta: np.ndarray) -> str | None:
         """The reason an estimate is not physical, or ``None``."""
         if not self._valid(theta):
             return "not_physical"
-        d, b = self.d, self.config.bound
-        m, Kp, Kd, u1, _ = physical(theta, d)
-        p = self._template
-        for K in (Kp, Kd):
+        b, h, h0 = self.config.bound, physical(theta, self.d), physical(self._prior0, self.d)
+        for K in (h.Kp, h.Kd):
             if np.linalg.eigvalsh(0.5 * (K + K.T)).min() < -1e-9 * max(1.0, np.abs(K).max()):
                 return "not_physical"
-        pairs = (
-            (m, p.m),
-            (np.linalg.norm(Kp), np.linalg.norm(p.Kp)),
-            (np.linalg.norm(Kd), np.linalg.norm(p.Kd)),
-            (abs(u1), abs(float(p.U1[0, 0]))),
-        )
+        pairs = [(h.m, h0.m), (abs(h.U1), abs(h0.U1))]
+        pairs += [(np.linalg.norm(getattr(h, f)), np.linalg.norm(getattr(h0, f))) for f in ("Kp", "Kd", "Kff")]
         if any(not (ref / b <= v <= ref * b) for v, ref in pairs):
             return "out_of_bounds"
         return None
@@ -178,9 +178,9 @@ class AdaptiveAgent(Agent):
     # ------------------------------------------------------------------------------------------- gains
     def _gain(self, theta: np.ndarray, K_prev: np.ndarray) -> np.ndarray:
         """The stationary optimum (team) or Nash gain of the model ``theta`` (``u = -K zhat``)."""
-        d, p = self.d, self._template
-        m, Kp, Kd, u1, _ = physical(theta, d)
-        A, B = model.state_matrices(p, np.array([m]), Kp[None], Kd[None], (u1 * np.eye(d))[None])
+        d, p, h = self.d, self._template, physical(theta, self.d)
+        A, B = model.state_matrices(p, np.array([h.m]), h.Kp[None], h.Kd[None], (h.U1 * np.eye(d))[None])
+        A[0, self._lay.vel, self._lay.w] = h.Kff / h.m  # w = xd here (V1 = I); Kff as estimated
         s = model.discretize(A[0], B[0], self._Q_pos, self._Q_vel, p.dt, p.R_resolved, d, "adaptive estimate")
         if self._team:
             Q, R, N = s.team_cost_matrices(p)
@@ -193,7 +193,7 @@ class AdaptiveAgent(Agent):
         """Whether the gain-relevant part of two estimates differs by more than ``gain_tol``."""
         if not b.size:
             return True
-        g = slice(0, 2 + 2 * self.d * self.d)
+        g = self._t.gains
         return bool(np.max(np.abs(a[g] - b[g]) / self._scale0[g]) > self.config.gain_tol)
 
     def _accept(self, L: _Learner, theta: np.ndarray) -> bool:
@@ -216,8 +216,8 @@ class AdaptiveAgent(Agent):
 
     # ------------------------------------------------------------------------------------------- steps
     def _refit(self, L: _Learner) -> None:
-        c, d = self.config, self.d
-        fit = L.ident.fit(L.theta, L.prior, L.sigma, lo=L.lo, max_iter=c.max_iter, valid=self._valid)
+        c = self.config
+        fit = L.ident.fit(L.theta, L.prior, L.sigma, lo=L.lo, tie=self._tie, max_iter=c.max_iter, valid=self._valid)
         self.counts["fits"] += 1
         L.last_fit = self._k
         if fit.data_rank == 0:
@@ -230,7 +230,7 @@ class AdaptiveAgent(Agent):
         if not self._accept(L, fit.theta):
             L.settled = False
             return
-        g = slice(0, 2 + 2 * d * d)
+        g = self._t.gains
         L.std = fit.std
         L.settled = self._k >= 2 and bool(np.max(np.abs(fit.theta[g] - before[g]) / self._scale0[g]) <= c.gain_tol)
 
@@ -241,8 +241,8 @@ class AdaptiveAgent(Agent):
         L.ident.record(y, force)
         if k == 0:
             # A1: the human's reference starts at the object, measured now.
-            L.prior[-d:] = L.theta[-d:] = y[d : 2 * d]
-            L.sigma[-d:] = L.ident.sigma(y)[d : 2 * d]
+            L.prior[self._t.c] = L.theta[self._t.c] = y[d : 2 * d]
+            L.sigma[self._t.c] = L.ident.sigma(y)[d : 2 * d]
             if not L.theta_gain.size or self._moved(L.theta, L.theta_gain):
                 self._accept(L, L.theta.copy())
                 if not L.theta_gain.size:  # even the prior has no gain: play zero force
@@ -257,8 +257,7 @@ class AdaptiveAgent(Agent):
                 L.lo = k - c.window
                 self.counts["changes"] += 1
                 self._refit(L)
-        u1 = L.theta[1 + 2 * d * d]
-        xd = L.theta[-d:] * np.exp(u1 * self.dt * k)
+        xd = L.theta[self._t.c] * np.exp(L.theta[self._t.u1] * self.dt * k)
         z_hat = np.concatenate([y, xd, o[2 * d : self.n_y]])
         u = -(L.K @ z_hat)
         if k == 0 and self.config.zero_first and not L.settled:
@@ -291,18 +290,18 @@ class AdaptiveAgent(Agent):
         return out
 
     # ------------------------------------------------------------------------------------------- report
+    def _report(self, theta: np.ndarray) -> dict[str, Any]:
+        h = physical(theta, self.d)
+        return {f: (v.tolist() if isinstance(v, np.ndarray) else v) for f, v in h._asdict().items()}
+
     def estimate(self, robot: int = 0) -> dict[str, Any]:
-        """The current estimate of copy ``robot`` (0 in the centralised form) in physical units."""
-        m, Kp, Kd, u1, c = physical(self._learners[robot].theta, self.d)
-        return {"m": m, "Kp": Kp.tolist(), "Kd": Kd.tolist(), "U1": u1, "x_ref0": c.tolist()}
+        """The current estimate of copy ``robot`` (0 in the centralised form), in physical units:
+        ``m, Kp, Kd, Kff, U1, x_ref0`` (:class:`~agents.adaptive.identify.HumanModel`)."""
+        return self._report(self._learners[robot].theta)
 
     def history(self, robot: int = 0) -> list[dict[str, Any]]:
-        """Every accepted estimate of this episode: ``{"step", "m", "Kp", "Kd", "U1", "x_ref0"}``."""
-        out = []
-        for k, th in self._learners[robot].history:
-            m, Kp, Kd, u1, c = physical(th, self.d)
-            out.append({"step": k, "m": m, "Kp": Kp.tolist(), "Kd": Kd.tolist(), "U1": u1, "x_ref0": c.tolist()})
-        return out
+        """Every accepted estimate of this episode, as :meth:`estimate` plus its ``step``."""
+        return [{"step": k, **self._report(th)} for k, th in self._learners[robot].history]
 
     def diagnostics(self) -> dict[str, Any]:
         if not self._learners:

@@ -54,6 +54,10 @@ class AdaptiveConfig:
         ``randomized_human`` and for most of ``adaptive_human``.
     prior_std : the prior's standard deviation, relative to each prior value (> 0; default 1: the
         true value may well be half or twice the prior).
+    coupling_std : how firmly the estimate holds to a PD human, ``Kff = Kp + U1 Kd``: the prior
+        standard deviation of ``Kff - Kp - U1 Kd``, relative to the prior's ``|Kp + U1 Kd|`` (> 0, or
+        ``None`` for a free ``Kff``; default 0.01). The data override it where they show a different
+        coupling (``paper_printed``: ``Kp + U2 Kd``); until then it removes one unknown.
     window : forgetting, for a human who changes: each fit uses every transition since the last
         detected change, and a change is detected when even a refit leaves the newest transition's
         prediction error above ``innovation``; the data then restart ``window`` transitions back
@@ -84,6 +88,7 @@ class AdaptiveConfig:
     Kd: Any = 60.0
     U1: float = -1.0
     prior_std: float = 1.0
+    coupling_std: float | None = 0.01
     window: int = 40
     zero_first: bool = True
     refit_every: int = 50
@@ -100,6 +105,8 @@ class AdaptiveConfig:
         _gain_matrix("Kd", self.Kd)
         _real("U1", self.U1, high=-1e-12)
         _real("prior_std", self.prior_std, low=0.0)
+        if self.coupling_std is not None:
+            _real("coupling_std", self.coupling_std, low=0.0)
         _int("window", self.window, 1)
         _int("refit_every", self.refit_every, 1)
         _real("innovation", self.innovation, low=0.0)

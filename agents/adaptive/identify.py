@@ -2,82 +2,112 @@
 
 Every HMRC preset shares one structure, which the robots may assume (docs/adaptive.md)::
 
-    m xdd = Kp (xd - x) + Kd (xd_dot - xdot) + F,      xd(t) = e^{u1 t} c,
+    m xdd = -Kp x - Kd xdot + Kff xd + F,      xd(t) = e^{u1 t} c,
 
 with ``F`` the sum of the robots' forces (every observation carries each robot's previous force),
-``c`` the human's reference at ``t = 0`` and ``u1`` its decay rate. Two assumptions make the
-hidden reference a function of a few numbers:
+``xd`` the human's hidden reference, ``c`` its value at ``t = 0`` and ``u1`` its rate. A PD human
+``Kp (xd - x) + Kd (xd_dot - xdot)`` has ``Kff = Kp + u1 Kd``; ``Kff`` is estimated as a gain of its
+own, so the paper's printed coupling (``Kp + U2 Kd``, ``paper_printed``) fits the same structure.
+Two assumptions make the hidden reference a function of a few numbers:
 
 * **A1** the human's reference starts at the object: ``c`` is the first measured position (the
   prior of ``c``; it is estimated with the rest, so sensor noise on the first sample is allowed for);
 * **A2** the reference converges along a straight line at one rate: ``U1 = u1 I`` (``V1 = I`` up to a
   change of coordinates of ``w``).
 
-The unknowns are ``theta = [1/m, vec(Kp/m), vec(Kd/m), u1, c]`` (``2 + 2 d^2 + d`` numbers; row-major
-``vec``). Over one period the force is held, so with ``s = [xdot, x, xd]`` the exact sampled model is
-``s+ = Phi s + Gamma F``, ``[Phi, Gamma]`` from the exponential of ``[[A_s, B_s], [0, 0]] dt``
-(:func:`hmrc_env.model.flow_and_grams`). The estimate is the maximum a posteriori fit of the
-one-step prediction errors over a window of transitions::
+The unknowns are ``theta = [1/m, vec(Kp/m), vec(Kd/m), vec(Kff/m), u1, c]`` (``2 + 3 d^2 + d``
+numbers; row-major ``vec``; :class:`ThetaLayout`). Over one period the force is held, so with
+``s = [xdot, x, xd]`` the exact sampled model is ``s+ = Phi s + Gamma F``, ``[Phi, Gamma]`` from the
+exponential of ``[[A_s, B_s], [0, 0]] dt`` (:func:`hmrc_env.model.flow_and_grams`). The estimate is
+the maximum a posteriori fit of the one-step prediction errors over the data in use::
 
-    min_theta  sum_k |(y_k+1 - Phi_y(theta) [y_k; xd_k(theta)] - Gamma_y(theta) F_k) / sigma|^2
+    min_theta  sum_k |(y_k+1 - Phi_y(theta) [y_k; xd_k(theta)] - Gamma_y(theta) F_k) / sigma_k|^2
                + |(theta - theta_prior) / sigma_theta|^2
 
-with ``y = [xdot, x]`` and ``sigma`` the sensor noise plus float32 rounding. It is solved by
-Gauss-Newton with exact derivatives (complex step: one batched exponential gives every column of
-the Jacobian to machine precision) and step halving. On noise-free data the prediction errors of
-the true parameters are rounding, so the estimate is exact to rounding once the data determine
-``theta``; the prior only fills the directions the data have not excited yet.
+with ``y = [xdot, x]``. ``sigma_k`` is the error's standard deviation when ``theta`` is right: the
+sensor noise and float32 rounding of ``y_k+1``, and those of ``y_k`` carried through ``Phi``. It is
+solved by Gauss-Newton with exact derivatives (complex step: one batched exponential gives every
+column of the Jacobian to machine precision) and step halving. On noise-free data the prediction
+errors of the true parameters are rounding, so the estimate is exact to rounding once the data
+determine ``theta``; the prior only fills the directions the data have not excited yet.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from hmrc_env.model import flow_and_grams
 
-__all__ = ["Fit", "HumanIdentifier", "n_params", "physical", "theta_of"]
+__all__ = ["Fit", "HumanIdentifier", "HumanModel", "ThetaLayout", "physical", "theta_of"]
 
 _H = 1e-30  # complex-step size: the derivative is exact for any tiny h (no subtraction)
 ROUNDING = 2.0**-24  # float32's unit roundoff: the observations are float32
 
 
-def n_params(d: int) -> int:
-    """Length of ``theta`` for a ``d``-dimensional object."""
-    return 2 + 2 * d * d + d
+class ThetaLayout:
+    """Where each unknown sits in ``theta`` for a ``d``-dimensional object."""
+
+    def __init__(self, d: int) -> None:
+        q = d * d
+        self.d = d
+        self.beta = 0
+        self.kp = slice(1, 1 + q)
+        self.kd = slice(1 + q, 1 + 2 * q)
+        self.g = slice(1 + 2 * q, 1 + 3 * q)
+        self.u1 = 1 + 3 * q
+        self.c = slice(2 + 3 * q, 2 + 3 * q + d)
+        self.size = 2 + 3 * q + d
+        self.gains = slice(0, 2 + 3 * q)  # everything the optimal gain depends on (all but c)
 
 
-def theta_of(m: float, Kp: np.ndarray, Kd: np.ndarray, u1: float, c: np.ndarray) -> np.ndarray:
-    """``theta`` of physical values (``Kp``, ``Kd``: ``d x d``; ``c``: ``d``)."""
-    return np.concatenate([[1.0 / m], (Kp / m).ravel(), (Kd / m).ravel(), [u1], c])
+class HumanModel(NamedTuple):
+    """An estimate in physical units: ``m xdd = -Kp x - Kd xdot + Kff xd + F``, ``xd = e^{U1 t} x_ref0``."""
+
+    m: float
+    Kp: np.ndarray
+    Kd: np.ndarray
+    Kff: np.ndarray
+    U1: float
+    x_ref0: np.ndarray
 
 
-def physical(theta: np.ndarray, d: int) -> tuple[float, np.ndarray, np.ndarray, float, np.ndarray]:
-    """``(m, Kp, Kd, u1, c)`` of ``theta``."""
-    beta = float(theta[0])
-    m = 1.0 / beta
-    kp = theta[1 : 1 + d * d].reshape(d, d) * m
-    kd = theta[1 + d * d : 1 + 2 * d * d].reshape(d, d) * m
-    return m, kp, kd, float(theta[1 + 2 * d * d]), np.array(theta[2 + 2 * d * d :])
+def theta_of(h: HumanModel) -> np.ndarray:
+    """``theta`` of a model in physical units."""
+    gains = [(K / h.m).ravel() for K in (h.Kp, h.Kd, h.Kff)]
+    return np.concatenate([[1.0 / h.m], *gains, [h.U1], h.x_ref0])
+
+
+def physical(theta: np.ndarray, d: int) -> HumanModel:
+    """The model ``theta`` stands for, in physical units."""
+    t = ThetaLayout(d)
+    m = 1.0 / float(theta[t.beta])
+    return HumanModel(
+        m,
+        theta[t.kp].reshape(d, d) * m,
+        theta[t.kd].reshape(d, d) * m,
+        theta[t.g].reshape(d, d) * m,
+        float(theta[t.u1]),
+        np.array(theta[t.c]),
+    )
 
 
 def _flows(theta: np.ndarray, d: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """``Phi (B, 3d, 3d)`` and ``Gamma (B, 3d, d)`` of a batch ``theta (B, P)`` (real or complex)."""
-    B = theta.shape[0]
-    beta = theta[:, 0]
-    kp = theta[:, 1 : 1 + d * d].reshape(B, d, d)
-    kd = theta[:, 1 + d * d : 1 + 2 * d * d].reshape(B, d, d)
-    u1 = theta[:, 1 + 2 * d * d][:, None, None]
+    t, B = ThetaLayout(d), theta.shape[0]
+    u1 = theta[:, t.u1][:, None, None]
     eye = np.eye(d)
     A = np.zeros((B, 3 * d, 3 * d), dtype=theta.dtype)
-    A[:, :d, :d] = -kd
-    A[:, :d, d : 2 * d] = -kp
-    A[:, :d, 2 * d :] = kp + u1 * kd  # Kp xd + Kd xd_dot, xd_dot = u1 xd
+    A[:, :d, :d] = -theta[:, t.kd].reshape(B, d, d)
+    A[:, :d, d : 2 * d] = -theta[:, t.kp].reshape(B, d, d)
+    A[:, :d, 2 * d :] = theta[:, t.g].reshape(B, d, d)
     A[:, d : 2 * d, :d] = eye
     A[:, 2 * d :, 2 * d :] = u1 * eye
     Phi, Gam, _, _ = flow_and_grams(A, [], dt)
-    return Phi, Gam[:, :, :d] * beta[:, None, None]  # B_s = [I / m; 0; 0]
+    return Phi, Gam[:, :, :d] * theta[:, t.beta][:, None, None]  # B_s = [I / m; 0; 0]
 
 
 @dataclass(frozen=True)
@@ -103,19 +133,19 @@ class HumanIdentifier:
     noise_std : ``(2 dim,)`` standard deviation of the sensor noise on ``[xdot, x]``.
     n_steps : the most samples an episode records.
     floor : an absolute floor on every standard deviation (> 0).
-
-    Each prediction error is weighted by ``1 / sigma``, with ``sigma^2`` the noise variance plus the
-    float32 rounding of both measurements of the transition (``2^-24`` of each, relative).
     """
 
     def __init__(self, dim: int, dt: float, noise_std: np.ndarray, n_steps: int, floor: float) -> None:
-        self.d, self.dt = dim, float(dt)
+        self.d, self.dt, self.layout = dim, float(dt), ThetaLayout(dim)
         self.noise_var = np.asarray(noise_std, dtype=float) ** 2 + floor**2
         self.Y = np.zeros((n_steps + 1, 2 * dim))  # measured [xdot, x] at k
+        self.V = np.zeros((n_steps + 1, 2 * dim))  # their variances (noise and rounding)
         self.F = np.zeros((n_steps + 1, dim))  # total force held over period k
-        self.W = np.zeros((n_steps + 1, 2 * dim))  # 1 / sigma of transition k's prediction error
         self.n = 0  # samples recorded
-        self._flow: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # (theta, Phi_y, Gamma_y)
+        # The last fit's (theta, sigma_theta, posterior covariance in units of sigma_theta), and the
+        # flows of theta perturbed along each entry (complex step), for the innovation test.
+        self._posterior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._lin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def clear(self) -> None:
         self.n = 0
@@ -128,44 +158,53 @@ class HumanIdentifier:
         """Add sample ``k = n``: ``y = [xdot, x]`` and the total force held over period ``k - 1``."""
         k = self.n
         self.Y[k] = y
+        self.V[k] = self.noise_var + (ROUNDING * y) ** 2
         if k:
             self.F[k - 1] = force_prev
-            # both ends of the transition are measured (and rounded)
-            self.W[k - 1] = 1.0 / np.sqrt(self.noise_var + (ROUNDING * (np.abs(y) + np.abs(self.Y[k - 1]))) ** 2)
         self.n = k + 1
 
-    @property
-    def transitions(self) -> int:
-        return max(0, self.n - 1)
+    def _weights(self, Phi_yy: np.ndarray, lo: int, hi: int) -> np.ndarray:
+        """``1 / sigma`` of the prediction errors of transitions ``lo .. hi-1`` under a flow whose
+        ``[xdot, x]`` block is ``Phi_yy``: both ends of each transition are measured."""
+        return 1.0 / np.sqrt(self.V[lo + 1 : hi + 1] + self.V[lo:hi] @ (Phi_yy**2).T)
 
-    def _residuals(self, theta: np.ndarray, lo: int) -> np.ndarray:
+    def _residuals(self, theta: np.ndarray, lo: int, W: np.ndarray) -> np.ndarray:
         """Scaled prediction errors ``(B, rows)`` of transitions ``lo .. n-2`` for ``theta (B, P)``."""
-        d, hi = self.d, self.n - 1
+        d, t, hi = self.d, self.layout, self.n - 1
         Phi, Gam = _flows(theta, d, self.dt)
         k = np.arange(lo, hi)
-        u1 = theta[:, 1 + 2 * d * d]
-        c = theta[:, 2 + 2 * d * d :]
-        xd = c[:, None, :] * np.exp(u1[:, None] * (self.dt * k))[:, :, None]  # (B, T, d)
+        xd = theta[:, None, t.c] * np.exp(theta[:, t.u1, None] * (self.dt * k))[:, :, None]  # (B, T, d)
         Yk, Yn, F = self.Y[lo:hi], self.Y[lo + 1 : hi + 1], self.F[lo:hi]
         pred = (
             np.einsum("bij,tj->bti", Phi[:, : 2 * d, : 2 * d], Yk)
             + np.einsum("bij,btj->bti", Phi[:, : 2 * d, 2 * d :], xd)
             + np.einsum("bij,tj->bti", Gam[:, : 2 * d], F)
         )
-        return ((Yn - pred) * self.W[lo:hi]).reshape(theta.shape[0], -1)
+        return ((Yn - pred) * W).reshape(theta.shape[0], -1)
 
     def prediction_error(self, theta: np.ndarray) -> float:
-        """The largest scaled error of the newest transition under ``theta`` (``inf`` if none)."""
+        """How surprising the newest transition is under ``theta``: ``sqrt(e' S^-1 e)`` for its
+        prediction error ``e``, with ``S`` the measurements' covariance plus, when ``theta`` is the
+        last fit, the error that fit's posterior uncertainty allows (``inf`` before any transition)."""
         if self.n < 2:
             return float("inf")
-        d, k = self.d, self.n - 2
-        if self._flow is None or not np.array_equal(self._flow[0], theta):
-            Phi, Gam = _flows(theta[None], d, self.dt)
-            self._flow = (theta.copy(), Phi[0, : 2 * d], Gam[0, : 2 * d])
-        _, Phi_y, Gam_y = self._flow
-        xd = theta[2 + 2 * d * d :] * np.exp(theta[1 + 2 * d * d] * self.dt * k)
-        pred = Phi_y[:, : 2 * d] @ self.Y[k] + Phi_y[:, 2 * d :] @ xd + Gam_y @ self.F[k]
-        return float(np.abs((self.Y[k + 1] - pred) * self.W[k]).max())
+        d, t, k = self.d, self.layout, self.n - 2
+        post = self._posterior
+        fitted = post is not None and np.array_equal(post[0], theta)
+        if self._lin is None or not np.array_equal(self._lin[0], theta):
+            E = np.eye(theta.size) * (_H * post[1])[:, None] if fitted else np.zeros((1, theta.size))
+            batch = theta[None] + 1j * E
+            Phi, Gam = _flows(batch, d, self.dt)
+            self._lin = (theta.copy(), batch, Phi[:, : 2 * d], Gam[:, : 2 * d])
+        _, batch, Phi_y, Gam_y = self._lin
+        xd = batch[:, t.c] * np.exp(batch[:, t.u1, None] * (self.dt * k))
+        pred = Phi_y[:, :, : 2 * d] @ self.Y[k] + np.einsum("bij,bj->bi", Phi_y[:, :, 2 * d :], xd) + Gam_y @ self.F[k]
+        e = self.Y[k + 1] - pred[0].real
+        S = np.diag(1.0 / self._weights(Phi_y[0, :, : 2 * d].real, k, k + 1)[0] ** 2)
+        if fitted and len(batch) > 1:
+            J = (pred.imag / _H).T  # (2d, P): d pred / d (theta / sigma_theta)
+            S = S + J @ post[2] @ J.T
+        return float(np.sqrt(e @ np.linalg.solve(S, e)))
 
     def fit(
         self,
@@ -174,58 +213,82 @@ class HumanIdentifier:
         sigma_theta: np.ndarray,
         *,
         lo: int = 0,
-        max_iter: int = 8,
-        tol: float = 1e-9,
-        valid: object = None,
+        tie: np.ndarray | None = None,
+        max_iter: int = 30,
+        tol: float = 1e-12,
+        valid: Callable[[np.ndarray], bool] | None = None,
     ) -> Fit:
-        """Gauss-Newton from ``theta0`` on the transitions from ``lo`` on.
+        """Levenberg-Marquardt from ``theta0`` on the transitions from ``lo`` on, until a step would
+        lower the objective by less than ``tol`` of it.
 
-        ``valid(theta) -> bool`` keeps every step inside the region where the model is defined
-        (a step that leaves it is halved). Never raises on degenerate data: with no information
-        the estimate stays at the prior, and ``data_rank`` says how much the data determined.
+        ``tie`` (``d x d``, or ``None``) adds the prior that the human is a PD controller on its
+        reference, ``Kff = Kp + u1 Kd``: the residuals ``(Kff - Kp - u1 Kd) / (m tie)``. The data
+        override it where they show otherwise (the paper's printed coupling).
+
+        The weights are those of ``theta0``'s flow, held during the fit. ``valid(theta)`` keeps
+        every step inside the region where the model is defined (a step that leaves it is halved).
+        Never raises on degenerate data: with no information the estimate stays at the prior, and
+        ``data_rank`` says how much the data determined.
         """
-        P = theta0.size
-        lo = min(max(0, lo), max(0, self.n - 1))
+        P, d = theta0.size, self.d
+        hi = self.n - 1
+        lo = min(max(0, lo), max(0, hi))
         theta = np.asarray(theta0, dtype=float).copy()
         E = np.eye(P) * (_H * sigma_theta)[:, None]
         scale = sigma_theta
-        rows = 2 * self.d * (self.n - 1 - lo)
+        rows = 2 * d * (hi - lo)
+        W = self._weights(_flows(theta[None], d, self.dt)[0][0, : 2 * d, : 2 * d], lo, hi) if rows else None
+
+        t = self.layout
+
+        def residuals(th: np.ndarray) -> np.ndarray:
+            r = self._residuals(th, lo, W) if rows else np.zeros((th.shape[0], 0), th.dtype)
+            if tie is None:
+                return r
+            gap = th[:, t.g] - th[:, t.kp] - th[:, t.u1, None] * th[:, t.kd]
+            return np.concatenate([r, gap / (th[:, t.beta, None] * tie.ravel())], axis=1)
 
         def evaluate(th: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
             """Residuals, their Jacobian (scaled columns) and the objective at ``th``."""
-            rc = self._residuals(th[None] + 1j * E, lo) if rows else np.zeros((P, 0), complex)
+            rc = residuals(th[None] + 1j * E)
             r = rc[0].real
             pr = (th - prior) / sigma_theta
             return r, (rc.imag / _H).T, float(r @ r + pr @ pr)
 
         def objective(th: np.ndarray) -> float:
-            r = self._residuals(th[None], lo)[0] if rows else np.zeros(0)
+            r = residuals(th[None])[0]
             pr = (th - prior) / sigma_theta
             return float(r @ r + pr @ pr)
 
         r, J, cost = evaluate(theta)
-        it, converged = 0, False
+        it, converged, lam = 0, False, 0.0
+        eye = np.eye(P)
         while it < max_iter:
             it += 1
+            # Levenberg-Marquardt: the Gauss-Newton step of the regularised problem, damped by lam
             pr = (theta - prior) / sigma_theta
-            eta = np.linalg.lstsq(np.vstack([J, np.eye(P)]), -np.concatenate([r, pr]), rcond=None)[0]
-            if np.linalg.norm(eta) <= tol * (1.0 + np.linalg.norm(theta / scale)):
+            M = np.vstack([J, eye, np.sqrt(lam) * eye]) if lam else np.vstack([J, eye])
+            rhs = -np.concatenate([r, pr, np.zeros(P)]) if lam else -np.concatenate([r, pr])
+            eta = np.linalg.lstsq(M, rhs, rcond=None)[0]
+            k = rhs.size - (P if lam else 0)
+            gain = cost - float(np.sum((M[:k] @ eta - rhs[:k]) ** 2))  # the decrease the linear model predicts
+            if gain <= tol * max(cost, 1.0):
                 converged = True
                 break
-            t = 1.0
-            for _ in range(12):
-                cand = theta + t * eta * scale
-                if (valid is None or valid(cand)) and objective(cand) < cost:
-                    break
-                t /= 2.0
+            cand = theta + eta * scale
+            if (valid is None or valid(cand)) and objective(cand) < cost:
+                theta = cand
+                r, J, cost = evaluate(theta)
+                lam = lam / 10.0 if lam > 1e-3 else 0.0
             else:
-                converged = True  # no descent along the Gauss-Newton direction: at the minimum to rounding
-                break
-            theta = cand
-            r, J, cost = evaluate(theta)
-        M = np.vstack([J, np.eye(P)])
-        _, sv, Vt = np.linalg.svd(M, full_matrices=False)
-        std = np.sqrt(((Vt.T / sv) ** 2).sum(axis=1)) * scale  # diag((M'M)^-1) in theta's units
+                lam = max(10.0 * lam, 1e-2 * float(np.linalg.norm(J, 2)) ** 2 / P if J.size else 1.0)
+                if lam > 1e16:
+                    converged = True  # no step decreases the objective: at its minimum to rounding
+                    break
+        _, sv, Vt = np.linalg.svd(np.vstack([J, np.eye(P)]), full_matrices=False)
+        cov = (Vt.T / sv**2) @ Vt  # (M'M)^-1: the posterior covariance in units of sigma_theta
+        std = np.sqrt(np.diag(cov)) * scale
+        self._posterior = (theta.copy(), np.asarray(sigma_theta, float).copy(), cov)
         sv_data = np.linalg.svd(J, compute_uv=False) if rows else np.zeros(0)
         rank = int(np.sum(sv_data > 1.0))  # directions in which the data outweigh the prior
         return Fit(theta, cost, rows, it, float(sv[0] / sv[-1]), std, rank, converged)
