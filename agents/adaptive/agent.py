@@ -7,6 +7,7 @@ from collections import Counter
 from typing import Any, ClassVar
 
 import numpy as np
+import scipy.stats
 
 from agents.adaptive.config import FIELDS, AdaptiveConfig
 from agents.adaptive.control import exogenous_dlqr
@@ -26,7 +27,8 @@ class _Learner:
 
     def __init__(self, ident: HumanIdentifier) -> None:
         self.ident = ident
-        self.theta = np.zeros(0)  # current estimate
+        self.theta = np.zeros(0)  # the estimate the gain is computed from (accepted)
+        self.fit = np.zeros(0)  # the latest fit (accepted or not): where the next fit starts
         self.prior = np.zeros(0)  # the episode's prior
         self.K = np.zeros((0, 0))  # gain of the model estimated as theta_gain
         self.theta_gain = np.zeros(0)
@@ -129,6 +131,7 @@ class AdaptiveAgent(Agent):
             block[block == 0] = np.max(np.diag(block))
         scale[t.c] = 1.0  # its prior is the first measured position, with its noise (set at k = 0)
         self._prior0, self._scale0 = prior, scale
+        self._evidence = float(scipy.stats.chi2.isf(c.significance, t.size))
         self._tie = (
             None if c.coupling_std is None else c.coupling_std * np.abs(p.Kp + u1 * p.Kd).max() * np.ones((d, d))
         )
@@ -148,6 +151,7 @@ class AdaptiveAgent(Agent):
             L.ident.clear()
             L.prior = start.copy()
             L.theta = start.copy()
+            L.fit = start.copy()
             L.last_fit = L.lo = 0
             L.settled = carried and not self.config.zero_first
             L.history = []
@@ -216,8 +220,10 @@ class AdaptiveAgent(Agent):
 
     # ------------------------------------------------------------------------------------------- steps
     def _refit(self, L: _Learner) -> None:
-        c = self.config
-        fit = L.ident.fit(L.theta, L.prior, L.sigma, lo=L.lo, tie=self._tie, max_iter=c.max_iter, valid=self._valid)
+        c, g = self.config, self._t.gains
+        fit = L.ident.fit(
+            L.fit, L.prior, L.sigma, lo=L.lo, tie=self._tie, compare=L.theta, max_iter=c.max_iter, valid=self._valid
+        )
         self.counts["fits"] += 1
         L.last_fit = self._k
         if fit.data_rank == 0:
@@ -226,13 +232,23 @@ class AdaptiveAgent(Agent):
             self.rejections["ill_conditioned"] += 1
             L.settled = False
             return
-        before = L.theta
+        moved = bool(np.max(np.abs(fit.theta[g] - L.fit[g]) / self._scale0[g]) > c.gain_tol)
+        L.fit, L.std = fit.theta, fit.std
+        # A likelihood-ratio test: leave the estimate in use only for one that the data prefer
+        # significantly (under sensor noise a refit always fits the noise a little better).
+        better = fit.misfit_compare - fit.misfit > self._evidence
+        if better:  # and over the whole window, not only one step at a time (see simulation_misfit)
+            sim = L.ident.simulation_misfit
+            better = sim(L.theta, L.lo) - sim(fit.theta, L.lo) > self._evidence
+            if not better:
+                self.rejections["worse_simulation"] += 1
+        if not better:
+            L.settled = L.settled or not moved
+            return
         if not self._accept(L, fit.theta):
             L.settled = False
             return
-        g = self._t.gains
-        L.std = fit.std
-        L.settled = self._k >= 2 and bool(np.max(np.abs(fit.theta[g] - before[g]) / self._scale0[g]) <= c.gain_tol)
+        L.settled = self._k >= 2 and not moved
 
     def _step_learner(self, L: _Learner, o: np.ndarray) -> np.ndarray:
         d, k, c = self.d, self._k, self.config
@@ -241,7 +257,7 @@ class AdaptiveAgent(Agent):
         L.ident.record(y, force)
         if k == 0:
             # A1: the human's reference starts at the object, measured now.
-            L.prior[self._t.c] = L.theta[self._t.c] = y[d : 2 * d]
+            L.prior[self._t.c] = L.theta[self._t.c] = L.fit[self._t.c] = y[d : 2 * d]
             L.sigma[self._t.c] = L.ident.sigma(y)[d : 2 * d]
             if not L.theta_gain.size or self._moved(L.theta, L.theta_gain):
                 self._accept(L, L.theta.copy())

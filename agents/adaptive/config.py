@@ -62,6 +62,11 @@ class AdaptiveConfig:
         detected change, and a change is detected when even a refit leaves the newest transition's
         prediction error above ``innovation``; the data then restart ``window`` transitions back
         (>= 1).
+    significance : replace the estimate in use by a new fit only when the data prefer the fit at
+        this significance: its misfit must be lower by more than the ``1 - significance`` quantile of
+        a chi-square law with one degree per unknown (a likelihood-ratio test; in (0, 1), default
+        1e-3). On exact data the prior's misfit is enormous from the first transition on; under
+        sensor noise a refit always fits the noise a little better, and this keeps the estimate.
     zero_first : apply no force in the first period (default True). Nothing of the human has been
         measured then, and since the human's reference starts at the object the optimal first force
         is small for every human, while a force from a wrong prior is not (docs/adaptive.md). A
@@ -90,6 +95,7 @@ class AdaptiveConfig:
     prior_std: float = 1.0
     coupling_std: float | None = 0.01
     window: int = 40
+    significance: float = 1e-3
     zero_first: bool = True
     refit_every: int = 50
     innovation: float = 5.0
@@ -108,6 +114,7 @@ class AdaptiveConfig:
         if self.coupling_std is not None:
             _real("coupling_std", self.coupling_std, low=0.0)
         _int("window", self.window, 1)
+        _real("significance", self.significance, low=0.0, high=1.0)
         _int("refit_every", self.refit_every, 1)
         _real("innovation", self.innovation, low=0.0)
         _real("gain_tol", self.gain_tol, low=0.0, open_low=False)

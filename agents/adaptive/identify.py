@@ -116,6 +116,8 @@ class Fit:
 
     theta: np.ndarray
     cost: float  # the objective at theta (data + prior), in units of sigma^2
+    misfit: float  # its data part (and the coupling prior's): -2 log-likelihood, up to a constant
+    misfit_compare: float  # the same for fit(compare=...) (nan without)
     rows: int  # prediction errors in the data term
     iterations: int
     cond: float  # condition number of the scaled Gauss-Newton matrix at theta
@@ -206,6 +208,24 @@ class HumanIdentifier:
             S = S + J @ post[2] @ J.T
         return float(np.sqrt(e @ np.linalg.solve(S, e)))
 
+    def simulation_misfit(self, theta: np.ndarray, lo: int = 0) -> float:
+        """The output error of ``theta`` from transition ``lo`` on: the model simulated from the
+        measured ``y_lo`` through the recorded forces, against every later measurement, in units of
+        the sensor noise. Unlike the one-step errors it does not reward fitting the noise of the
+        regressors (errors in variables), so it arbitrates between estimates under sensor noise."""
+        d, t, hi = self.d, self.layout, self.n - 1
+        if hi <= lo:
+            return 0.0
+        Phi, Gam = _flows(theta[None], d, self.dt)
+        Phi, Gam = Phi[0], Gam[0]
+        s = np.concatenate([self.Y[lo], theta[t.c] * np.exp(theta[t.u1] * self.dt * lo)])
+        out = np.empty((hi - lo, 2 * d))
+        for j, k in enumerate(range(lo, hi)):
+            s = Phi @ s + Gam @ self.F[k]
+            out[j] = s[: 2 * d]
+        e = (self.Y[lo + 1 : hi + 1] - out) / np.sqrt(self.V[lo + 1 : hi + 1])
+        return float(np.sum(e * e))
+
     def fit(
         self,
         theta0: np.ndarray,
@@ -214,6 +234,7 @@ class HumanIdentifier:
         *,
         lo: int = 0,
         tie: np.ndarray | None = None,
+        compare: np.ndarray | None = None,
         max_iter: int = 30,
         tol: float = 1e-12,
         valid: Callable[[np.ndarray], bool] | None = None,
@@ -224,6 +245,9 @@ class HumanIdentifier:
         ``tie`` (``d x d``, or ``None``) adds the prior that the human is a PD controller on its
         reference, ``Kff = Kp + u1 Kd``: the residuals ``(Kff - Kp - u1 Kd) / (m tie)``. The data
         override it where they show otherwise (the paper's printed coupling).
+
+        ``compare`` (a ``theta``): also report its misfit on the same data, for a likelihood-ratio
+        test between the two.
 
         The weights are those of ``theta0``'s flow, held during the fit. ``valid(theta)`` keeps
         every step inside the region where the model is defined (a step that leaves it is halved).
@@ -291,4 +315,9 @@ class HumanIdentifier:
         self._posterior = (theta.copy(), np.asarray(sigma_theta, float).copy(), cov)
         sv_data = np.linalg.svd(J, compute_uv=False) if rows else np.zeros(0)
         rank = int(np.sum(sv_data > 1.0))  # directions in which the data outweigh the prior
-        return Fit(theta, cost, rows, it, float(sv[0] / sv[-1]), std, rank, converged)
+        misfit = float(r @ r)
+        other = np.nan
+        if compare is not None:
+            rc = residuals(np.asarray(compare, float)[None])[0]
+            other = float(rc @ rc)
+        return Fit(theta, cost, misfit, other, rows, it, float(sv[0] / sv[-1]), std, rank, converged)
