@@ -1,8 +1,10 @@
-"""Throughput of the ADP agents (agents/adp/, agents/adp_q/): env steps/s of the agent alone and of the closed loop.
+"""Throughput of the learning agents (agents/adp/, agents/adp_q/, agents/adaptive/): env steps/s of the agent
+alone and of the closed loop.
 
     python benchmarks/bench_adp.py                 # dt = 0.01, median of 5 repeats of 4 episodes
     python benchmarks/bench_adp.py --repeats 9 --dt 0.001
     python benchmarks/bench_adp.py --agents adp_q      # only the Q-function learner
+    python benchmarks/bench_adp.py --agents adaptive   # only the adaptive agent
 
 Agent alone: one episode of observations is recorded beforehand, then replayed through
 ``act`` + ``observe`` (each env step: the integration of (11), (13), (17) over the step with its
@@ -14,6 +16,9 @@ counted. Closed loop: the same agent driving ``parallel_env`` through the projec
 training (``episodes_per_step x improvements`` = 24 episodes), so its least-squares fits, done at
 the end of every sixth episode, are amortised over the steps they use; per step it builds the
 history vector, applies ``u = -K s`` plus probing, and books the cost and forces.
+``adaptive`` (identification within the episode): its forces shape what it measures, so it is timed
+in the closed loop, counting only the time inside its ``act`` (recording, refits, gains, the force):
+each episode is a fresh agent from the default prior, as in its first episode on an unknown human.
 Reports the median over repeats of env-steps/s and wall time per simulated second.
 """
 
@@ -26,6 +31,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from agents.adaptive import AdaptiveAgent
 from agents.adp import ADPAgent
 from agents.adp_q import ADPQAgent
 from agents.base import Agent, EnvConfig, Transition
@@ -113,6 +119,45 @@ def loop_case(
     return run, episodes * config.n_steps
 
 
+class _Timed(Agent):
+    """Drives ``inner`` and adds up the wall and CPU time spent inside its ``act``."""
+
+    def __init__(self, inner: Agent) -> None:
+        self.inner, self.wall, self.cpu = inner, 0.0, 0.0
+        self.privileged = inner.privileged
+
+    def reset(self, seed: int | None, config: EnvConfig, env=None) -> None:
+        self.inner.reset(seed, config, env)
+
+    def act(self, observations):
+        t, c = time.perf_counter(), time.process_time()
+        out = self.inner.act(observations)
+        self.wall += time.perf_counter() - t
+        self.cpu += time.process_time() - c
+        return out
+
+    def observe(self, transition: Transition) -> None:
+        self.inner.observe(transition)
+
+
+def own_work_case(
+    scenario: str, dt: float, episodes: int, factory: Callable[..., Agent], **agent_kwargs
+) -> tuple[Callable[[], tuple[float, float]], int]:
+    """Closed-loop episodes, each with a fresh agent; only the time inside ``act`` is counted."""
+    env = parallel_env(scenario, dt=dt)
+    config = EnvConfig.from_env(env)
+
+    def run() -> tuple[float, float]:
+        wall = cpu = 0.0
+        for e in range(episodes):
+            agent = _Timed(factory(**agent_kwargs))
+            run_episode(env, agent, e, config=config)
+            wall, cpu = wall + agent.wall, cpu + agent.cpu
+        return wall, cpu
+
+    return run, episodes * config.n_steps
+
+
 def _frozen_adp_q() -> ADPQAgent:
     agent = ADPQAgent()
     agent.learning = False
@@ -140,7 +185,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=5, help="timed repeats per case (median reported)")
     ap.add_argument("--episodes", type=int, default=4, help="episodes of 8 s per repeat")
     ap.add_argument("--dt", type=float, default=0.01, help="env control period [s] (default 0.01)")
-    ap.add_argument("--agents", choices=("all", "adp", "adp_q"), default="all", help="which agents to time")
+    ap.add_argument("--agents", choices=("all", "adp", "adp_q", "adaptive"), default="all", help="which agents to time")
     args = ap.parse_args(argv)
     dt, E, r = args.dt, args.episodes, args.repeats
     print(f"median of {r} repeats of {E} episodes, dt = {dt:g} s, numpy {np.__version__}")
@@ -155,6 +200,11 @@ def main(argv: list[str] | None = None) -> int:
         measure(f"agent alone, adp_q ({EQ} training episodes)", agent_case("paper", dt, EQ, ADPQAgent, True), dt, r)
         measure("agent alone, adp_q frozen (learning off)", agent_case("paper", dt, E, _frozen_adp_q), dt, r)
         measure(f"closed loop with parallel_env, adp_q ({EQ} ep.)", loop_case("paper", dt, EQ, ADPQAgent, True), dt, r)
+    if args.agents in ("all", "adaptive"):
+        measure("agent's own work, adaptive (fresh each episode)", own_work_case("paper", dt, E, AdaptiveAgent), dt, r)
+        x2 = {"m": 2.0, "Kp": 1800.0, "Kd": 120.0, "U1": -2.0}
+        measure("agent's own work, adaptive, prior x2 off", own_work_case("paper", dt, E, AdaptiveAgent, **x2), dt, r)
+        measure("closed loop with parallel_env, adaptive", loop_case("paper", dt, E, AdaptiveAgent, True), dt, r)
     return 0
 
 

@@ -264,10 +264,10 @@ class AdaptiveAgent(Agent):
                 if not L.theta_gain.size:  # even the prior has no gain: play zero force
                     L.K = np.zeros((self.N * d, self._template_n))
         else:
-            surprised = L.ident.prediction_error(L.theta) > c.innovation
+            surprised = L.ident.surprised(L.theta, c.innovation)
             if surprised or not L.settled or k - L.last_fit >= c.refit_every:
                 self._refit(L)
-            if surprised and L.ident.prediction_error(L.theta) > c.innovation and k - L.lo > c.window:
+            if surprised and k - L.lo > c.window and L.ident.surprised(L.theta, c.innovation):
                 # No constant human explains the newest transition: the human has changed. Keep
                 # only the last `window` transitions and refit on them.
                 L.lo = k - c.window

@@ -147,7 +147,7 @@ class HumanIdentifier:
         # The last fit's (theta, sigma_theta, posterior covariance in units of sigma_theta), and the
         # flows of theta perturbed along each entry (complex step), for the innovation test.
         self._posterior: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
-        self._lin: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._lin: tuple | None = None
 
     def clear(self) -> None:
         self.n = 0
@@ -184,29 +184,54 @@ class HumanIdentifier:
         )
         return ((Yn - pred) * W).reshape(theta.shape[0], -1)
 
-    def prediction_error(self, theta: np.ndarray) -> float:
+    def surprised(self, theta: np.ndarray, threshold: float) -> bool:
+        """Whether :meth:`prediction_error` exceeds ``threshold``; cheap when it clearly does not
+        (the measurements' variance alone is a lower bound of ``S``)."""
+        return self.prediction_error(theta, threshold) > threshold
+
+    def prediction_error(self, theta: np.ndarray, bound: float = np.inf) -> float:
         """How surprising the newest transition is under ``theta``: ``sqrt(e' S^-1 e)`` for its
         prediction error ``e``, with ``S`` the measurements' covariance plus, when ``theta`` is the
-        last fit, the error that fit's posterior uncertainty allows (``inf`` before any transition)."""
+        last fit, the error that fit's posterior uncertainty allows (``inf`` before any transition).
+        Where the measurements alone already keep it below ``bound``, that smaller bound of it is
+        returned instead."""
         if self.n < 2:
             return float("inf")
         d, t, k = self.d, self.layout, self.n - 2
+        if self._lin is None or not np.array_equal(self._lin[0], theta):
+            self._lin = self._linearise(theta)
+        _, Phi_y, Gam_y, dM, C, sig = self._lin
+        lam = np.exp(theta[t.u1] * self.dt * k)
+        xd = theta[t.c] * lam
+        v = np.concatenate([self.Y[k], xd, self.F[k]])
+        e = self.Y[k + 1] - (np.concatenate([Phi_y, Gam_y], axis=1) @ v)
+        Phi_yy = Phi_y[:, : 2 * d]
+        s_meas = self.V[k + 1] + self.V[k] @ (Phi_yy**2).T
+        upper = float(np.sqrt(np.sum(e * e / s_meas)))  # e' S^-1 e without the parameters' share
+        if C is None or upper <= bound:
+            return upper
+        S = np.diag(s_meas)
+        if C is not None:
+            J = dM @ v  # (P, 2d): d pred / d (theta / sigma_theta), but for the reference's own terms
+            Phi_yw = Phi_y[:, 2 * d :]
+            J[t.u1] += (Phi_yw @ xd) * (sig[t.u1] * self.dt * k)
+            J[t.c] += (Phi_yw * (sig[t.c] * lam)).T
+            S = S + J.T @ C @ J
+        return float(np.sqrt(e @ np.linalg.solve(S, e)))
+
+    def _linearise(self, theta: np.ndarray) -> tuple:
+        """The flow of ``theta`` and, if it is the last fit, its derivatives and posterior."""
+        d = self.d
         post = self._posterior
         fitted = post is not None and np.array_equal(post[0], theta)
-        if self._lin is None or not np.array_equal(self._lin[0], theta):
-            E = np.eye(theta.size) * (_H * post[1])[:, None] if fitted else np.zeros((1, theta.size))
-            batch = theta[None] + 1j * E
-            Phi, Gam = _flows(batch, d, self.dt)
-            self._lin = (theta.copy(), batch, Phi[:, : 2 * d], Gam[:, : 2 * d])
-        _, batch, Phi_y, Gam_y = self._lin
-        xd = batch[:, t.c] * np.exp(batch[:, t.u1, None] * (self.dt * k))
-        pred = Phi_y[:, :, : 2 * d] @ self.Y[k] + np.einsum("bij,bj->bi", Phi_y[:, :, 2 * d :], xd) + Gam_y @ self.F[k]
-        e = self.Y[k + 1] - pred[0].real
-        S = np.diag(1.0 / self._weights(Phi_y[0, :, : 2 * d].real, k, k + 1)[0] ** 2)
-        if fitted and len(batch) > 1:
-            J = (pred.imag / _H).T  # (2d, P): d pred / d (theta / sigma_theta)
-            S = S + J @ post[2] @ J.T
-        return float(np.sqrt(e @ np.linalg.solve(S, e)))
+        if not fitted:
+            Phi, Gam = _flows(theta[None], d, self.dt)
+            return theta.copy(), Phi[0, : 2 * d], Gam[0, : 2 * d], None, None, None
+        sig = post[1]
+        batch = theta[None] + 1j * np.eye(theta.size) * (_H * sig)[:, None]
+        Phi, Gam = _flows(batch, d, self.dt)
+        dM = np.concatenate([Phi[:, : 2 * d].imag, Gam[:, : 2 * d].imag], axis=2) / _H  # (P, 2d, 4d)
+        return theta.copy(), Phi[0, : 2 * d].real, Gam[0, : 2 * d].real, dM, post[2], sig
 
     def simulation_misfit(self, theta: np.ndarray, lo: int = 0) -> float:
         """The output error of ``theta`` from transition ``lo`` on: the model simulated from the
