@@ -110,6 +110,42 @@ def _flows(theta: np.ndarray, d: int, dt: float) -> tuple[np.ndarray, np.ndarray
     return Phi, Gam[:, :, :d] * theta[:, t.beta][:, None, None]  # B_s = [I / m; 0; 0]
 
 
+def _normal_solver(G: np.ndarray) -> tuple[Callable[[np.ndarray], np.ndarray], np.ndarray, float]:
+    """A solver of ``G x = g`` for a symmetric positive definite ``G``, its inverse and the condition
+    number of the equilibrated ``G``. An eigen-decomposition of ``D G D`` (``D`` makes its diagonal 1),
+    with eigenvalues floored at 1e-15 of the largest: directions below that are numerically null
+    and get no step."""
+    s = 1.0 / np.sqrt(np.diag(G))
+    w, V = np.linalg.eigh(G * s[:, None] * s[None, :])
+    w = np.maximum(w, 1e-15 * w[-1])
+    SV = V * s[:, None]
+
+    def solve(g: np.ndarray) -> np.ndarray:
+        return SV @ ((SV.T @ g) / w)
+
+    inv = (SV / w) @ SV.T
+    return solve, 0.5 * (inv + inv.T), float(w[-1] / w[0])
+
+
+def _damped_step(J: np.ndarray, r: np.ndarray, pr: np.ndarray, lam: float) -> np.ndarray:
+    """The Levenberg-Marquardt step ``eta = argmin |r + J eta|^2 + |pr + eta|^2 + lam |eta|^2``.
+
+    Corrected semi-normal equations: the equilibrated normal equations (BLAS-3 products only; a
+    Householder QR of thousands of rows is orders of magnitude slower on this LAPACK), then one step
+    of refinement on the least-squares residual itself, which restores the accuracy that squaring
+    the condition number costs.
+    """
+    solve, _, _ = _normal_solver(J.T @ J + (1.0 + lam) * np.eye(J.shape[1]))
+    eta = solve(-(J.T @ r + pr))
+    return eta + solve(-(J.T @ (r + J @ eta) + pr + (1.0 + lam) * eta))
+
+
+def _posterior(J: np.ndarray) -> tuple[np.ndarray, float]:
+    """``(M'M)^-1`` for ``M = [J; I]``, and the condition number of ``M`` (equilibrated)."""
+    _, inv, cond = _normal_solver(J.T @ J + np.eye(J.shape[1]))
+    return inv, float(np.sqrt(cond))
+
+
 @dataclass(frozen=True)
 class Fit:
     """The outcome of :meth:`HumanIdentifier.fit`."""
@@ -120,7 +156,7 @@ class Fit:
     misfit_compare: float  # the same for fit(compare=...) (nan without)
     rows: int  # prediction errors in the data term
     iterations: int
-    cond: float  # condition number of the scaled Gauss-Newton matrix at theta
+    cond: float  # condition number of the equilibrated Gauss-Newton normal matrix at theta
     std: np.ndarray  # posterior standard deviation of each entry of theta (Gauss-Newton approximation)
     data_rank: int  # directions of theta in which the data outweigh the prior (<= P)
     converged: bool
@@ -311,16 +347,13 @@ class HumanIdentifier:
 
         r, J, cost = evaluate(theta)
         it, converged, lam = 0, False, 0.0
-        eye = np.eye(P)
         while it < max_iter:
             it += 1
             # Levenberg-Marquardt: the Gauss-Newton step of the regularised problem, damped by lam
             pr = (theta - prior) / sigma_theta
-            M = np.vstack([J, eye, np.sqrt(lam) * eye]) if lam else np.vstack([J, eye])
-            rhs = -np.concatenate([r, pr, np.zeros(P)]) if lam else -np.concatenate([r, pr])
-            eta = np.linalg.lstsq(M, rhs, rcond=None)[0]
-            k = rhs.size - (P if lam else 0)
-            gain = cost - float(np.sum((M[:k] @ eta - rhs[:k]) ** 2))  # the decrease the linear model predicts
+            eta = _damped_step(J, r, pr, lam)
+            rl, pl = r + J @ eta, pr + eta
+            gain = cost - float(rl @ rl + pl @ pl)  # the decrease the linear model predicts
             if gain <= tol * max(cost, 1.0):
                 converged = True
                 break
@@ -330,19 +363,19 @@ class HumanIdentifier:
                 r, J, cost = evaluate(theta)
                 lam = lam / 10.0 if lam > 1e-3 else 0.0
             else:
-                lam = max(10.0 * lam, 1e-2 * float(np.linalg.norm(J, 2)) ** 2 / P if J.size else 1.0)
+                # start from a hundredth of the largest curvature of the data, per unknown
+                lam = max(10.0 * lam, 1e-2 * float(np.linalg.eigvalsh(J.T @ J)[-1]) / P if J.size else 1.0)
                 if lam > 1e16:
                     converged = True  # no step decreases the objective: at its minimum to rounding
                     break
-        _, sv, Vt = np.linalg.svd(np.vstack([J, np.eye(P)]), full_matrices=False)
-        cov = (Vt.T / sv**2) @ Vt  # (M'M)^-1: the posterior covariance in units of sigma_theta
+        cov, cond = _posterior(J)
         std = np.sqrt(np.diag(cov)) * scale
+        # directions in which the data outweigh the prior: eigenvalues of J'J above 1
+        rank = int(np.sum(np.linalg.eigvalsh(J.T @ J) > 1.0)) if rows else 0
         self._posterior = (theta.copy(), np.asarray(sigma_theta, float).copy(), cov)
-        sv_data = np.linalg.svd(J, compute_uv=False) if rows else np.zeros(0)
-        rank = int(np.sum(sv_data > 1.0))  # directions in which the data outweigh the prior
         misfit = float(r @ r)
         other = np.nan
         if compare is not None:
             rc = residuals(np.asarray(compare, float)[None])[0]
             other = float(rc @ rc)
-        return Fit(theta, cost, misfit, other, rows, it, float(sv[0] / sv[-1]), std, rank, converged)
+        return Fit(theta, cost, misfit, other, rows, it, cond, std, rank, converged)
