@@ -158,7 +158,7 @@ class Fit:
     iterations: int
     cond: float  # condition number of the equilibrated Gauss-Newton normal matrix at theta
     std: np.ndarray  # posterior standard deviation of each entry of theta (Gauss-Newton approximation)
-    data_rank: int  # directions of theta in which the data outweigh the prior (<= P)
+    data_rank: int  # directions of the gains (all but c) in which the data outweigh the prior
     converged: bool
 
 
@@ -370,8 +370,9 @@ class HumanIdentifier:
                     break
         cov, cond = _posterior(J)
         std = np.sqrt(np.diag(cov)) * scale
-        # directions in which the data outweigh the prior: eigenvalues of J'J above 1
-        rank = int(np.sum(np.linalg.eigvalsh(J.T @ J) > 1.0)) if rows else 0
+        # directions of the gains in which the data outweigh the prior: eigenvalues of J'J above 1
+        Jg = J[:rows, self.layout.gains]  # the measurements' rows only (not the coupling prior's)
+        rank = int(np.sum(np.linalg.eigvalsh(Jg.T @ Jg) > 1.0)) if rows else 0
         self._posterior = (theta.copy(), np.asarray(sigma_theta, float).copy(), cov)
         misfit = float(r @ r)
         other = np.nan
