@@ -189,3 +189,27 @@ def test_online_form_adapts_within_episodes_and_stays_finite():
         make_agent("adp_q_online", window=3)
     with pytest.raises(ValueError, match="sizes"):
         agent.reset(0, EnvConfig.from_env(parallel_env("many_robots")))
+
+
+def test_a_changing_human_makes_it_give_up_the_fixed_gain_not_blow_up():
+    # Each training episode is a new human: one system no longer explains the data (Chow ratio), so
+    # the learner returns to zero force instead of freezing a gain fitted to one of them.
+    agent = make_agent("adp_q", episodes_per_step=1, improvements=4)
+    evaluate(agent, "randomized_human", [10_000], 3, {}, plot=False)
+    assert agent.premise is not None and "human changes" in agent.premise
+    assert not agent.active and np.all(agent.gain == 0.0)
+    agent.learning = False
+    frozen = evaluate(agent, "randomized_human", [1], 1, {}, plot=False).episodes[0]["J"]
+    zero = evaluate(make_agent("zero"), "randomized_human", [1], 1, {}, plot=False).episodes[0]["J"]
+    assert frozen == pytest.approx(zero, rel=1e-12)
+
+
+def test_one_fixed_human_keeps_the_premise():
+    S = np.random.default_rng(0).normal(size=(400, 3))
+    U = np.random.default_rng(1).normal(size=(400, 1))
+    F = np.array([[0.9, 0.1, 0.0, 0.5], [0.0, 0.8, 0.1, 0.2], [0.1, 0.0, 0.7, 0.0]])
+    noise = 1e-3 * np.random.default_rng(2).normal(size=(400, 3))
+    Sn = np.hstack((S, U)) @ F.T + noise
+    assert qfit.map_spread(S, U, Sn, 100) < 1.5  # one system, noisy
+    Sn[200:] = np.hstack((S[200:], 2.0 * U[200:])) @ F.T + noise[200:]  # the input gain doubles halfway
+    assert qfit.map_spread(S, U, Sn, 100) > 10.0

@@ -71,6 +71,8 @@ class ADPQAgent(Agent):
         self._updates: list[dict[str, Any]] = []
         self._J: list[float] = []
         self._nonfinite = 0
+        #: Why the fixed-gain premise was given up (None while one system explains the data).
+        self.premise: str | None = None
 
     # ------------------------------------------------------------------------------------------- set-up
     def _setup(self, env: EnvConfig) -> None:
@@ -337,6 +339,8 @@ class ADPQAgent(Agent):
         last = self._batches[-1]
         copies = [self._turn] if br else range(self.M)
         self._done += 1
+        if self._one_system_broken(S[0], U[0], Sn[0]):
+            return
         for sweep in range(self.config.sweeps):
             for m in copies:
                 K_target = self._K[m].copy()
@@ -349,6 +353,24 @@ class ADPQAgent(Agent):
                 break
         self._update_start_gains(copies)
         self._Kown = self._own_gains()
+
+    def _one_system_broken(self, S: np.ndarray, U: np.ndarray, Sn: np.ndarray) -> bool:
+        """A fixed gain is this learner's premise: one linear system behind all of its data. When the
+        data refute it (the human changes between episodes or within one: Chow ratio of the one-step
+        maps of quarter-episodes above ``max_spread``), the learner goes back to its first policy
+        (zero force: the human-object loop is stable), stops learning and says why, instead of
+        freezing a gain fitted to one human or to their average, which may destabilise the next."""
+        spread = qfit.map_spread(S, U, Sn, max(1, (self._env.n_steps - self.config.history) // 4))
+        if not spread > self.config.max_spread:
+            return False
+        self._K[:] = 0.0
+        self._K0[:] = np.nan
+        self._K_fit[:] = 0.0
+        self.improvements = self._done
+        self.premise = f"the human changes (Chow ratio {spread:.3g} > max_spread={self.config.max_spread:g})"
+        self._updates.append({"step": self._done, "accepted": False, "reason": self.premise, "spread": spread})
+        self._Kown = self._own_gains()
+        return True
 
     def _update_start_gains(self, copies: Iterable[int]) -> None:
         """Refit every copy's first-step gain (:func:`agents.adp_q.qfit.start_gain`) on the stored
@@ -430,7 +452,8 @@ class ADPQAgent(Agent):
 
     def diagnostics(self) -> dict[str, Any]:
         """JSON-friendly: scalars (``episodes``, ``improvements``, ``accepted``, ``rejected``,
-        ``nonfinite_forces``, ``gain_norm``, ``last_residual``, ``last_radius``, ``last_excitation``),
+        ``nonfinite_forces``, ``gain_norm``, ``last_residual``, ``last_radius``, ``last_excitation``,
+        ``premise``: why learning was given up, or None),
         ``rejections`` (every rejected update with its reason), ``updates`` (every fit) and
         ``episode_costs`` (J of every episode seen, the current one included)."""
         ups = self._updates
@@ -450,6 +473,7 @@ class ADPQAgent(Agent):
             "last_radius": last.get("radius", math.nan),
             "last_excitation": last.get("excitation", math.nan),
             "learning_finished": not self.active,
+            "premise": self.premise,
             "rejections": [dict(u) for u in rej],
             "updates": [dict(u) for u in ups],
             "episode_costs": J,

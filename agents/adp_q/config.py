@@ -52,6 +52,10 @@ class ADPQConfig:
         (:func:`agents.adp_q.qfit.excitation`).
     max_radius : reject a policy whose closed loop on the identified one-step map has a spectral
         radius at or above this (<= 1).
+    max_spread : give up the fixed-gain premise when one linear system no longer explains the data:
+        the residual of one one-step map over all of them, over the residuals of maps fitted to each
+        quarter-episode (a Chow test), above this (>= 1; default 3). Measured: 0.84-1.42 on fixed
+        humans (``noisy`` included), 7.7-10.5 on ``adaptive_human``, 18-214 on ``randomized_human``.
     improvement : decentralised form only: ``"joint"`` (minimise the own Q over every robot's force
         and apply one's own part), ``"best_response"`` (round-robin: in turn, one robot probes and
         learns a Q-function over its own force while the others hold theirs, then takes its greedy
@@ -70,6 +74,7 @@ class ADPQConfig:
     ridge: float = 1e-12
     min_excitation: float = 1e-3
     max_radius: float = 1.0
+    max_spread: float = 3.0
     improvement: Literal["auto", "joint", "best_response"] = "auto"
 
     def __post_init__(self) -> None:
@@ -85,6 +90,7 @@ class ADPQConfig:
         _real("ridge", self.ridge, 0.0)
         _real("min_excitation", self.min_excitation, 0.0)
         _real("max_radius", self.max_radius, 0.0, 1.0, open_low=True)
+        _real("max_spread", self.max_spread, 1.0)
         if self.lagged not in LAGGED:
             raise ValueError(f"lagged={self.lagged!r} is invalid: expected one of {LAGGED}")
         if self.force_history not in ("sum", "each"):

@@ -159,13 +159,34 @@ def _regress(X: np.ndarray, Y: np.ndarray) -> np.ndarray:
     return np.linalg.solve(A, X.T @ Y)
 
 
-def identify_closed_loop(S: np.ndarray, U: np.ndarray, S_next: np.ndarray, K: np.ndarray) -> float:
-    """Spectral radius of ``F_s - F_u K`` for the least-squares one-step map ``s_k+1 = F_s s_k + F_u u_k``
-    identified from the same data (used only to check an update, never to design one)."""
+def identify_map(S: np.ndarray, U: np.ndarray, S_next: np.ndarray) -> np.ndarray:
+    """The least-squares one-step map ``[F_s, F_u]`` with ``s_k+1 = F_s s_k + F_u u_k``."""
     X = np.hstack((S, U))
     d = np.sqrt(np.mean(X * X, axis=0))
     d = np.where(d > 0, d, 1.0)
-    F = (_regress(X / d, S_next) / d[:, None]).T
+    return (_regress(X / d, S_next) / d[:, None]).T
+
+
+def map_spread(S: np.ndarray, U: np.ndarray, S_next: np.ndarray, segment: int) -> float:
+    """Whether one linear system explains all of the data (a Chow test): the residual of the one-step
+    map fitted to all of it over the sum of the residuals of maps fitted to each ``segment`` rows.
+    Near 1 for one system (also under noise, and whatever redundancy the history has); large when
+    the human changes between episodes or within one."""
+
+    def rss(a: slice) -> float:
+        F = identify_map(S[a], U[a], S_next[a])
+        e = S_next[a] - np.hstack((S[a], U[a])) @ F.T
+        return float(np.sum(e * e))
+
+    parts = [slice(j, j + segment) for j in range(0, S.shape[0] - segment + 1, segment)]
+    pieces = sum(rss(a) for a in parts)
+    return rss(slice(0, parts[-1].stop)) / max(pieces, 1e-300)
+
+
+def identify_closed_loop(S: np.ndarray, U: np.ndarray, S_next: np.ndarray, K: np.ndarray) -> float:
+    """Spectral radius of ``F_s - F_u K`` for the least-squares one-step map ``s_k+1 = F_s s_k + F_u u_k``
+    identified from the same data (used only to check an update, never to design one)."""
+    F = identify_map(S, U, S_next)
     n_s = S.shape[1]
     return float(np.max(np.abs(np.linalg.eigvals(F[:, :n_s] - F[:, n_s:] @ K))))
 
