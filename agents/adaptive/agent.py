@@ -263,7 +263,7 @@ class AdaptiveAgent(Agent):
                 self._accept(L, L.theta.copy())
                 if not L.theta_gain.size:  # even the prior has no gain: play zero force
                     L.K = np.zeros((self.N * d, self._template_n))
-        else:
+        elif c.adapt:
             surprised = L.ident.surprised(L.theta, c.innovation)
             if surprised or not L.settled or k - L.last_fit >= c.refit_every:
                 self._refit(L)
@@ -276,7 +276,7 @@ class AdaptiveAgent(Agent):
         xd = L.theta[self._t.c] * np.exp(L.theta[self._t.u1] * self.dt * k)
         z_hat = np.concatenate([y, xd, o[2 * d : self.n_y]])
         u = -(L.K @ z_hat)
-        if k == 0 and self.config.zero_first and not L.settled:
+        if k == 0 and c.zero_first and c.adapt and not L.settled:
             u[:] = 0.0  # nothing of this human is measured yet (AdaptiveConfig.zero_first)
         if not np.isfinite(u).all():
             self.counts["nonfinite_force"] += 1

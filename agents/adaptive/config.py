@@ -86,6 +86,8 @@ class AdaptiveConfig:
         times above or below its prior is rejected (> 1).
     carry_over : start each episode from the previous episode's estimate instead of the prior (for a
         human who repeats).
+    adapt : ``False`` never refits: the agent plays the optimum of its prior throughout (the frozen
+        prior, the baseline that adaptation must beat).
     """
 
     m: float = 1.0
@@ -104,6 +106,7 @@ class AdaptiveConfig:
     min_noise_std: float = 1e-12
     bound: float = 50.0
     carry_over: bool = False
+    adapt: bool = True
 
     def __post_init__(self) -> None:
         _real("m", self.m, low=0.0)
@@ -121,7 +124,7 @@ class AdaptiveConfig:
         _int("max_iter", self.max_iter, 1)
         _real("min_noise_std", self.min_noise_std, low=0.0)
         _real("bound", self.bound, low=1.0)
-        for name in ("zero_first", "carry_over"):
+        for name in ("zero_first", "carry_over", "adapt"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name}={getattr(self, name)!r} is invalid: expected True or False")
 
