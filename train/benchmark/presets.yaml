@@ -32,6 +32,10 @@ entries:
   # improvement per training episode, five in all, then it plays frozen (no probing).
   adp_q: {agent: adp_q, learner: online, kwargs: {episodes_per_step: 1, improvements: 5}}
   adp_q_decentralised: {agent: adp_q_decentralised, learner: online}
+  # Identifies the human within each episode and plays the optimum of its estimate (agents/adaptive):
+  # no training; every episode starts from the paper's values as its prior.
+  adaptive: {agent: adaptive}
+  adaptive_decentralised: {agent: adaptive_decentralised}
   sb3_ppo: {agent: sb3, learner: sb3, algo: ppo, mode: centralised}
   sb3_a2c: {agent: sb3, learner: sb3, algo: a2c, mode: centralised}
   sb3_sac: {agent: sb3, learner: sb3, algo: sac, mode: centralised}
@@ -43,7 +47,7 @@ presets:
   # enough to show where they stand early on, not what they can reach (see --full).
   short:
     agents: [zero, impedance, load_sharing, optimum, optimum_output, optimum_output_blind, adp, adp_tuned, adp_q,
-             sb3_ppo]
+             adaptive, sb3_ppo]
     scenarios: all
     seeds: 3
     episodes: 2
@@ -54,7 +58,7 @@ presets:
   # ~40/s on this kind of CPU, hence its smaller budget); meant for `--executor ray --address ...`.
   full:
     agents: [zero, impedance, load_sharing, optimum, optimum_output, optimum_output_blind, nash, adp, adp_tuned,
-             adp_printed, adp_q, adp_q_decentralised, sb3_ppo, sb3_a2c, sb3_sac]
+             adp_printed, adp_q, adp_q_decentralised, adaptive, adaptive_decentralised, sb3_ppo, sb3_a2c, sb3_sac]
     scenarios: all
     seeds: 5
     episodes: 5
