@@ -14,7 +14,10 @@
   ``MAX_NORM_DT``, where the estimate is not trusted).
 * :func:`check_memory`: an estimate of what the simulator would allocate, from ``n_robots``,
   ``horizon / dt`` and the batch size (the observations kept per env included), against a budget
-  (``memory_budget_gib``, default ``DEFAULT_MEMORY_BUDGET_GIB``).
+  (``memory_budget_gib``, default ``DEFAULT_MEMORY_BUDGET_GIB``); :func:`check_optimum_memory`
+  likewise for the exact optimum J* (``(N dim)^2`` input weights, the Riccati values of every
+  period). Both are arithmetic on the sizes: they run before anything that grows with them is
+  allocated or looped over.
 """
 
 from __future__ import annotations
@@ -34,8 +37,11 @@ __all__ = [
     "OBS_BOUND",
     "PRECISION",
     "check_memory",
+    "check_optimum_memory",
     "check_precision",
     "check_representable",
+    "memory_estimate",
+    "optimum_memory_estimate",
 ]
 
 OBS_BOUND = 1e30  # |observation| must stay below this (float32's max is 3.4e38: a margin for the estimate)
@@ -282,6 +288,38 @@ def memory_estimate(p: HMRCParams, num_envs: int, rows: int, obs_copies: int) ->
         "system index": 8.0 * E * T + (4 * f * p.n_steps if p.time_varying else 0.0),
         "sampled systems": f * S * (3 * n * n + 2 * n * nu + 8 * n * n),
     }
+
+
+def optimum_memory_estimate(p: HMRCParams) -> dict[str, float]:
+    """Bytes the exact optimum of one episode (:func:`hmrc_env.optimum.reference`) would allocate:
+    the team input weight and its sampled copies, ``(N dim) x (N dim)`` each (``R``, ``Rd`` and the
+    per-stage ``R + B'PB``: four such matrices counted), and the Riccati values of every period,
+    ``(horizon/dt + 1) n x n`` (one set per robot for the Nash equilibrium of individual costs),
+    with the gains ``(horizon/dt) (N dim) x n`` of a Nash solve or a best response. Every score is a
+    ratio to J*: :func:`hmrc_env.optimum.reference` checks it before solving, and ``hmrc evaluate`` /
+    ``hmrc train`` before they start. (The simulator alone needs none of it: an env with a long
+    horizon allocates nothing per step, see :func:`memory_estimate`.)"""
+    lay = model.layout(p)
+    n, nu, T = lay.n, lay.n_u, p.n_steps
+    f = 8.0
+    sets = p.n_robots + 1 if p.cost == "individual" else 1
+    return {
+        "optimum input weights": 4 * f * float(nu) ** 2,
+        "optimum values and gains": f * (T + 1) * n * n * sets + (f * T * nu * n if p.cost == "individual" else 0.0),
+    }
+
+
+def check_optimum_memory(p: HMRCParams, budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB) -> None:
+    """Raise ``ValueError`` naming the sizes and the estimate if the optimum's solve
+    (:func:`optimum_memory_estimate`) exceeds ``budget_gib``; it allocates nothing itself."""
+    est = optimum_memory_estimate(p)
+    total = sum(est.values()) / 2**30
+    if total > budget_gib:
+        raise ValueError(
+            f"n_robots={p.n_robots}, dim={p.dim}, horizon/dt={p.n_steps}: the exact optimum J* would need about "
+            f"{total:.3g} GiB ({', '.join(f'{k} {v / 2**30:.3g} GiB' for k, v in est.items())}), above the memory "
+            f"budget of {budget_gib:g} GiB"
+        )
 
 
 def check_memory(p: HMRCParams, num_envs: int, rows: int, obs_copies: int, budget_gib: float) -> None:

@@ -48,7 +48,7 @@ import numpy as np
 import scipy.linalg
 import scipy.linalg.lapack
 
-from hmrc_env import _aggregate, model
+from hmrc_env import _aggregate, limits, model
 from hmrc_env.model import SampledSystem
 from hmrc_env.params import HMRCParams
 
@@ -93,6 +93,10 @@ def _sym(M: np.ndarray) -> np.ndarray:
 
 
 def _check_episode_params(params: HMRCParams) -> None:
+    if not isinstance(params, HMRCParams):
+        raise TypeError(f"params={params!r} is invalid: expected an HMRCParams (an episode's own parameters)")
+    # Before any solve: an (N dim)^2 input weight or a long horizon's values must fit the memory budget.
+    limits.check_optimum_memory(params)
     if params.randomization is not None:
         raise ValueError(
             "params.randomization is set: J* depends on the episode's draw; pass the episode's own "
@@ -629,10 +633,27 @@ def reference(params: HMRCParams, systems: Sequence[SampledSystem] | None = None
         if params.cost == "individual":
             robots = nash_costs(params, systems)
             return Reference(float(np.sum(robots)), J_zero, robots, "Nash equilibrium")
-        return Reference(reference_cost(params, systems), J_zero, None, "team optimum")
+        return Reference(_at_most_zero_force(reference_cost(params, systems), J_zero), J_zero, None, "team optimum")
     except ModelError as e:
         weights = f"q_pos={params.q_pos!r}, q_vel={params.q_vel!r}, R={params.R_resolved.tolist()!r}, dt={params.dt!r}"
         raise ModelError(f"J* of these parameters cannot be computed in double precision ({weights}): {e}") from e
+
+
+#: How far (relative to J_zero) rounding may put the team's J* above J_zero before it is an error.
+ZERO_FORCE_SLACK = 1e-4
+
+
+def _at_most_zero_force(J_star: float, J_zero: float) -> float:
+    """The team optimum, at most ``J_zero``: zero force is one admissible policy, so ``J* <= J_zero``
+    exactly. The two are computed along different paths (a backward Riccati recursion, a forward
+    rollout), and on configurations whose cost is nearly zero their rounding was measured to put J*
+    above J_zero by up to 7e-6 relative; such a J* is J_zero (the robots cannot improve on zero force,
+    and :func:`score` is NaN). An excess beyond ``ZERO_FORCE_SLACK`` is no rounding: ModelError."""
+    if J_star <= J_zero:
+        return J_star
+    if J_star - J_zero > ZERO_FORCE_SLACK * abs(J_zero) + 1e-300:
+        raise ModelError(f"J*={J_star!r} exceeds J_zero={J_zero!r} beyond rounding: the optimum's solve failed")
+    return J_zero
 
 
 _REFERENCES: weakref.WeakKeyDictionary[HMRCParams, Reference] = weakref.WeakKeyDictionary()

@@ -274,6 +274,20 @@ class HMRCParams:
             s(self, "k1" if U == "U1" else "k2", k)
         s(self, "x_start", _array("x_start", self.x_start, (d,)))
         s(self, "x_target", _array("x_target", self.x_target, (d,)))
+        # w0=None (w1_0=None) promises a reference that starts at the object, V w0 = x_start - x_target:
+        # a V that cannot reach that offset (V1 = 0, or a rank-deficient V) would break it silently.
+        dx = self.x_start - self.x_target
+        for V, w0, who in (("V1", "w0", "human's"), ("V2", "w1_0", "robots'")):
+            Vm = getattr(self, V)
+            if getattr(self, w0) is None and np.any(dx != 0):
+                miss = np.abs(Vm @ (np.linalg.pinv(Vm) @ dx) - dx).max()
+                if not miss <= 1e-9 * max(1.0, float(np.abs(dx).max())):
+                    _fail(
+                        V,
+                        Vm.tolist(),
+                        f"a map that can start the {who} reference at the object ({V} {w0} = x_start - x_target = "
+                        f"{dx.tolist()} has no solution); pass {w0} explicitly to start it elsewhere",
+                    )
         if not isinstance(self.coupling, str):
             _fail("coupling", self.coupling, "a string", TypeError)
         if self.coupling not in ("physical", "printed"):
@@ -288,7 +302,9 @@ class HMRCParams:
             raw = getattr(self, name)
             if self.cost == "team" and np.ndim(_asarray(name, raw, "a scalar weight >= 0")) != 0:
                 _fail(name, raw, "a scalar (per-robot weights need cost='individual')")
-            arr = _array(name, raw, (n,))
+            # A team weight is one number: checked as one, never spread over n_robots entries (an
+            # n_robots = 10**9 parameter set must cost nothing until a size check refuses it).
+            arr = _array(name, raw, (n,) if self.cost == "individual" else (1,))
             if np.any(arr < 0):
                 _fail(name, raw, "weights >= 0")
             s(self, name, float(arr[0]) if self.cost == "team" else arr)

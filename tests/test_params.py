@@ -147,3 +147,59 @@ def test_profile_times_must_be_finite():
 
     with pytest.raises(ValueError, match="finite"):
         HumanProfile(times=(0.0, np.inf), kp_scale=(1.0, 2.0), kd_scale=(1.0, 1.0))
+
+
+# ---------------------------------------------------------------------------------------------- sizes, small items
+@pytest.mark.parametrize("V, w0", [("V1", "w0"), ("V2", "w1_0")])
+def test_a_reference_map_that_cannot_start_at_the_object_is_refused(V, w0):
+    """w0=None promises V1 w0 = x_start - x_target; V1 = 0 cannot keep it (it used to give w0 = 0)."""
+    with pytest.raises(ValueError, match=rf"{V}=.*start the .* reference at the object.*pass {w0}"):
+        HMRCParams(**{V: 0.0})
+    p = HMRCParams(**{V: 0.0, w0: 0.0})  # explicit: a reference that starts (and stays) at the target
+    assert p.replace(x_start=0.0).x_start[0] == 0.0  # no offset: nothing to reach, accepted
+    lay_V = getattr(HMRCParams(x_start=0.3, dim=2, **{V: np.diag([1.0, 2.0])}), V)
+    assert lay_V.shape == (2, 2)  # a full-rank map reaches any start
+
+
+def test_team_parameters_cost_nothing_that_grows_with_n_robots():
+    """A team parameter set with 10**9 robots is built in milliseconds, so that the size checks that
+    refuse it (the simulator's and the optimum's memory budgets) run before anything is allocated."""
+    import time
+
+    from hmrc_env.limits import check_optimum_memory
+
+    t0 = time.perf_counter()
+    p = HMRCParams(n_robots=10**9)
+    with pytest.raises(ValueError, match=r"n_robots=1000000000, dim=1, horizon/dt=800: the exact optimum.*GiB"):
+        check_optimum_memory(p)
+    assert time.perf_counter() - t0 < 0.5
+    with pytest.raises(ValueError, match=r"horizon/dt=100000000000: the exact optimum J\* would need about"):
+        check_optimum_memory(HMRCParams(horizon=1e9))
+    check_optimum_memory(HMRCParams(n_robots=64))  # the sizes the benchmark uses pass
+
+
+def test_the_optimum_refuses_what_is_not_a_parameter_set_or_too_large():
+    from hmrc_env import optimum
+
+    for f in (optimum.reference, optimum.reference_cost, optimum.zero_force_cost, optimum.nash_costs):
+        with pytest.raises(TypeError, match="params=None is invalid: expected an HMRCParams"):
+            f(None)
+    with pytest.raises(ValueError, match=r"n_robots=100000.*exact optimum"):
+        optimum.reference(HMRCParams(n_robots=100_000))  # was a 74.5 GiB MemoryError
+
+
+@pytest.mark.parametrize("R, q_pos", [(1e9, 1e-6), (1e9, 1e-3), (1e12, 1e3)])
+def test_the_team_optimum_never_exceeds_zero_force(R, q_pos):
+    """Expensive forces: J* and J_zero agree to rounding, which put J* above J_zero (by ~1e-13 here,
+    up to 7e-6 elsewhere). Zero force is admissible, so J* <= J_zero exactly, and the score is NaN."""
+    from hmrc_env import optimum
+
+    p = HMRCParams(R=(R, R), q_pos=q_pos)
+    ref = optimum.reference(p)
+    raw = optimum.reference_cost(p)
+    assert raw == pytest.approx(ref.J_zero, rel=1e-9)  # the unclamped value: the same up to rounding
+    assert ref.J_star <= ref.J_zero
+    if raw > ref.J_zero:
+        assert ref.J_star == ref.J_zero and math.isnan(optimum.score(ref.J_zero, ref))
+    with pytest.raises(optimum.ModelError, match="exceeds J_zero"):
+        optimum._at_most_zero_force(1.01, 1.0)

@@ -50,6 +50,7 @@ import scipy.stats
 
 from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
 from hmrc_env import parallel_env, scenario_names
+from hmrc_env.limits import check_optimum_memory
 from hmrc_env.optimum import Reference, cached_reference, reference, score
 from hmrc_env.params import HMRCParams
 from train.common import (
@@ -507,7 +508,7 @@ def main(argv: list[str] | None = None) -> int:
     # Validate names and options before running anything: a clear message, exit status 2.
     try:
         for sc in scenarios:
-            parallel_env(sc, **overrides)
+            check_optimum_memory(parallel_env(sc, **overrides).params)  # every score needs J*: sizes first
         for name in args.agent:
             _check_agent_args(name, agent_kwargs)
             make_agent(name, **agent_kwargs)
