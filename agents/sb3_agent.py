@@ -91,10 +91,31 @@ class SB3Agent(Agent):
         ``meta.json`` and its weights read as tensors (:func:`agents.sb3_common.load_policy`), the
         normalisation statistics from ``.npz``. ``allow_pickle=True`` (only for a directory you
         trust: a pickle can run any code) also loads runs saved before that metadata existed."""
-        from agents.sb3_common import ALGOS, LAYOUTS, Controller, Featurizer, ObsNorm, load_frozen_vecnorm, load_policy
+        try:
+            self._load(path)
+        except KeyError as e:  # meta.json without a field it needs (hand-edited, or not hmrc's)
+            raise ValueError(f"{path}: meta.json has no {e} entry: expected a model directory of hmrc train") from e
+
+    def _load(self, path: str | Path) -> None:
+        from agents.sb3_common import (
+            ALGOS,
+            LAYOUTS,
+            Controller,
+            Featurizer,
+            ObsNorm,
+            load_frozen_vecnorm,
+            load_policy,
+            verify_manifest,
+        )
 
         d = resolve_model_dir(path, self.which)
-        meta = json.loads((d / "meta.json").read_text())
+        try:
+            meta = json.loads((d / "meta.json").read_text())
+        except (UnicodeDecodeError, json.JSONDecodeError) as e:
+            raise ValueError(f"{d / 'meta.json'}: not valid JSON ({' '.join(str(e).split())})") from e
+        if not isinstance(meta, dict):
+            raise ValueError(f"{d / 'meta.json'}: expected a JSON object, got {type(meta).__name__}")
+        verify_manifest(d)  # every file as it was saved (a directory without a manifest predates them)
         if meta.get("algo") not in ALGOS:
             raise ValueError(f"{d / 'meta.json'}: algo={meta.get('algo')!r} is invalid: expected one of {list(ALGOS)}")
         safe = "policy" in meta and "obs_norm" in meta
@@ -115,9 +136,16 @@ class SB3Agent(Agent):
                 norm = meta["obs_norm"][i]
                 vn = ObsNorm.load(d / _plain(norm, f"obs_norm[{i}]")) if norm else None
             else:  # the opt-in pickle path: SB3's own loader and the pickled VecNormalize
-                model = ALGOS[meta["algo"]].load(str(zip_path), device="cpu")
+                if not zip_path.is_file():  # (SB3 would look for model_0.zip.zip and warn about that name)
+                    raise FileNotFoundError(f"{zip_path}: no such model file")
                 norm = meta["vecnormalize"][i]
-                vn = load_frozen_vecnorm(d / _plain(norm, f"vecnormalize[{i}]")) if norm else None
+                try:
+                    model = ALGOS[meta["algo"]].load(str(zip_path), device="cpu")
+                    vn = load_frozen_vecnorm(d / _plain(norm, f"vecnormalize[{i}]")) if norm else None
+                except (ValueError, FileNotFoundError):
+                    raise
+                except Exception as e:  # a damaged pickle or zip fails in many ways (UnpicklingError, BadZipFile, ...)
+                    raise ValueError(f"{zip_path.parent}: a model file does not load ({type(e).__name__}: {e})") from e
             ctrls.append(
                 Controller(
                     model,

@@ -1,5 +1,5 @@
 """The learner side of the Stable-Baselines3 integration, shared by training (``train.sb3_train``)
-and acting (:mod:`agents.sb3_agent`); needs ``hmrc[sb3]``. The env keeps speaking newtons and SI
+and acting (:mod:`agents.sb3_agent`); needs the ``sb3`` extra. The env keeps speaking newtons and SI
 units; the VecEnvs themselves are :mod:`hmrc_env.sb3_vec`.
 
 * :data:`ALGOS`: the algorithm map, ``"ppo" -> stable_baselines3.PPO`` and so on;
@@ -9,7 +9,10 @@ units; the VecEnvs themselves are :mod:`hmrc_env.sb3_vec`.
   ``VecNormalize`` helpers :func:`frozen_vecnorm`, :func:`save_obs_norm` / :class:`ObsNorm` (JSON-free
   ``.npz`` statistics) and :func:`load_frozen_vecnorm` (a pickle: opt-in only);
 * :func:`load_policy`, which rebuilds a saved model's policy from JSON metadata and reads its
-  weights with ``torch.load(..., weights_only=True)``: no pickle of the model is ever executed.
+  weights with ``torch.load(..., weights_only=True)``: no pickle of the model is ever executed;
+* :func:`write_manifest` / :func:`verify_manifest`: the SHA-256 of every file of a model directory,
+  recorded when it is saved and checked before it is loaded (damage that keeps a zip's CRC valid,
+  such as zeroed bytes inside ``policy.pth``, is caught).
 
 The training stack, innermost first::
 
@@ -31,8 +34,11 @@ all act through it, so a trained model is scored exactly as it was trained.
 from __future__ import annotations
 
 import copy
+import hashlib
+import json
 import pickle
 import re
+import zipfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +57,7 @@ __all__ = [
     "ALGOS",
     "CHECKPOINT_NAME",
     "LAYOUTS",
+    "MANIFEST",
     "OFF_POLICY",
     "Controller",
     "Featurize",
@@ -64,6 +71,8 @@ __all__ = [
     "load_policy",
     "make_featurizer",
     "save_obs_norm",
+    "verify_manifest",
+    "write_manifest",
 ]
 
 #: The algorithms ``hmrc train --algo`` knows, by name.
@@ -72,6 +81,8 @@ ALGOS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC, "td3": TD3, "a2
 OFF_POLICY = ("sac", "td3", "ddpg")
 #: A checkpoint directory's name (``checkpoints/latest`` holds one; nothing else is used as a path).
 CHECKPOINT_NAME = re.compile(r"step_\d+")
+#: The file of a model directory that records the SHA-256 and size of every other file in it.
+MANIFEST = "manifest.json"
 #: How each training mode's model acts (:class:`Controller`'s ``layout``).
 LAYOUTS = {"centralised": "joint", "shared": "shared", "independent": "robot"}
 
@@ -343,8 +354,13 @@ class ObsNorm:
 
     @classmethod
     def load(cls, path: str | Path) -> ObsNorm:
-        with np.load(path, allow_pickle=False) as z:
-            return cls(z["mean"], z["var"], float(z["epsilon"]), float(z["clip_obs"]), bool(z["norm_obs"]))
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return cls(z["mean"], z["var"], float(z["epsilon"]), float(z["clip_obs"]), bool(z["norm_obs"]))
+        except FileNotFoundError:
+            raise
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:  # damaged or not an .npz
+            raise ValueError(f"{path}: not a readable normalisation file ({_why(e)})") from e
 
     def normalize_obs(self, obs: np.ndarray) -> np.ndarray:
         if not self.norm_obs:
@@ -407,8 +423,70 @@ def load_policy(
     obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (int(n_obs),), np.float32)
     act_space = gymnasium.spaces.Box(-1.0, 1.0, (int(n_act),), np.float32)
     policy = ALGOS[algo].policy_aliases["MlpPolicy"](obs_space, act_space, lambda _: 0.0, **kw)
-    with zipfile.ZipFile(model_zip) as z:
-        state = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
-    policy.load_state_dict(state)
+    if not Path(model_zip).is_file():
+        raise FileNotFoundError(f"{model_zip}: no such model file")
+    try:
+        with zipfile.ZipFile(model_zip) as z:
+            state = torch.load(io.BytesIO(z.read("policy.pth")), map_location="cpu", weights_only=True)
+        policy.load_state_dict(state)
+    except (zipfile.BadZipFile, KeyError, pickle.UnpicklingError, RuntimeError, EOFError, OSError, ValueError) as e:
+        # A damaged zip (BadZipFile, a CRC error), a damaged or foreign policy.pth (UnpicklingError, or
+        # RuntimeError from torch), weights of another architecture (load_state_dict's RuntimeError).
+        raise ValueError(f"{model_zip}: not a loadable SB3 model of this run's metadata ({_why(e)})") from e
     policy.set_training_mode(False)
     return policy
+
+
+def _why(e: BaseException) -> str:
+    """One line for an exception inside a loader: its type and the start of its message."""
+    text = " ".join(str(e).split())
+    return f"{type(e).__name__}: {text[:200]}" if text else type(e).__name__
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def write_manifest(model_dir: str | Path) -> Path:
+    """Record the SHA-256 and size of every file of ``model_dir`` in its :data:`MANIFEST` (written
+    last, once the other files are complete: a directory with a manifest is a finished one)."""
+    d = Path(model_dir)
+    files = {p.name: {"sha256": _sha256(p), "bytes": p.stat().st_size} for p in sorted(d.iterdir()) if p.is_file()}
+    files.pop(MANIFEST, None)
+    path = d / MANIFEST
+    with open(path, "w") as f:
+        json.dump({"algorithm": "sha256", "files": files}, f, indent=1)
+    return path
+
+
+def verify_manifest(model_dir: str | Path) -> str | None:
+    """Check ``model_dir`` against its :data:`MANIFEST`: None if every listed file is present with its
+    recorded size and SHA-256, ``"no manifest"`` if there is none (a directory saved before hmrc
+    recorded one: only loading it can tell), else raises ``ValueError`` naming the first bad file."""
+    d = Path(model_dir)
+    path = d / MANIFEST
+    if not path.exists():
+        return "no manifest"
+    try:
+        files = json.loads(path.read_text())["files"]
+        items = [(str(k), str(v["sha256"]), int(v["bytes"])) for k, v in files.items()]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        raise ValueError(f"{path}: not a readable manifest ({_why(e)})") from e
+    for name, digest, size in items:
+        f = d / name
+        if not _PLAIN_NAME.fullmatch(name) or name in (".", ".."):
+            raise ValueError(f"{path}: file name {name!r} is invalid: expected a plain file name")
+        if not f.is_file():
+            raise ValueError(f"{f}: missing (listed in {MANIFEST})")
+        if f.stat().st_size != size:
+            raise ValueError(f"{f}: {f.stat().st_size} bytes, {MANIFEST} recorded {size} (truncated or overwritten)")
+        if _sha256(f) != digest:
+            raise ValueError(f"{f}: SHA-256 differs from the one {MANIFEST} recorded (the file is damaged)")
+    return None
+
+
+_PLAIN_NAME = re.compile(r"[A-Za-z0-9._-]+")

@@ -22,6 +22,7 @@ pytest.importorskip("stable_baselines3")
 from helpers import episode_cost
 
 from agents import make_agent
+from agents.sb3_common import write_manifest
 from train.sb3_train import train
 
 FAST = {
@@ -69,6 +70,9 @@ def test_payload_in_model_folder_is_not_executed(algo: str, mode: str, extra: li
 
     marker = tmp_path / "payload_ran"
     _plant(run / "final", marker)
+    with pytest.raises(ValueError, match=r"final/model_0\.zip: .*manifest\.json recorded"):
+        make_agent("sb3", path=run)  # the manifest's hashes catch the planted files first
+    write_manifest(run / "final")  # whoever can plant files can rewrite the manifest: pickle-free still
     agent = make_agent("sb3", path=run)  # the default: safe
     J = episode_cost(agent)
     assert not marker.exists(), "the default load path executed a pickle"
@@ -87,6 +91,7 @@ def test_file_names_in_metadata_must_be_plain(tmp_path: Path) -> None:
     meta = json.loads(meta_path.read_text())
     meta["models"] = ["../../r/best/model_0.zip"]
     meta_path.write_text(json.dumps(meta))
+    write_manifest(run / "final")  # (else the manifest refuses the edited meta.json first)
     with pytest.raises(ValueError, match="plain file name"):
         make_agent("sb3", path=run / "final")
     (run / "checkpoints" / "latest").write_text("../../elsewhere\n")  # not used as a path
@@ -98,8 +103,9 @@ def test_old_model_needs_allow_pickle(tmp_path: Path) -> None:
     run = train("ppo", "centralised", "paper", 256, out=tmp_path, hp=[*FAST["ppo"], *SMALL], run_name="r")
     meta_path = run / "final" / "meta.json"
     meta = json.loads(meta_path.read_text())
-    del meta["policy"], meta["obs_norm"]  # as written before safe loading existed
+    del meta["policy"], meta["obs_norm"]  # as written before safe loading existed (and manifests)
     meta_path.write_text(json.dumps(meta))
+    (run / "final" / "manifest.json").unlink()
     with pytest.raises(ValueError, match="allow_pickle=True"):
         make_agent("sb3", path=run)
     assert np.isfinite(episode_cost(make_agent("sb3", path=run, allow_pickle=True)))
