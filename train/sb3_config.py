@@ -2,18 +2,22 @@
 per algorithm) and ``--hp KEY=VALUE`` overrides, resolved by :func:`load_config`; and the
 algorithm's keyword arguments built from it (:func:`policy_kwargs`, :func:`hyperparams`).
 
-The algorithm map is :data:`agents.sb3_common.ALGOS` (shared with :mod:`agents.sb3_agent`).
+The algorithm map is :data:`agents.sb3_common.ALGOS` (shared with :mod:`agents.sb3_agent`); this
+module knows only the names, so that ``hmrc train``'s options are checked before torch loads.
+Every key is checked on loading: a wrong type or value raises ``ValueError`` naming the key
+(``--hp hyperparams.gamma=abc``), before a run directory exists (:func:`check_hyperparams` reads
+the algorithm's signature, so it imports Stable-Baselines3).
 """
 
 from __future__ import annotations
 
 import copy
+import inspect
+import numbers
 from pathlib import Path
 from typing import Any
 
 import yaml
-
-from agents.sb3_common import ALGOS, OFF_POLICY, build_policy_kwargs
 
 __all__ = [
     "ALGOS",
@@ -22,11 +26,16 @@ __all__ = [
     "MODES",
     "MODE_ALIASES",
     "OFF_POLICY",
+    "check_hyperparams",
     "hyperparams",
     "load_config",
     "policy_kwargs",
 ]
 
+#: The algorithms' names (the classes: agents.sb3_common.ALGOS, which imports torch).
+ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
+#: The off-policy ones (a replay buffer to checkpoint).
+OFF_POLICY = ("sac", "td3", "ddpg")
 MODES = ("centralised", "shared", "independent")
 MODE_ALIASES = {"centralized": "centralised", "joint": "centralised"}
 DEFAULT_CONFIG = Path(__file__).with_name("sb3_config.yaml")
@@ -84,7 +93,109 @@ def load_config(
     unknown = set(cfg) - set(COMMON_KEYS) - {"hyperparams", "policy_kwargs"}
     if unknown:
         raise ValueError(f"config keys {sorted(unknown)} are unknown: valid keys are {list(COMMON_KEYS)}")
+    for key in COMMON_KEYS:
+        if key in cfg:
+            _check_common(key, cfg[key])
+    for head in ("hyperparams", "policy_kwargs"):
+        if not isinstance(cfg.get(head), dict):
+            raise ValueError(f"{head}={cfg.get(head)!r} is invalid: expected a mapping of NAME: VALUE")
     return cfg
+
+
+# key -> (kind, lowest value, whether the lowest is allowed); kinds: int, real, bool, or a tuple of choices
+_COMMON_TYPES: dict[str, tuple[Any, float | None, bool]] = {
+    "n_envs": ("int", 1, True),
+    "action_scale": ("real", 0.0, False),
+    "obs_scale": (("rollout", "none"), None, True),
+    "error_feature": ("bool", None, True),
+    "frame_stack": ("int", 1, True),
+    "norm_obs": ("bool", None, True),
+    "norm_reward": ("bool", None, True),
+    "reward_scale": ("real", 0.0, False),
+    "eval_freq": ("int", 1, True),
+    "eval_episodes": ("int", 1, True),
+    "eval_seed": ("int", 0, True),
+    "checkpoint_freq": ("int", 1, True),
+    "checkpoint_minutes": ("real", 0.0, True),
+    "keep_checkpoints": ("int", 1, True),
+    "save_replay_buffer": ("bool", None, True),
+    "rounds": ("int", 1, True),
+    "torch_threads": ("int", 1, True),
+    "action_noise_std": ("real", 0.0, True),
+}
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+def _is_real(v: Any) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and v == v and abs(v) != float("inf")
+
+
+def _check_common(key: str, value: Any) -> None:
+    kind, low, inclusive = _COMMON_TYPES[key]
+    if isinstance(kind, tuple):
+        if value not in kind:
+            raise ValueError(f"{key}={value!r} is invalid: expected one of {list(kind)}")
+        return
+    ok = {"int": _is_int, "real": _is_real, "bool": lambda v: isinstance(v, bool)}[kind](value)
+    if not ok:
+        raise ValueError(f"{key}={value!r} is invalid: expected {'an integer' if kind == 'int' else 'a ' + kind}")
+    if low is not None and (value < low or (value == low and not inclusive)):
+        raise ValueError(f"{key}={value!r} is invalid: expected a value {'>=' if inclusive else '>'} {low:g}")
+
+
+#: hyperparams whose value must lie in [0, 1]; and those that must be integers >= 1.
+_UNIT = ("gamma", "gae_lambda", "tau")
+_COUNTS = ("n_steps", "batch_size", "n_epochs", "buffer_size")
+#: hyperparams that also take a string: schedules ("linear:3e-4"), SAC's "auto" entropy.
+_STRINGS = {"learning_rate": "linear:", "clip_range": "linear:", "ent_coef": "auto", "target_entropy": "auto"}
+
+
+def check_hyperparams(algo: str, hp: dict[str, Any]) -> None:
+    """Raise ``ValueError`` naming ``hyperparams.NAME`` if a key is not an argument of the algorithm's
+    constructor, or its value does not have the type of the constructor's default (a number where
+    the default is a number, an integer where it is one, a bool where it is one). Imports SB3."""
+    from agents.sb3_common import ALGOS as CLASSES
+
+    if algo not in CLASSES:
+        raise ValueError(f"unknown algo {algo!r}: valid algos are {list(ALGOS)}")
+    sig = inspect.signature(CLASSES[algo].__init__).parameters
+    own = ("self", "policy", "env", "policy_kwargs", "seed", "device", "verbose", "tensorboard_log")
+    own += ("_init_setup_model",)
+    valid = [k for k in sig if k not in own]
+    for key, value in hp.items():
+        name = f"hyperparams.{key}"
+        if key not in valid:
+            raise ValueError(f"{name} is unknown for {algo}: valid names are {valid}")
+        default = sig[key].default
+        if isinstance(value, str) and key in _STRINGS:
+            prefix = _STRINGS[key]
+            rest = value[len(prefix) :].lstrip("_:") if value.startswith(prefix) else None
+            if rest is None or (rest and not _is_real(_coerce(rest))):
+                raise ValueError(f"{name}={value!r} is invalid: expected a number or '{prefix}...' with a number")
+            continue
+        if key == "train_freq" and isinstance(value, list | tuple):
+            if len(value) != 2 or not _is_int(value[0]) or value[1] not in ("step", "episode"):
+                raise ValueError(f"{name}={value!r} is invalid: expected an integer or [N, 'step' | 'episode']")
+            continue
+        if isinstance(default, bool):
+            ok, what = isinstance(value, bool), "true or false"
+        elif isinstance(default, int) or key in _COUNTS:
+            ok, what = _is_int(value), "an integer"
+        elif isinstance(default, float):
+            ok, what = _is_real(value), "a number"
+        else:
+            ok, what = True, ""
+        if not ok:
+            raise ValueError(f"{name}={value!r} is invalid: expected {what} (the default is {default!r})")
+        if key in _UNIT and not 0.0 <= value <= 1.0:
+            raise ValueError(f"{name}={value!r} is invalid: expected a number in [0, 1]")
+        if key in _COUNTS and value < 1:
+            raise ValueError(f"{name}={value!r} is invalid: expected an integer >= 1")
+        if key == "learning_rate" and not value > 0:
+            raise ValueError(f"{name}={value!r} is invalid: expected a number > 0")
 
 
 def _coerce(v: Any) -> Any:
@@ -103,6 +214,8 @@ def _coerce(v: Any) -> Any:
 
 def policy_kwargs(cfg: dict[str, Any]) -> dict[str, Any]:
     """``policy_kwargs`` of the config for SB3 (``activation_fn`` by name: tanh, relu, ...)."""
+    from agents.sb3_common import build_policy_kwargs
+
     return build_policy_kwargs(cfg["policy_kwargs"])
 
 

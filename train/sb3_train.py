@@ -46,7 +46,7 @@ import re
 import signal
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
@@ -59,12 +59,26 @@ from train.common import (
     plain_name,
     positive,
     positive_int,
+    remove_dir,
     versions,
 )
-from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, load_config
-from train.sb3_trainer import Trainer
+from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, check_hyperparams, load_config
 
-__all__ = ["ALGOS", "MODES", "Trainer", "build_parser", "load_config", "main", "train"]
+if TYPE_CHECKING:
+    from train.sb3_trainer import Trainer
+
+__all__ = ["ALGOS", "MODES", "Trainer", "build_parser", "check_sizes", "load_config", "main", "train"]
+
+
+def __getattr__(name: str) -> Any:
+    """``Trainer`` on first use: it imports torch and SB3 (seconds), which ``hmrc train --help`` and
+    the checks of the command line never need."""
+    if name == "Trainer":
+        from train.sb3_trainer import Trainer
+
+        globals()["Trainer"] = Trainer  # (a test may replace it: _prepare looks it up here)
+        return Trainer
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ================================================================================================ entry points
@@ -112,10 +126,21 @@ def train(
         new = {"config": config, "hp": hp, "env": env, "run_name": run_name, "observation": observation}
         trainer = _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new)
         run_dir = trainer.run_dir
-        trainer.learn(int(trainer.run["timesteps"]), progress=progress, max_wall_time=max_wall_time)
+        for note in (trainer.resume_note, trainer.history_note):
+            if note:
+                print(f"[hmrc train] {note}", file=sys.stderr, flush=True)
+        total = int(trainer.run["timesteps"])
+        trainer.learn(total, progress=progress, max_wall_time=max_wall_time)
         trainer.checkpoint()
         res = trainer.evaluate()
         trainer.save(run_dir / "final")
+        if trainer.env_steps > total and not trainer.stopped:
+            print(
+                f"[hmrc train] trained {trainer.env_steps} env steps for timesteps={total}: SB3 ends training "
+                f"only at the end of a rollout ({_rollout_steps(trainer)} env steps each), so the budget rounds up",
+                file=sys.stderr,
+                flush=True,
+            )
     except KeyboardInterrupt:
         with deferred_signals(reraise=False):  # stopping already: another Ctrl-C does not cut this short
             if trainer is None:
@@ -129,6 +154,11 @@ def train(
                 file=sys.stderr,
             )
         raise
+    except OSError as e:  # a full disk mid-run: say what is whole and how to go on (the CLI prints one line)
+        if trainer is None:
+            raise
+        how = f"after freeing space, continue with: hmrc train --resume {trainer.run_dir} --allow-pickle"
+        raise OSError(e.errno, f"{e.strerror or e}; {how}", e.filename) from e
     print(
         f"[hmrc train] {run_dir}: {trainer.env_steps} env steps in {trainer.wall_time():.1f} s, "
         f"J/J* = {res['J_ratio']:.4f}, score = {res['score']:.4f}",
@@ -137,7 +167,35 @@ def train(
     return run_dir
 
 
-def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new: Any) -> Trainer:
+def _trainer_class() -> Any:
+    return globals().get("Trainer") or __getattr__("Trainer")
+
+
+def _rollout_steps(trainer: Any) -> int:
+    """Simulator steps SB3 collects between two checks of its budget: a rollout (on-policy:
+    ``n_steps`` per env) or a ``train_freq`` (off-policy), times the envs (shared mode: over N robots)."""
+    hp = trainer.cfg["hyperparams"]
+    per_env = hp.get("n_steps", 2048 if trainer.algo == "ppo" else 5) if trainer.algo in ("ppo", "a2c") else 0
+    if not per_env:
+        tf = hp.get("train_freq", 1)
+        per_env = int(tf[0] if isinstance(tf, list | tuple) else tf)
+    return max(1, int(per_env) * int(trainer.cfg["n_envs"]))
+
+
+def check_sizes(params: Any, cfg: dict[str, Any], observation: str = "output") -> None:
+    """Refuse, before anything is built, sizes the run could not hold within the memory budget: the
+    simulator of each batch it runs (``n_envs`` training envs, ``eval_episodes`` evaluation envs, 8
+    for the observation scales) and the exact optimum J* its evaluations solve. ``ValueError`` names
+    the sizes and the estimate (:mod:`hmrc_env.limits`); nothing here allocates what grows with them."""
+    from hmrc_env.limits import check_optimum_memory
+    from hmrc_env.sim import Simulator
+
+    check_optimum_memory(params)
+    for batch in sorted({int(cfg["n_envs"]), int(cfg["eval_episodes"]), 8}, reverse=True):
+        Simulator(params, batch, observation, cost_terms=False)
+
+
+def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new: Any) -> Any:
     """The :class:`Trainer` of :func:`train` (its arguments): a resumed run (its newest checkpoint
     that loads, then its config.yaml rewritten) or a new run directory with its config.yaml. ``new``:
     the keyword arguments of :func:`train` that only a new run reads."""
@@ -156,7 +214,9 @@ def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, *
             if int(timesteps) < 1:
                 raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
             run["timesteps"] = int(timesteps)
-        trainer = Trainer(run, run_dir, resume=True)  # the newest checkpoint that loads, else FileNotFoundError
+        trainer = _trainer_class()(
+            run, run_dir, resume=True
+        )  # the newest checkpoint that verifies, else FileNotFoundError
         # Only now that a checkpoint has loaded: a failed resume leaves config.yaml as it was.
         atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
         return trainer
@@ -172,6 +232,11 @@ def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, *
     if Path(out).exists() and not Path(out).is_dir():
         raise ValueError(f"out={str(out)!r} is a file: expected a directory (or a new name)")
     learner = load_config(algo, new["config"], new["hp"])
+    if new["observation"] not in ("output", "state"):
+        raise ValueError(f"observation={new['observation']!r} is invalid: expected 'output' or 'state'")
+    params = make_params(scenario, **dict(new["env"] or {}))  # validate overrides before creating anything
+    check_sizes(params, learner, new["observation"])
+    check_hyperparams(algo, learner["hyperparams"])  # (imports SB3) names and types of hyperparams.NAME
     run = {
         "algo": algo,
         "mode": mode,
@@ -181,13 +246,17 @@ def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, *
         "timesteps": int(timesteps),
         "observation": new["observation"],
         "learner": learner,
-        "versions": versions(("hmrc", "stable-baselines3", "torch", "numpy")),
+        "versions": versions(("hmrc-bench", "stable-baselines3", "torch", "numpy")),
     }
-    make_params(scenario, **run["env"])  # validate overrides before creating anything
+    trainer_class = _trainer_class()
     run_dir = _run_dir(Path(out), run, new["run_name"])
     run_dir.mkdir(parents=True)
-    atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
-    return Trainer(run, run_dir)
+    try:
+        atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
+        return trainer_class(run, run_dir)
+    except BaseException:  # refused (or interrupted) before training: leave no run directory behind
+        remove_dir(run_dir)
+        raise
 
 
 def _run_name(text: str) -> str:

@@ -1,6 +1,6 @@
 """One ``hmrc train`` run: :class:`Trainer` builds a mode's env stacks and models, trains them,
 evaluates against J* and checkpoints; the callbacks (module-level classes) schedule evaluation,
-checkpoints and the progress bar in simulator steps. Needs ``hmrc[sb3]``.
+checkpoints and the progress bar in simulator steps. Needs the ``sb3`` extra.
 """
 
 from __future__ import annotations
@@ -8,6 +8,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import errno
+import io
 import json
 import random
 import time
@@ -27,6 +28,8 @@ from agents.sb3_common import (
     frozen_vecnorm,
     make_featurizer,
     save_obs_norm,
+    verify_manifest,
+    write_manifest,
 )
 from hmrc_env.optimum import reference
 from hmrc_env.scenarios import make_params
@@ -34,7 +37,7 @@ from train.common import atomic_dir, atomic_write, deferred_signals, remove_dir,
 from train.evaluate import run_batch
 from train.sb3_config import hyperparams, policy_kwargs
 
-__all__ = ["EVAL_FIELDS", "EveryCallback", "ProgressCallback", "Trainer", "make_callbacks"]
+__all__ = ["EVAL_FIELDS", "EveryCallback", "FirstCheckpointCallback", "ProgressCallback", "Trainer", "make_callbacks"]
 
 #: The columns of a run's ``eval.csv``: ``wall_time`` is the run's wall clock after the evaluation,
 #: ``train_wall_time`` before it, less the time of this session's earlier evaluations (learning curves).
@@ -87,6 +90,10 @@ class Trainer:
         )
         n_models = self.N if self.mode == "independent" else 1
         self.envs = [self._make_env(i) for i in range(n_models)]
+        #: Checkpoint name -> whether it verified (True), is damaged (False) or predates manifests (None).
+        self._verified: dict[str, bool | None] = {}
+        #: What the resume chose and why, one line (None for a new run); printed by hmrc train.
+        self.resume_note: str | None = None
         ckpt = self._resume(n_models) if resume else None
         if ckpt is None:
             self.models = [self._make_model(i) for i in range(n_models)]
@@ -100,6 +107,8 @@ class Trainer:
         self.best = float(self._read_state(ckpt).get("best_J_ratio") or np.inf) if ckpt else np.inf
         self.max_wall_time: float | None = None
         self.stopped = False
+        #: One line on what a resume did to eval.csv and best/ (None if nothing), see _rewrite_history.
+        self.history_note = self._rewrite_history(ckpt) if ckpt else None
 
     # ------------------------------------------------------------------------------ env stacks
     def _make_env(self, index: int, seed_offset: int = 0):
@@ -169,6 +178,8 @@ class Trainer:
         steps = int(self._read_state(ckpt)["sb3_timesteps"][index])
         env.seed(self.seed + 1000 * (index + 1) + steps)
         self.envs[index] = env
+        if not (ckpt / f"model_{index}.zip").is_file():  # SB3 would look for (and name) model_N.zip.zip
+            raise FileNotFoundError(f"{ckpt / f'model_{index}.zip'}: no such file")
         m = cls.load(str(ckpt / f"model_{index}.zip"), env=env, device="cpu", tensorboard_log=str(self.run_dir / "tb"))
         rb = ckpt / f"replay_buffer_{index}.pkl"
         if self.algo in OFF_POLICY and rb.exists():
@@ -249,7 +260,8 @@ class Trainer:
         return json.loads((ckpt / "meta.json").read_text()) if ckpt else {}
 
     def _latest_checkpoint(self) -> Path | None:
-        """The checkpoint ``checkpoints/latest`` names, if it is a plain ``step_N`` name that exists."""
+        """The checkpoint ``checkpoints/latest`` names, if it is a plain ``step_N`` name that exists.
+        Only a hint for people and for the shortcut in :meth:`_checkpoint`: a resume never trusts it."""
         latest = self.run_dir / "checkpoints" / "latest"
         with contextlib.suppress(OSError, UnicodeDecodeError):
             name = latest.read_text().strip()
@@ -258,39 +270,102 @@ class Trainer:
         return None
 
     def _checkpoints(self) -> list[Path]:
-        """Every checkpoint to try on resume, best first: the one ``latest`` names, then the others
-        newest first (``step_N`` by N)."""
+        """Every checkpoint directory (``step_N``), newest (largest N) first."""
         ck = self.run_dir / "checkpoints"
         found = [p for p in ck.glob("step_*") if p.is_dir() and CHECKPOINT_NAME.fullmatch(p.name)]
-        found.sort(key=lambda p: int(p.name[5:]), reverse=True)
-        latest = self._latest_checkpoint()
-        return [latest, *(p for p in found if p != latest)] if latest else found
+        return sorted(found, key=lambda p: int(p.name[5:]), reverse=True)
+
+    def _verify(self, ckpt: Path) -> bool | None:
+        """True if ``ckpt`` matches its manifest, None if it has none (saved before manifests), else
+        False; remembered per name (this session's own checkpoints are True when written)."""
+        if ckpt.name not in self._verified:
+            try:
+                self._verified[ckpt.name] = None if verify_manifest(ckpt) else True
+            except ValueError:
+                self._verified[ckpt.name] = False
+        return self._verified[ckpt.name]
 
     def _resume(self, n_models: int) -> Path:
-        """Load the newest checkpoint that loads and verifies (its meta.json, every model and replay
-        buffer); warn naming each damaged one skipped. Raises FileNotFoundError if none loads."""
+        """Load the newest checkpoint that verifies (the SHA-256 of every file against its manifest,
+        then meta.json, every model and replay buffer load), whatever ``latest`` says: ``latest`` is
+        written after a checkpoint, so a full disk or a kill can leave it naming an older one. Warns
+        naming each damaged one skipped; :attr:`resume_note` says which one was taken and why.
+        Raises FileNotFoundError if none loads."""
         skipped: list[str] = []
         for folder in (self.run_dir, self.run_dir / "checkpoints"):  # a killed save's half-written copies
             if folder.is_dir():
                 remove_stale_temps(folder)
+        latest = self._latest_checkpoint()
+        hint = (self.run_dir / "checkpoints" / "latest").is_file()
         for ckpt in self._checkpoints():
             try:
+                verify_manifest(ckpt)  # raises ValueError naming the damaged file
                 state = self._read_state(ckpt)
                 if len(state["sb3_timesteps"]) != n_models or int(state["env_steps"]) < 0:
                     raise ValueError("meta.json does not match this run")
                 self.models = [self._load_model(i, ckpt) for i in range(n_models)]
             except Exception as e:  # a damaged checkpoint fails in many ways (zip, pickle, JSON, torch)
-                skipped.append(f"{ckpt.name} ({type(e).__name__}: {' '.join(str(e).split())[:120]})")
+                self._verified[ckpt.name] = False
+                skipped.append(f"{ckpt.name} ({type(e).__name__}: {' '.join(str(e).split())[:160]})")
                 self.envs = [self._make_env(i) for i in range(n_models)]  # undo a half-done load
                 continue
+            self._verify(ckpt)
             if skipped:
                 warnings.warn(
                     f"{self.run_dir}: resuming from {ckpt.name}; skipped damaged checkpoint(s): {'; '.join(skipped)}",
                     stacklevel=3,
                 )
+            why = "the newest checkpoint" if not skipped else f"the newest that verifies, after {len(skipped)} damaged"
+            if self._verified.get(ckpt.name) is None:
+                why += " (saved before checkpoints recorded their SHA-256: loaded, not verified)"
+            if latest is None:
+                why += "; checkpoints/latest " + ("names no checkpoint that exists" if hint else "is missing")
+            elif latest != ckpt:
+                why += f"; checkpoints/latest named {latest.name}, which is not it"
+            self.resume_note = f"resuming from {ckpt} ({int(state['env_steps'])} env steps): {why}"
             return ckpt
         what = f"none of them loads: {'; '.join(skipped)}" if skipped else "there is none"
         raise FileNotFoundError(f"{self.run_dir / 'checkpoints'}: no checkpoint to resume from ({what})")
+
+    def _rewrite_history(self, ckpt: Path) -> str | None:
+        """Make the run's history match the state resumed from ``ckpt`` (step S): rows of ``eval.csv``
+        after S belong to models that no longer exist, so they are dropped (the file stays monotone
+        in steps), and a ``best/`` saved after S is removed (the best of the kept rows has no model
+        left unless it is ``best/`` itself), so the next evaluation writes ``best/`` anew. Returns one
+        line saying what changed, or None."""
+        S = int(self._read_state(ckpt)["env_steps"])
+        notes = []
+        path = self.run_dir / "eval.csv"
+        if path.is_file():
+            with path.open(newline="") as f:
+                reader = csv.DictReader(f)
+                fields, rows = list(reader.fieldnames or EVAL_FIELDS), list(reader)
+
+            def step(r: dict[str, str]) -> float:
+                with contextlib.suppress(TypeError, ValueError):
+                    return float(r.get("step") or "nan")
+                return float("nan")
+
+            kept = [r for r in rows if step(r) <= S]
+            if len(kept) != len(rows):
+                buf = io.StringIO()
+                w = csv.DictWriter(buf, fieldnames=fields, extrasaction="ignore")
+                w.writeheader()
+                w.writerows(kept)
+                atomic_write(path, buf.getvalue())
+                notes.append(f"eval.csv truncated to step {S} ({len(rows) - len(kept)} later row(s) dropped)")
+        best = self.run_dir / "best"
+        if best.is_dir():
+            try:
+                best_step = int(json.loads((best / "meta.json").read_text())["env_steps"])
+            except (OSError, ValueError, KeyError, TypeError):
+                best_step = None
+            if best_step is None or best_step > S:
+                remove_dir(best)
+                self.best = np.inf
+                what = "of unknown step" if best_step is None else f"from step {best_step}"
+                notes.append(f"best/ ({what}) removed: the next evaluation writes it")
+        return f"{self.run_dir}: resumed at step {S}: " + "; ".join(notes) if notes else None
 
     def meta(self) -> dict[str, Any]:
         return {
@@ -340,14 +415,20 @@ class Trainer:
         file), which would end the run with a traceback instead of a checkpoint."""
         with deferred_signals(), atomic_dir(target) as tmp:
             for i, m in enumerate(self.models):
-                m.save(str(tmp / f"model_{i}.zip"))
+                with _naming(target / f"model_{i}.zip"):
+                    m.save(str(tmp / f"model_{i}.zip"))
                 vn = self._vecnorm(i)
                 if vn is not None:
-                    vn.save(str(tmp / f"vecnormalize_{i}.pkl"))  # for resume (a pickle)
-                    save_obs_norm(vn, tmp / f"vecnormalize_{i}.npz")  # for acting (plain arrays)
+                    with _naming(target / f"vecnormalize_{i}.pkl"):
+                        vn.save(str(tmp / f"vecnormalize_{i}.pkl"))  # for resume (a pickle)
+                    with _naming(target / f"vecnormalize_{i}.npz"):
+                        save_obs_norm(vn, tmp / f"vecnormalize_{i}.npz")  # for acting (plain arrays)
                 if replay and self.algo in OFF_POLICY and self.cfg["save_replay_buffer"]:
                     self._save_replay_buffer(m, tmp / f"replay_buffer_{i}.pkl")
-            (tmp / "meta.json").write_text(json.dumps(self.meta(), indent=1))
+            with _naming(target / "meta.json"):
+                (tmp / "meta.json").write_text(json.dumps(self.meta(), indent=1))
+            with _naming(target / "manifest.json"):
+                write_manifest(tmp)  # last: the SHA-256 of every file, checked before a resume or a load
         return target
 
     def _save_replay_buffer(self, model: Any, path: Path) -> None:
@@ -380,18 +461,40 @@ class Trainer:
         ck.mkdir(exist_ok=True)
         remove_stale_temps(ck)  # left by a checkpoint that was interrupted (never read as one)
         name = f"step_{self.env_steps:010d}"
-        if self._checkpointed == name and self._latest_checkpoint() == ck / name:
+        if self._checkpointed == name and (ck / name).is_dir() and self._verified.get(name):
             # This session saved (or resumed from) this very state (the models only change with new env
             # steps): writing it again would only open a window, renaming a same-named directory, to lose it.
             return ck / name
-        self.save(ck / name, replay=True)
-        atomic_write(ck / "latest", name + "\n")
-        keep = int(self.cfg["keep_checkpoints"])
-        old = sorted(p for p in ck.glob("step_*") if p.is_dir() and p.name != name)
-        for p in old[: max(0, len(old) - max(keep - 1, 0))]:
-            remove_dir(p)  # a kill -9 while deleting leaves a temporary name, never a half checkpoint
+        try:
+            self.save(ck / name, replay=True)
+        except OSError as e:
+            whole = [p.name for p in self._checkpoints() if p.name != name and self._verify(p) is not False]
+            newest = whole[0] if whole else None
+            keep = f"the newest whole checkpoint is {newest}" if newest else "no whole checkpoint exists yet"
+            raise OSError(
+                e.errno, f"{e.strerror or e}: checkpoint {name} not written; {keep}", e.filename or str(ck / name)
+            ) from e
+        self._verified[name] = True
         self._checkpointed = name
+        # latest is written only now that the checkpoint is whole; a resume does not depend on it.
+        atomic_write(ck / "latest", name + "\n")
+        self._rotate(ck, name)
         return ck / name
+
+    def _rotate(self, ck: Path, name: str) -> None:
+        """Keep the ``keep_checkpoints`` newest checkpoints that verify (``name``, just written, is one);
+        never delete ``name`` or the one this session resumed from; delete damaged ones (a resume skips
+        them anyway, and they hold disk space a full disk needs)."""
+        keep = max(1, int(self.cfg["keep_checkpoints"]))
+        protected = {name} | ({self.resumed_from.name} if self.resumed_from is not None else set())
+        kept = 1
+        for p in self._checkpoints():
+            if p.name in protected:
+                continue
+            if self._verify(p) is not False and kept < keep:
+                kept += 1
+                continue
+            remove_dir(p)  # a kill -9 while deleting leaves a temporary name, never a half checkpoint
 
     # ------------------------------------------------------------------------------ training
     def learn(self, total_env_steps: int, progress: bool = True, max_wall_time: float | None = None) -> None:
@@ -430,6 +533,22 @@ class Trainer:
             for c in cb.callbacks:
                 if hasattr(c, "close"):
                     c.close()
+
+
+@contextlib.contextmanager
+def _naming(path: Path):
+    """Re-raise a failed write (torch and pickle raise OSError without a file name, or RuntimeError for
+    torch's zip writer) as an OSError that names ``path``, the file being written."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename:
+            raise
+        raise OSError(e.errno, e.strerror or str(e), str(path)) from e
+    except RuntimeError as e:
+        if "write" not in str(e).lower():
+            raise
+        raise OSError(errno.EIO, f"write failed ({' '.join(str(e).split())[:120]})", str(path)) from e
 
 
 class _Team:
@@ -481,6 +600,30 @@ class TimedCallback(BaseCallback):
             self.last = time.monotonic()
 
     def _on_step(self) -> bool:
+        return True
+
+
+class FirstCheckpointCallback(BaseCallback):
+    """Call ``fn(self)`` once, early: after the first rollout (and its update) of this session, or
+    ``seconds`` into it (checked every step), whichever comes first. Until then a kill -9 would
+    lose the whole session; with it, at most one rollout or ``seconds`` of work."""
+
+    def __init__(self, trainer: Trainer, fn: Any, seconds: float = 60.0) -> None:
+        super().__init__()
+        self.trainer, self.fn, self.seconds = trainer, fn, float(seconds)
+        self.start_steps, self.t0, self.done = trainer.env_steps, time.monotonic(), False
+
+    def _fire(self) -> None:
+        if not self.done and self.trainer.env_steps > self.start_steps:
+            self.done = True
+            self.fn(self)
+
+    def _on_rollout_start(self) -> None:
+        self._fire()
+
+    def _on_step(self) -> bool:
+        if not self.done and time.monotonic() - self.t0 >= self.seconds:
+            self._fire()
         return True
 
 
@@ -536,6 +679,7 @@ def make_callbacks(trainer: Trainer, total_env_steps: int, progress: bool) -> Ca
         [
             EveryCallback(trainer, trainer.cfg["eval_freq"], do_eval),
             EveryCallback(trainer, trainer.cfg["checkpoint_freq"], do_ckpt),
+            FirstCheckpointCallback(trainer, do_ckpt),
             TimedCallback(60.0 * float(trainer.cfg.get("checkpoint_minutes", 0) or 0), do_ckpt),
             ProgressCallback(trainer, total_env_steps, bar),
         ]
