@@ -11,7 +11,7 @@ from hmrc_env.params import HMRCParams, HumanProfile, HumanRandomization
 from hmrc_env.scenarios import SCENARIOS, make_params, scenario_names
 
 try:
-    __version__ = version("hmrc")
+    __version__ = version("hmrc-bench")
 except PackageNotFoundError:  # run from a source tree that was never installed
     __version__ = "0+unknown"
 

@@ -35,7 +35,7 @@ class Renderer:
         try:
             import pygame
         except ImportError as e:  # pragma: no cover - depends on the install
-            raise ImportError('rendering needs pygame: pip install "hmrc[render]"') from e
+            raise ImportError('rendering needs pygame: pip install -e ".[render]" (from the checkout)') from e
         self.pg = pygame
         self.mode, self.fps, self.p = mode, fps, params
         if mode == "human":

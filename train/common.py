@@ -44,7 +44,7 @@ __all__ = [
 
 #: Packages whose versions a result records (:func:`versions`).
 PACKAGES = (
-    "hmrc",
+    "hmrc-bench",
     "numpy",
     "scipy",
     "gymnasium",

@@ -66,7 +66,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--executor",
         choices=list(EXECUTORS),
         default="process",
-        help="process: local process pool (default); ray: Ray tasks (pip install 'hmrc[cluster]'); serial: this "
+        help="process: local process pool (default); ray: Ray tasks (pip install -e '.[cluster]'); serial: this "
         "process, in order (debugging)",
     )
     ap.add_argument(
@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         print(_list(args.config))
         return 0
     if args.executor == "ray" and importlib.util.find_spec("ray") is None:
-        ap.error("--executor ray needs Ray: pip install 'hmrc[cluster]'")
+        ap.error("--executor ray needs Ray: pip install -e '.[cluster]' (from the checkout)")
     if args.address is not None and args.executor != "ray":
         ap.error("--address is for --executor ray")
     preset = "full" if args.full else "short"

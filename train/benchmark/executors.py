@@ -170,7 +170,7 @@ def run_ray(
     it), or on a local instance of ``workers`` CPUs started (and stopped) here; a Ray already
     initialised by the caller is used and left running."""
     if importlib.util.find_spec("ray") is None:
-        raise RuntimeError("--executor ray needs Ray: pip install 'hmrc[cluster]'")
+        raise RuntimeError("--executor ray needs Ray: pip install -e '.[cluster]' (from the checkout)")
     import ray
 
     started = not ray.is_initialized()

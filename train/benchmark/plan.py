@@ -312,7 +312,10 @@ def _sb3_spec(name: str, spec: dict[str, Any], timesteps: int, curve_points: int
     overrides (``hmrc train --hp KEY=VALUE``) of ``train/sb3_config.yaml``, with ``eval_freq`` set
     for ``curve_points`` evaluations along the budget unless ``hp`` sets it."""
     if importlib.util.find_spec("stable_baselines3") is None:
-        raise ValueError(f"entry {name!r} needs Stable-Baselines3: pip install 'hmrc[sb3]' (or leave {name} out)")
+        raise ValueError(
+            f"entry {name!r} needs Stable-Baselines3: pip install torch==2.13.0 && pip install -e '.[sb3]' "
+            f"(or leave {name} out)"
+        )
     from train.sb3_config import ALGOS, MODES, load_config
 
     algo, mode = spec.pop("algo", "ppo"), spec.pop("mode", "centralised")
