@@ -355,3 +355,206 @@ def test_a_second_signal_while_the_last_checkpoint_is_written_is_ignored(
     assert (ck / "latest").read_text().strip() == "step_0000000000" and _complete(ck / "step_0000000000")
     err = capsys.readouterr().err.strip()
     assert err.startswith("[hmrc train] interrupted at 0 env steps: checkpoint ") and len(err.splitlines()) == 1, err
+
+
+# ---------------------------------------------------------------------------------------------- faults (issue 28)
+def _zero_inside_policy(model_zip: Path, n: int = 200) -> None:
+    """Zero ``n`` bytes in the middle of ``policy.pth`` and re-zip: every CRC stays valid, so only the
+    checkpoint's manifest (its SHA-256) can tell."""
+    with zipfile.ZipFile(model_zip) as z:
+        members = {i: z.read(i.filename) for i in z.infolist()}
+    with zipfile.ZipFile(model_zip, "w") as z:
+        for info, data in members.items():
+            if info.filename == "policy.pth":
+                mid = len(data) // 2
+                data = data[:mid] + bytes(n) + data[mid + n :]
+            z.writestr(info, data)
+    with zipfile.ZipFile(model_zip) as z:
+        assert z.testzip() is None  # the zip itself is sound
+
+
+def _newest_verified(ck: Path) -> str:
+    from agents.sb3_common import verify_manifest
+
+    for s in reversed(_steps(ck)):
+        with __import__("contextlib").suppress(ValueError):
+            if verify_manifest(ck / f"step_{s:010d}") is None:
+                return f"step_{s:010d}"
+    raise AssertionError("no checkpoint verifies")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("where", ["manifest", "latest"])
+def test_a_full_disk_during_a_checkpoint_then_resume_takes_the_newest_whole_one(
+    tmp_path: Path, monkeypatch, where: str
+) -> None:
+    """ENOSPC part-way through the third checkpoint (its files written, the manifest not: no
+    checkpoint; or the checkpoint whole, ``latest`` not updated): the run stops with one OSError
+    naming the file and the newest whole checkpoint, and --resume takes that one, not ``latest``."""
+    calls = {"n": 0}
+    real = sb3_trainer.write_manifest if where == "manifest" else sb3_trainer.atomic_write
+
+    class _Unwritable(str):
+        def encode(self, *a):  # inside atomic_write's write: what a full disk raises there, no file name
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+    def full(path, *a):
+        if where == "latest" and Path(path).name != "latest":
+            return real(path, *a)
+        calls["n"] += 1
+        if calls["n"] == 3:
+            if where == "latest":
+                return real(path, _Unwritable(a[0]))
+            raise OSError(errno.ENOSPC, "No space left on device")  # as torch / json raise it: no file name
+        return real(path, *a)
+
+    monkeypatch.setattr(sb3_trainer, "write_manifest" if where == "manifest" else "atomic_write", full)
+    with pytest.raises(OSError, match="No space left on device") as info:
+        train("td3", "centralised", "paper", 2000, out=tmp_path, hp=HP, run_name="r")
+    monkeypatch.undo()
+    run, ck = tmp_path / "r", tmp_path / "r" / "checkpoints"
+    newest = _newest_verified(ck)
+    named = "manifest.json" if where == "manifest" else "latest"
+    assert info.value.filename and Path(info.value.filename).name == named, info.value
+    if where == "manifest":
+        assert f"the newest whole checkpoint is {newest}" in info.value.strerror
+        assert not any(p.name.startswith(".") for p in ck.iterdir())  # the half checkpoint is gone
+    else:
+        assert (ck / "latest").read_text().strip() != newest  # latest is stale: it names an older one
+    trainer = sb3_trainer.Trainer(json_safe_yaml(run), run, resume=True)
+    assert trainer.resumed_from.name == newest
+    assert newest in trainer.resume_note
+    if where == "latest":
+        assert "checkpoints/latest named step_" in trainer.resume_note
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("latest", ["older", "missing_step", "absent"])
+def test_a_stale_latest_is_not_trusted(run_dir: Path, tmp_path: Path, latest: str) -> None:
+    run = Path(shutil.copytree(run_dir, tmp_path / "r"))
+    ck = run / "checkpoints"
+    steps = _steps(ck)
+    if latest == "older":
+        (ck / "latest").write_text(f"step_{steps[0]:010d}\n")
+    elif latest == "missing_step":
+        (ck / "latest").write_text("step_9999999999\n")
+    else:
+        (ck / "latest").unlink()
+    trainer = sb3_trainer.Trainer(json_safe_yaml(run), run, resume=True)
+    assert trainer.resumed_from.name == f"step_{steps[-1]:010d}"
+    why = {"older": f"latest named step_{steps[0]:010d}", "missing_step": "names no checkpoint that exists"}
+    assert why.get(latest, "latest is missing") in trainer.resume_note, trainer.resume_note
+
+
+@pytest.mark.slow
+def test_zeroed_bytes_in_a_valid_zip_are_refused_and_rotation_keeps_the_resumed_checkpoint(
+    run_dir: Path, tmp_path: Path
+) -> None:
+    run = Path(shutil.copytree(run_dir, tmp_path / "r"))
+    ck = run / "checkpoints"
+    steps = _steps(ck)
+    damaged, good = ck / f"step_{steps[-1]:010d}", ck / f"step_{steps[-2]:010d}"
+    _zero_inside_policy(damaged / "model_0.zip")
+    cfg = json_safe_yaml(run)
+    cfg["learner"]["keep_checkpoints"] = 2
+    pattern = rf"resuming from {good.name}; skipped damaged.*{damaged.name}.*model_0.zip: .*manifest.json recorded"
+    with pytest.warns(UserWarning, match=pattern):  # (re-zipped: the size differs; the same size: the SHA-256)
+        trainer = sb3_trainer.Trainer(cfg, run, resume=True)
+    assert trainer.resumed_from == good
+    trainer.learn(trainer.env_steps + 200, progress=False)
+    new = trainer.checkpoint()
+    left = sorted(p.name for p in ck.glob("step_*"))
+    assert good.name in left and new.name in left, left  # the resumed one and the newest: kept
+    assert damaged.name not in left or damaged == new, left  # the damaged one did not keep a slot
+    from agents.sb3_common import verify_manifest
+
+    assert all(verify_manifest(ck / n) is None for n in left)
+
+
+@pytest.mark.slow
+def test_eval_csv_after_a_resume_is_monotone_and_best_is_rederived(tmp_path: Path) -> None:
+    """Resuming from an older checkpoint drops eval.csv's later rows (their models are gone) and a
+    best/ saved after it, saying so; the resumed run's file is monotone in steps."""
+    import csv
+
+    hp = [*HP[:5], "eval_freq=100", "eval_episodes=1", "checkpoint_freq=200", "keep_checkpoints=5"]
+    run = train("td3", "centralised", "paper", 600, out=tmp_path, hp=hp, run_name="r")
+    ck = run / "checkpoints"
+    steps = _steps(ck)
+    _zero_inside_policy(ck / f"step_{steps[-1]:010d}" / "model_0.zip")  # the newest: damaged
+    S = steps[-2]
+    best_before = json.loads((run / "best" / "meta.json").read_text())["env_steps"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        trainer = sb3_trainer.Trainer(json_safe_yaml(run), run, resume=True)
+    rows = list(csv.DictReader((run / "eval.csv").open()))
+    assert rows and max(int(r["step"]) for r in rows) <= S
+    assert f"eval.csv truncated to step {S}" in trainer.history_note
+    assert (run / "best").exists() == (best_before <= S)
+    if best_before > S:
+        assert "best/ (from step" in trainer.history_note
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        train("td3", "centralised", timesteps=S + 400, resume=run, allow_pickle=True)
+    steps_after = [int(r["step"]) for r in csv.DictReader((run / "eval.csv").open())]
+    assert steps_after == sorted(steps_after) and steps_after[-1] >= S + 400, steps_after
+    best = json.loads((run / "best" / "meta.json").read_text())["env_steps"]
+    assert best in steps_after  # best/ is a model of the kept history
+
+
+@pytest.mark.slow
+def test_sigkill_before_any_scheduled_checkpoint_loses_at_most_one_rollout(tmp_path: Path) -> None:
+    """checkpoint_freq and checkpoint_minutes far beyond the run: the first checkpoint still comes
+    after the first rollout (n_envs x train_freq = 16 env steps here), so a kill -9 then loses at most
+    that; the resume continues from it."""
+    from train.cli import main
+
+    hp = [*HP[:-2], "checkpoint_freq=100000000", "checkpoint_minutes=0"]
+    proc = start_train(tmp_path, "k", hp, capture=False)
+    ck = tmp_path / "k" / "checkpoints"
+    wait_for(lambda: (ck / "latest").exists(), proc, "its first checkpoint")
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    steps = _steps(ck)
+    assert steps and 0 < steps[0] <= 16, steps  # one rollout of TD3: 4 envs x train_freq 4
+    assert main(["train", "--resume", str(tmp_path / "k"), "--allow-pickle", "--timesteps", str(steps[-1] + 100)]) == 0
+
+
+@pytest.mark.slow
+def test_a_long_rollout_still_checkpoints_within_the_first_minute(tmp_path: Path, monkeypatch) -> None:
+    """PPO collects 8192 env steps before its first update here; the first checkpoint comes after
+    FIRST_CHECKPOINT_SECONDS (60 s; 0.2 s in this test) instead, in the middle of that rollout."""
+    seen: list[int] = []
+    real = sb3_trainer.Trainer.checkpoint
+
+    def record(self):
+        seen.append(self.env_steps)
+        return real(self)
+
+    monkeypatch.setattr(sb3_trainer, "FIRST_CHECKPOINT_SECONDS", 0.2)
+    monkeypatch.setattr(sb3_trainer.Trainer, "checkpoint", record)
+    hp = ["n_envs=4", "hyperparams.n_steps=2048", "hyperparams.batch_size=512", "hyperparams.n_epochs=1"]
+    hp += ["eval_freq=100000", "eval_episodes=1", "checkpoint_freq=100000000", "checkpoint_minutes=0"]
+    train("ppo", "centralised", "paper", 8192, out=tmp_path, hp=hp, run_name="p")
+    assert seen and 0 < seen[0] < 8192, seen
+
+
+def test_the_manifest_catches_damage_that_keeps_a_file_s_size(tmp_path: Path) -> None:
+    from agents.sb3_common import verify_manifest, write_manifest
+
+    d = tmp_path / "m"
+    d.mkdir()
+    (d / "policy.pth").write_bytes(bytes(range(256)) * 8)
+    (d / "meta.json").write_text("{}")
+    write_manifest(d)
+    assert verify_manifest(d) is None
+    b = bytearray((d / "policy.pth").read_bytes())
+    b[1000:1200] = bytes(200)  # 200 zeroed bytes, same size
+    (d / "policy.pth").write_bytes(bytes(b))
+    with pytest.raises(ValueError, match=r"policy\.pth: SHA-256 differs from the one manifest\.json recorded"):
+        verify_manifest(d)
+    (d / "policy.pth").unlink()
+    with pytest.raises(ValueError, match=r"policy\.pth: missing"):
+        verify_manifest(d)
+    (d / "manifest.json").unlink()
+    assert verify_manifest(d) == "no manifest"  # saved before manifests: only loading it can tell

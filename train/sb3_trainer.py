@@ -603,14 +603,19 @@ class TimedCallback(BaseCallback):
         return True
 
 
+#: A session's first checkpoint comes after its first rollout or this many seconds, whichever is first.
+FIRST_CHECKPOINT_SECONDS = 60.0
+
+
 class FirstCheckpointCallback(BaseCallback):
     """Call ``fn(self)`` once, early: after the first rollout (and its update) of this session, or
     ``seconds`` into it (checked every step), whichever comes first. Until then a kill -9 would
     lose the whole session; with it, at most one rollout or ``seconds`` of work."""
 
-    def __init__(self, trainer: Trainer, fn: Any, seconds: float = 60.0) -> None:
+    def __init__(self, trainer: Trainer, fn: Any, seconds: float | None = None) -> None:
         super().__init__()
-        self.trainer, self.fn, self.seconds = trainer, fn, float(seconds)
+        self.trainer, self.fn = trainer, fn
+        self.seconds = FIRST_CHECKPOINT_SECONDS if seconds is None else float(seconds)
         self.start_steps, self.t0, self.done = trainer.env_steps, time.monotonic(), False
 
     def _fire(self) -> None:
