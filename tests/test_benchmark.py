@@ -404,14 +404,18 @@ def test_ray_cluster_address(tmp_path: Path) -> None:
     """``--address``: the command joins a running Ray cluster (here a local instance started by the test)
     and ships this checkout's packages to it; a driver already connected is reused and left running."""
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    from train.benchmark.executors import _loopback_only
+
+    with _loopback_only():  # as the benchmark's own local instance: every Ray server on 127.0.0.1 only
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, _node_ip_address="127.0.0.1")
     try:
         address = ray.get_runtime_context().gcs_address
+        assert address.startswith("127.0.0.1:"), address
         argv = ["--executor", "ray", "--address", address, "--agents", "optimum", "--scenarios", "paper"]
         argv += ["--seeds", "2", "--set", "horizon=0.5", "--out", str(tmp_path / "cli"), "--no-plots"]
-        p = subprocess.run(
-            [sys.executable, "-m", "train.cli", "benchmark", *argv], capture_output=True, text=True, timeout=180
-        )
+        env = {**os.environ, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # its driver on 127.0.0.1 too
+        cmd = [sys.executable, "-m", "train.cli", "benchmark", *argv]
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)
         assert p.returncode == 0, p.stderr
         assert "| `optimum` | 1.0000 | 1.000 [1.000, 1.000] |" in p.stdout
         cells = bm.plan_cells(["zero"], ["paper"], [0], 1, overrides=HORIZON)

@@ -181,3 +181,219 @@ def test_benchmark_waits_for_an_out_in_use(tmp_path):
     text = log.read_text()
     assert text.count(f"[hmrc benchmark] waiting for the benchmark running in {out} (pid {os.getpid()}) to finish") == 1
     assert "ran 1, skipped 0" in text and (out / "README_table.md").is_file()
+
+
+# ---------------------------------------------------------------------------------------------- the known bad inputs
+def test_hmrc_alone_prints_help_and_exits_2(capsys):
+    assert main([]) == 2
+    err = capsys.readouterr().err
+    assert "usage: hmrc" in err and "train" in err and err.strip().endswith("a command is required")
+    assert main(["--help"]) == 0  # asked for: exit 0, on stdout
+    assert "usage: hmrc" in capsys.readouterr().out
+
+
+def _run(code: str) -> tuple[int, str]:
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    return p.returncode, p.stdout + p.stderr  # stdout first
+
+
+def test_train_options_are_checked_before_torch_loads():
+    code = (
+        "import sys; from train.cli import main; rc = main(['train']); "
+        "rc2 = main(['train', '--algo', 'ppo', '--set', 'n_robots=1000000000']); "
+        "print('torch loaded' if 'torch' in sys.modules else 'no torch', rc, rc2)"
+    )
+    rc, out = _run(code)
+    assert rc == 0 and out.startswith("no torch 2 2\n"), out
+    assert "--algo is required" in out and "n_robots=1000000000" in out and "Traceback" not in out
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["evaluate", "--agent", "sb3", "--agent-arg", "path=nowhere"],
+        ["train", "--algo", "ppo", "--timesteps", "10"],
+    ],
+)
+def test_a_missing_extra_is_one_line_naming_the_install_command(argv, tmp_path):
+    """torch and SB3 made unimportable (as in a numpy-only install): one line with the command that
+    works from the checkout, the torch pin included; exit 2, no traceback."""
+    code = (
+        "import sys\n"
+        "class Missing:  # what a numpy-only install does: import torch / stable_baselines3 fails\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in ('torch', 'stable_baselines3'):\n"
+        "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+        "sys.meta_path.insert(0, Missing())\n"
+        "from train.cli import main\n"
+        f"sys.exit(main({[*argv, *(['--out', str(tmp_path)] if argv[0] == 'train' else [])]!r}))"
+    )
+    rc, out = _run(code)
+    assert rc == 2 and "Traceback" not in out, out
+    line = out.strip().splitlines()[-1]
+    assert line in [
+        f"hmrc {argv[0]}: error: needs {m} (the sb3 extra), not installed: from the checkout, "
+        'pip install torch==2.13.0 && pip install -e ".[sb3]"'
+        for m in ("torch", "stable_baselines3")
+    ], out
+    assert not list(tmp_path.iterdir())
+
+
+def test_install_hints_name_this_project_and_its_extras():
+    from pathlib import Path
+
+    import tomllib
+
+    from train.cli import INSTALL
+
+    project = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]
+    assert project["name"] != "hmrc"  # PyPI's hmrc is an HMRC API client
+    extras = project["optional-dependencies"]
+    for extra, command in INSTALL.items():
+        assert extra in extras and f'pip install -e ".[{extra}]"' in command
+    assert "torch==2.13.0" in INSTALL["sb3"]
+    for name, reqs in extras.items():  # an extra that includes others names this distribution
+        for r in reqs:
+            if "[" in r and r.split("[")[0].lower().replace("_", "-") in ("hmrc", project["name"]):
+                assert r.split("[")[0] == project["name"], (name, r)
+
+
+SIZES = [["--set", "n_robots=1000000000"], ["--set", "horizon=1e9"], ["--set", "n_robots=100000"]]
+
+
+@pytest.mark.parametrize("cmd", ["evaluate", "train"])
+@pytest.mark.parametrize("size", SIZES, ids=["n_robots=1e9", "horizon=1e9", "n_robots=1e5"])
+def test_huge_sizes_are_refused_in_one_line_within_2_s(capsys, tmp_path, cmd, size):
+    import time
+
+    head = ["evaluate", "--agent", "zero"] if cmd == "evaluate" else ["train", "--algo", "ppo", "--out", str(tmp_path)]
+    t0 = time.perf_counter()
+    last = _one_line_error(capsys, [*head, *size], "GiB", size[1].split("=")[0])
+    assert time.perf_counter() - t0 < 2.0, last
+    assert not list(tmp_path.iterdir())  # a refused train leaves no run directory
+
+
+@pytest.fixture(scope="module")
+def sb3_model(tmp_path_factory):
+    pytest.importorskip("stable_baselines3")
+    from train.sb3_train import train
+
+    hp = ["n_envs=4", "hyperparams.n_steps=64", "hyperparams.batch_size=256", "eval_episodes=1", "norm_obs=true"]
+    return train("ppo", "centralised", "paper", 256, out=tmp_path_factory.mktemp("m"), hp=hp, run_name="r")
+
+
+def _rezip(model_zip, fn) -> None:
+    import zipfile
+
+    with zipfile.ZipFile(model_zip) as z:
+        members = {i: z.read(i.filename) for i in z.infolist()}
+    with zipfile.ZipFile(model_zip, "w") as z:
+        for info, data in members.items():
+            z.writestr(info, fn(info.filename, data))
+
+
+def _zeroed(name: str, data: bytes) -> bytes:
+    mid = len(data) // 2
+    return data[:mid] + bytes(200) + data[mid + 200 :] if name == "policy.pth" else data
+
+
+def _drop_meta_key(d, key: str) -> None:
+    import json
+
+    meta = json.loads((d / "meta.json").read_text())
+    del meta[key]
+    (d / "meta.json").write_text(json.dumps(meta))
+
+
+# damage -> (what it does to a copy of final/, whether the manifest is removed first, a needle of the message)
+DAMAGED = {
+    "zeroed_policy": (lambda d: _rezip(d / "model_0.zip", _zeroed), False, "model_0.zip: "),
+    "truncated_zip": (lambda d: (d / "model_0.zip").write_bytes(b"PK\x03\x04" + bytes(100)), True, "BadZipFile"),
+    "pickle_garbage": (
+        lambda d: _rezip(d / "model_0.zip", lambda n, b: b"\x80\x04garbage" * 9 if n == "policy.pth" else b),
+        True,
+        "UnpicklingError",
+    ),
+    "zeroed_pth": (
+        lambda d: _rezip(d / "model_0.zip", lambda n, b: bytes(len(b)) if n == "policy.pth" else b),
+        True,
+        "model_0.zip: not a loadable SB3 model",
+    ),
+    "meta_json": (lambda d: (d / "meta.json").write_text("{not json"), True, "meta.json: not valid JSON"),
+    "meta_key": (lambda d: _drop_meta_key(d, "featurizer"), True, "meta.json has no 'featurizer' entry"),
+    "npz": (lambda d: (d / "vecnormalize_0.npz").write_bytes(b"PK\x03\x04junk"), True, "vecnormalize_0.npz"),
+    "no_model": (lambda d: (d / "model_0.zip").unlink(), True, "model_0.zip: no such model file"),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("allow_pickle", [False, True])
+@pytest.mark.parametrize("case", list(DAMAGED))
+def test_a_damaged_model_is_one_line_naming_the_file(capsys, sb3_model, tmp_path, case, allow_pickle):
+    import shutil
+
+    # SB3's own loader (allow_pickle) reads data and the .pkl, not policy.pth alone or the .npz
+    on_pickle_path = {"zeroed_policy": "model_0.zip", "truncated_zip": "model_0.zip", "meta_json": "meta.json"}
+    on_pickle_path["no_model"] = "model_0.zip"
+    if allow_pickle and case not in on_pickle_path:
+        pytest.skip("SB3's loader does not read what this case damages")
+    d = shutil.copytree(sb3_model / "final", tmp_path / "m")
+    damage, legacy, needle = DAMAGED[case]
+    if legacy:
+        (d / "manifest.json").unlink()  # as saved before manifests: the loaders themselves must refuse it
+    damage(d)
+    argv = ["evaluate", "--agent", "sb3", "--agent-arg", f"path={d}", "--episodes", "1", "--seeds", "1"]
+    if allow_pickle:
+        argv += ["--agent-arg", "allow_pickle=True"]
+        needle = on_pickle_path[case]
+    _one_line_error(capsys, argv, needle)
+
+
+BAD_TRAIN = [
+    (["--set", "foo=1"], ["foo"]),
+    (["--set", "n_robots=-1"], ["n_robots=-1"]),
+    (["--set", "V1=0.0"], ["V1=", "w0"]),
+    (["--hp", "hyperparams.gamma=abc"], ["hyperparams.gamma='abc'", "a number"]),
+    (["--hp", "hyperparams.gamma=1.5"], ["hyperparams.gamma=1.5", "[0, 1]"]),
+    (["--hp", "hyperparams.foo=1"], ["hyperparams.foo", "unknown"]),
+    (["--hp", "n_envs=abc"], ["n_envs='abc'", "integer"]),
+    (["--hp", "keep_checkpoints=0"], ["keep_checkpoints=0", ">= 1"]),
+    (["--hp", "nonsense=1"], ["nonsense", "unknown"]),
+    (["--hp", "novalue"], ["novalue", "KEY=VALUE"]),
+    (["--resume", "/nonexistent/run"], ["--resume", "not a directory"]),
+]
+
+
+@pytest.mark.parametrize("extra, needles", BAD_TRAIN, ids=[" ".join(x) for x, _ in BAD_TRAIN])
+def test_bad_train_inputs_are_one_line_and_leave_no_run_directory(capsys, tmp_path, extra, needles):
+    if extra[0] == "--hp" and "=" in extra[1] and "hyperparams." in extra[1]:
+        pytest.importorskip("stable_baselines3")
+    _one_line_error(capsys, ["train", "--algo", "ppo", "--out", str(tmp_path / "runs"), *extra], *needles)
+    assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").iterdir())
+
+
+@pytest.mark.slow
+def test_a_resume_whose_checkpoints_are_all_damaged_is_one_line(capsys, sb3_model, tmp_path):
+    import shutil
+
+    run = shutil.copytree(sb3_model, tmp_path / "r")
+    for ck in (run / "checkpoints").glob("step_*"):
+        (ck / "model_0.zip").write_bytes(b"")
+    _one_line_error(capsys, ["train", "--resume", str(run), "--allow-pickle"], "no checkpoint to resume from")
+
+
+@pytest.mark.slow
+def test_a_rounded_budget_says_so_in_one_line(capsys, tmp_path):
+    pytest.importorskip("stable_baselines3")
+    hp = ["n_envs=4", "hyperparams.n_steps=64", "hyperparams.batch_size=256", "eval_episodes=1"]
+    argv = ["train", "--algo", "ppo", "--timesteps", "300", "--out", str(tmp_path), "--no-progress"]
+    assert main([*argv, *[x for h in hp for x in ("--hp", h)]]) == 0
+    err = capsys.readouterr().err
+    lines = [ln for ln in err.splitlines() if "rounds up" in ln]
+    assert lines == [
+        "[hmrc train] trained 512 env steps for timesteps=300: SB3 ends training only at the end of a rollout "
+        "(256 env steps each), so the budget rounds up"
+    ], err
