@@ -392,8 +392,10 @@ def test_a_rounded_budget_says_so_in_one_line(capsys, tmp_path):
     argv = ["train", "--algo", "ppo", "--timesteps", "300", "--out", str(tmp_path), "--no-progress"]
     assert main([*argv, *[x for h in hp for x in ("--hp", h)]]) == 0
     err = capsys.readouterr().err
-    lines = [ln for ln in err.splitlines() if "rounds up" in ln]
+    lines = [ln for ln in err.splitlines() if "rollout" in ln]
     assert lines == [
-        "[hmrc train] trained 512 env steps for timesteps=300: SB3 ends training only at the end of a rollout "
-        "(256 env steps each), so the budget rounds up"
+        "[hmrc train] timesteps=300 rounds up to 512: SB3 stops only at the end of a rollout "
+        "(256 env steps each: n_steps=64 x n_envs=4)"
     ], err
+    meta = __import__("json").loads((tmp_path / "paper_ppo_centralised_s0" / "final" / "meta.json").read_text())
+    assert meta["env_steps"] == 512  # as announced

@@ -21,9 +21,25 @@ Two kinds of override: ``--hp KEY=VALUE`` sets a learner key of ``train/sb3_conf
 ``HMRCParams`` field of the scenario (Python literals, as in ``hmrc evaluate`` and ``hmrc benchmark``).
 
 Each run directory holds ``config.yaml`` (the resolved configuration), ``tb/`` (TensorBoard),
-``eval.csv`` (step, J, J/J*, score, wall time), ``checkpoints/`` (atomic, the newest named in
-``checkpoints/latest``), ``best/`` (the best evaluation) and ``final/`` (the last model). A model
+``eval.csv`` (step, J, J/J*, score, wall time), ``checkpoints/`` (atomic; ``checkpoints/latest``
+names the newest, written once it is whole), ``best/`` (the best evaluation) and ``final/`` (the
+last model). Every model directory records the SHA-256 of its files in ``manifest.json``. A model
 directory (``final/``, ``best/`` or a checkpoint) loads as an agent: ``SB3Agent(path=run_dir)``.
+
+Checkpoints: the first after the first rollout or minute of a session (FIRST_CHECKPOINT_SECONDS),
+then every ``checkpoint_freq`` env steps and ``checkpoint_minutes``, and one at the end; the
+``keep_checkpoints`` newest that verify are kept, never the one a session resumed from, and
+damaged ones are deleted. ``--resume`` takes the newest checkpoint that verifies against its
+manifest and loads, whatever ``latest`` says, and says on stderr which one and why; it then cuts
+``eval.csv`` back to that step and removes a ``best/`` saved after it (one line says so), so the
+run's history is the resumed state's. A full disk ends the run with one line naming the file, the
+newest whole checkpoint and the ``--resume`` command. A budget SB3 rounds up to whole rollouts is
+announced in one line.
+
+Sizes are checked before anything is built (:func:`check_sizes`): the simulator of every batch the
+run uses and the exact optimum's memory; learner keys are checked for type and range
+(:func:`train.sb3_config.load_config`, :func:`train.sb3_config.check_hyperparams`). A refused
+command leaves no run directory.
 Ctrl-C (SIGINT) or SIGTERM saves a checkpoint before exiting (exit code 130, one line on stderr
 naming it and the ``--resume`` command); ``--resume`` continues its step count (with
 ``--allow-pickle``: a checkpoint holds pickles, so resume only runs you trust). A checkpoint being
@@ -130,14 +146,17 @@ def train(
             if note:
                 print(f"[hmrc train] {note}", file=sys.stderr, flush=True)
         total = int(trainer.run["timesteps"])
+        R, planned = _rollout_steps(trainer), _planned_steps(trainer, total)
+        why = f"SB3 stops only at the end of a rollout ({R} env steps each: {_rollout_text(trainer)})"
+        if planned is not None and planned != total:
+            print(f"[hmrc train] timesteps={total} rounds up to {planned}: {why}", file=sys.stderr, flush=True)
         trainer.learn(total, progress=progress, max_wall_time=max_wall_time)
         trainer.checkpoint()
         res = trainer.evaluate()
         trainer.save(run_dir / "final")
-        if trainer.env_steps > total and not trainer.stopped:
+        if trainer.env_steps > total and not trainer.stopped and trainer.env_steps != planned:
             print(
-                f"[hmrc train] trained {trainer.env_steps} env steps for timesteps={total}: SB3 ends training "
-                f"only at the end of a rollout ({_rollout_steps(trainer)} env steps each), so the budget rounds up",
+                f"[hmrc train] trained {trainer.env_steps} env steps for timesteps={total}: {why}",
                 file=sys.stderr,
                 flush=True,
             )
@@ -171,15 +190,37 @@ def _trainer_class() -> Any:
     return globals().get("Trainer") or __getattr__("Trainer")
 
 
-def _rollout_steps(trainer: Any) -> int:
-    """Simulator steps SB3 collects between two checks of its budget: a rollout (on-policy:
-    ``n_steps`` per env) or a ``train_freq`` (off-policy), times the envs (shared mode: over N robots)."""
+def _per_env(trainer: Any) -> tuple[str, int]:
+    """What SB3 collects per env between two checks of its budget: ``n_steps`` (on-policy) or
+    ``train_freq`` (off-policy; in steps, or None when it counts episodes), with its name."""
     hp = trainer.cfg["hyperparams"]
-    per_env = hp.get("n_steps", 2048 if trainer.algo == "ppo" else 5) if trainer.algo in ("ppo", "a2c") else 0
-    if not per_env:
-        tf = hp.get("train_freq", 1)
-        per_env = int(tf[0] if isinstance(tf, list | tuple) else tf)
-    return max(1, int(per_env) * int(trainer.cfg["n_envs"]))
+    if trainer.algo in ("ppo", "a2c"):
+        return "n_steps", int(hp.get("n_steps", 2048 if trainer.algo == "ppo" else 5))
+    tf = hp.get("train_freq", 1)
+    if isinstance(tf, list | tuple):
+        return "train_freq", int(tf[0]) if tf[1] == "step" else 0
+    return "train_freq", int(tf)
+
+
+def _rollout_steps(trainer: Any) -> int:
+    """Simulator steps of one rollout: ``n_steps`` or ``train_freq`` per env, times ``n_envs`` (in
+    shared mode SB3 counts N sub-env steps per simulator step, and its rollout is N times as long)."""
+    return max(1, _per_env(trainer)[1] * int(trainer.cfg["n_envs"]))
+
+
+def _rollout_text(trainer: Any) -> str:
+    name, k = _per_env(trainer)
+    return f"{name}={k} x n_envs={int(trainer.cfg['n_envs'])}"
+
+
+def _planned_steps(trainer: Any, total: int) -> int | None:
+    """The simulator steps SB3 will have trained when it stops for ``total`` (the budget rounded up to
+    whole rollouts from the steps already done), or None where that is not known beforehand
+    (independent rounds, episode-counted train_freq)."""
+    if trainer.mode == "independent" or _per_env(trainer)[1] < 1:
+        return None
+    done, R = trainer.env_steps, _rollout_steps(trainer)
+    return done if done >= total else done + -(-(total - done) // R) * R
 
 
 def check_sizes(params: Any, cfg: dict[str, Any], observation: str = "output") -> None:
