@@ -61,6 +61,7 @@ import contextlib
 import re
 import signal
 import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -140,7 +141,11 @@ def train(
     trainer = None
     try:
         new = {"config": config, "hp": hp, "env": env, "run_name": run_name, "observation": observation}
-        trainer = _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new)
+        with warnings.catch_warnings(record=True) as caught:  # one line each, not file:line + source
+            warnings.simplefilter("default")
+            trainer = _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new)
+        for w in caught:
+            print(f"[hmrc train] warning: {' '.join(str(w.message).split())}", file=sys.stderr, flush=True)
         run_dir = trainer.run_dir
         for note in (trainer.resume_note, trainer.history_note):
             if note:
