@@ -353,8 +353,9 @@ def test_a_second_signal_while_the_last_checkpoint_is_written_is_ignored(
         train("td3", "centralised", "paper", 200, out=tmp_path, hp=HP, run_name="r")
     ck = tmp_path / "r" / "checkpoints"
     assert (ck / "latest").read_text().strip() == "step_0000000000" and _complete(ck / "step_0000000000")
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("[hmrc train] interrupted at 0 env steps: checkpoint ") and len(err.splitlines()) == 1, err
+    lines = [ln for ln in capsys.readouterr().err.strip().splitlines() if ln.strip()]
+    assert lines[-1].startswith("[hmrc train] interrupted at 0 env steps: checkpoint "), lines
+    assert sum("interrupted" in ln for ln in lines) == 1, lines  # (before it: the rounded budget's line)
 
 
 # ---------------------------------------------------------------------------------------------- faults (issue 28)
