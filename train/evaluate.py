@@ -46,7 +46,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.stats
 
 from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
 from hmrc_env import parallel_env, scenario_names
@@ -85,6 +84,8 @@ def mean_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, f
     m = float(x.mean())
     if x.size == 1:
         return m, math.nan, math.nan
+    import scipy.stats  # here: its import takes seconds, which a refused command never needs
+
     half = float(scipy.stats.t.ppf(0.5 + confidence / 2.0, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
     return m, m - half, m + half
 
