@@ -20,7 +20,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-__all__ = ["HMRCParams", "HumanProfile", "HumanRandomization"]
+__all__ = ["MAX_FORCES", "HMRCParams", "HumanProfile", "HumanRandomization"]
+
+#: The most force components (``n_robots * dim``) a parameter set may have (2^24, 16.8 million).
+MAX_FORCES = 2**24
 
 
 def _fail(name: str, value: Any, expected: str, exc: type[Exception] = ValueError) -> None:
@@ -231,6 +234,14 @@ class HMRCParams:
         for name in ("n_robots", "dim"):
             s(self, name, integer(name, getattr(self, name)))
         d, n = self.dim, self.n_robots
+        if n * d > MAX_FORCES:  # before any per-robot array exists
+            _fail(
+                "n_robots",
+                n,
+                f"n_robots * dim <= {MAX_FORCES} (got {n * d}): beyond it each per-robot array is over 128 MiB and "
+                f"the exact optimum alone, with its (N dim)^2 input weights, needs over "
+                f"{32 * MAX_FORCES**2 / 2**50:.0f} PiB",
+            )
         low32 = any(_low_precision(getattr(self, f)) for f in ("dt", "horizon"))
         for name in ("m", "dt", "horizon", "force_limit"):
             v = _real(name, getattr(self, name))

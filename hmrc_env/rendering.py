@@ -1,4 +1,4 @@
-"""Rendering of ``hmrc_v0`` with pygame (imported lazily: ``pip install "hmrc[render]"``).
+"""Rendering of ``hmrc_v0`` with pygame (imported lazily: ``pip install -e ".[render]"`` from the checkout).
 
 A top view: the object (grey disc), the human (blue) with its force arrow, the robots (orange)
 around the object with their force arrows, the human's reference ``x_d`` (blue tick), the

@@ -271,7 +271,8 @@ def test_huge_sizes_are_refused_in_one_line_within_2_s(capsys, tmp_path, cmd, si
 
     head = ["evaluate", "--agent", "zero"] if cmd == "evaluate" else ["train", "--algo", "ppo", "--out", str(tmp_path)]
     t0 = time.perf_counter()
-    last = _one_line_error(capsys, [*head, *size], "GiB", size[1].split("=")[0])
+    last = _one_line_error(capsys, [*head, *size], size[1].split("=")[0])
+    assert "GiB" in last or "PiB" in last, last  # the estimate, or the bound n_robots * dim <= 2^24 with it
     assert time.perf_counter() - t0 < 2.0, last
     assert not list(tmp_path.iterdir())  # a refused train leaves no run directory
 

@@ -162,20 +162,36 @@ def test_a_reference_map_that_cannot_start_at_the_object_is_refused(V, w0):
 
 
 def test_team_parameters_cost_nothing_that_grows_with_n_robots():
-    """A team parameter set with 10**9 robots is built in milliseconds, so that the size checks that
+    """A team parameter set with 2^24 robots is built in milliseconds, so that the size checks that
     refuse it (the simulator's and the optimum's memory budgets) run before anything is allocated."""
     import time
 
     from hmrc_env.limits import check_optimum_memory
+    from hmrc_env.params import MAX_FORCES
 
     t0 = time.perf_counter()
-    p = HMRCParams(n_robots=10**9)
-    with pytest.raises(ValueError, match=r"n_robots=1000000000, dim=1, horizon/dt=800: the exact optimum.*GiB"):
+    p = HMRCParams(n_robots=MAX_FORCES)
+    with pytest.raises(ValueError, match=rf"n_robots={MAX_FORCES}, dim=1, horizon/dt=800: the exact optimum.*GiB"):
         check_optimum_memory(p)
     assert time.perf_counter() - t0 < 0.5
     with pytest.raises(ValueError, match=r"horizon/dt=100000000000: the exact optimum J\* would need about"):
         check_optimum_memory(HMRCParams(horizon=1e9))
     check_optimum_memory(HMRCParams(n_robots=64))  # the sizes the benchmark uses pass
+
+
+@pytest.mark.parametrize("cost", ["team", "individual"])
+def test_more_force_components_than_any_use_can_hold_are_refused_before_allocating(cost):
+    """Individual costs spread a scalar weight over n_robots entries: 10**9 robots would be 8 GB per
+    array before any memory check. MAX_FORCES (2^24) refuses that first, naming the field."""
+    import time
+
+    from hmrc_env.params import MAX_FORCES
+
+    t0 = time.perf_counter()
+    for n, dim in ((10**9, 1), (MAX_FORCES // 2 + 1, 2)):
+        with pytest.raises(ValueError, match=rf"n_robots={n} is invalid: expected n_robots \* dim <= {MAX_FORCES}"):
+            HMRCParams(n_robots=n, dim=dim, cost=cost)
+    assert time.perf_counter() - t0 < 0.1
 
 
 def test_the_optimum_refuses_what_is_not_a_parameter_set_or_too_large():
