@@ -46,10 +46,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.stats
 
 from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
 from hmrc_env import parallel_env, scenario_names
+from hmrc_env.limits import check_optimum_memory
 from hmrc_env.optimum import Reference, cached_reference, reference, score
 from hmrc_env.params import HMRCParams
 from train.common import (
@@ -84,6 +84,8 @@ def mean_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, f
     m = float(x.mean())
     if x.size == 1:
         return m, math.nan, math.nan
+    import scipy.stats  # here: its import takes seconds, which a refused command never needs
+
     half = float(scipy.stats.t.ppf(0.5 + confidence / 2.0, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
     return m, m - half, m + half
 
@@ -507,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
     # Validate names and options before running anything: a clear message, exit status 2.
     try:
         for sc in scenarios:
-            parallel_env(sc, **overrides)
+            check_optimum_memory(parallel_env(sc, **overrides).params)  # every score needs J*: sizes first
         for name in args.agent:
             _check_agent_args(name, agent_kwargs)
             make_agent(name, **agent_kwargs)

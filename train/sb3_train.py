@@ -21,9 +21,25 @@ Two kinds of override: ``--hp KEY=VALUE`` sets a learner key of ``train/sb3_conf
 ``HMRCParams`` field of the scenario (Python literals, as in ``hmrc evaluate`` and ``hmrc benchmark``).
 
 Each run directory holds ``config.yaml`` (the resolved configuration), ``tb/`` (TensorBoard),
-``eval.csv`` (step, J, J/J*, score, wall time), ``checkpoints/`` (atomic, the newest named in
-``checkpoints/latest``), ``best/`` (the best evaluation) and ``final/`` (the last model). A model
+``eval.csv`` (step, J, J/J*, score, wall time), ``checkpoints/`` (atomic; ``checkpoints/latest``
+names the newest, written once it is whole), ``best/`` (the best evaluation) and ``final/`` (the
+last model). Every model directory records the SHA-256 of its files in ``manifest.json``. A model
 directory (``final/``, ``best/`` or a checkpoint) loads as an agent: ``SB3Agent(path=run_dir)``.
+
+Checkpoints: the first after the first rollout or minute of a session (FIRST_CHECKPOINT_SECONDS),
+then every ``checkpoint_freq`` env steps and ``checkpoint_minutes``, and one at the end; the
+``keep_checkpoints`` newest that verify are kept, never the one a session resumed from, and
+damaged ones are deleted. ``--resume`` takes the newest checkpoint that verifies against its
+manifest and loads, whatever ``latest`` says, and says on stderr which one and why; it then cuts
+``eval.csv`` back to that step and removes a ``best/`` saved after it (one line says so), so the
+run's history is the resumed state's. A full disk ends the run with one line naming the file, the
+newest whole checkpoint and the ``--resume`` command. A budget SB3 rounds up to whole rollouts is
+announced in one line.
+
+Sizes are checked before anything is built (:func:`check_sizes`): the simulator of every batch the
+run uses and the exact optimum's memory; learner keys are checked for type and range
+(:func:`train.sb3_config.load_config`, :func:`train.sb3_config.check_hyperparams`). A refused
+command leaves no run directory.
 Ctrl-C (SIGINT) or SIGTERM saves a checkpoint before exiting (exit code 130, one line on stderr
 naming it and the ``--resume`` command); ``--resume`` continues its step count (with
 ``--allow-pickle``: a checkpoint holds pickles, so resume only runs you trust). A checkpoint being
@@ -45,8 +61,9 @@ import contextlib
 import re
 import signal
 import sys
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import yaml
 
@@ -59,12 +76,26 @@ from train.common import (
     plain_name,
     positive,
     positive_int,
+    remove_dir,
     versions,
 )
-from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, load_config
-from train.sb3_trainer import Trainer
+from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, check_hyperparams, load_config
 
-__all__ = ["ALGOS", "MODES", "Trainer", "build_parser", "load_config", "main", "train"]
+if TYPE_CHECKING:
+    from train.sb3_trainer import Trainer
+
+__all__ = ["ALGOS", "MODES", "Trainer", "build_parser", "check_sizes", "load_config", "main", "train"]
+
+
+def __getattr__(name: str) -> Any:
+    """``Trainer`` on first use: it imports torch and SB3 (seconds), which ``hmrc train --help`` and
+    the checks of the command line never need."""
+    if name == "Trainer":
+        from train.sb3_trainer import Trainer
+
+        globals()["Trainer"] = Trainer  # (a test may replace it: _prepare looks it up here)
+        return Trainer
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ================================================================================================ entry points
@@ -110,12 +141,30 @@ def train(
     trainer = None
     try:
         new = {"config": config, "hp": hp, "env": env, "run_name": run_name, "observation": observation}
-        trainer = _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new)
+        with warnings.catch_warnings(record=True) as caught:  # one line each, not file:line + source
+            warnings.simplefilter("default")
+            trainer = _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new)
+        for w in caught:
+            print(f"[hmrc train] warning: {' '.join(str(w.message).split())}", file=sys.stderr, flush=True)
         run_dir = trainer.run_dir
-        trainer.learn(int(trainer.run["timesteps"]), progress=progress, max_wall_time=max_wall_time)
+        for note in (trainer.resume_note, trainer.history_note):
+            if note:
+                print(f"[hmrc train] {note}", file=sys.stderr, flush=True)
+        total = int(trainer.run["timesteps"])
+        R, planned = _rollout_steps(trainer), _planned_steps(trainer, total)
+        why = f"SB3 stops only at the end of a rollout ({R} env steps each: {_rollout_text(trainer)})"
+        if planned is not None and planned != total:
+            print(f"[hmrc train] timesteps={total} rounds up to {planned}: {why}", file=sys.stderr, flush=True)
+        trainer.learn(total, progress=progress, max_wall_time=max_wall_time)
         trainer.checkpoint()
         res = trainer.evaluate()
         trainer.save(run_dir / "final")
+        if trainer.env_steps > total and not trainer.stopped and trainer.env_steps != planned:
+            print(
+                f"[hmrc train] trained {trainer.env_steps} env steps for timesteps={total}: {why}",
+                file=sys.stderr,
+                flush=True,
+            )
     except KeyboardInterrupt:
         with deferred_signals(reraise=False):  # stopping already: another Ctrl-C does not cut this short
             if trainer is None:
@@ -129,6 +178,11 @@ def train(
                 file=sys.stderr,
             )
         raise
+    except OSError as e:  # a full disk mid-run: say what is whole and how to go on (the CLI prints one line)
+        if trainer is None:
+            raise
+        how = f"after freeing space, continue with: hmrc train --resume {trainer.run_dir} --allow-pickle"
+        raise OSError(e.errno, f"{e.strerror or e}; {how}", e.filename) from e
     print(
         f"[hmrc train] {run_dir}: {trainer.env_steps} env steps in {trainer.wall_time():.1f} s, "
         f"J/J* = {res['J_ratio']:.4f}, score = {res['score']:.4f}",
@@ -137,7 +191,57 @@ def train(
     return run_dir
 
 
-def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new: Any) -> Trainer:
+def _trainer_class() -> Any:
+    return globals().get("Trainer") or __getattr__("Trainer")
+
+
+def _per_env(trainer: Any) -> tuple[str, int]:
+    """What SB3 collects per env between two checks of its budget: ``n_steps`` (on-policy) or
+    ``train_freq`` (off-policy; in steps, or None when it counts episodes), with its name."""
+    hp = trainer.cfg["hyperparams"]
+    if trainer.algo in ("ppo", "a2c"):
+        return "n_steps", int(hp.get("n_steps", 2048 if trainer.algo == "ppo" else 5))
+    tf = hp.get("train_freq", 1)
+    if isinstance(tf, list | tuple):
+        return "train_freq", int(tf[0]) if tf[1] == "step" else 0
+    return "train_freq", int(tf)
+
+
+def _rollout_steps(trainer: Any) -> int:
+    """Simulator steps of one rollout: ``n_steps`` or ``train_freq`` per env, times ``n_envs`` (in
+    shared mode SB3 counts N sub-env steps per simulator step, and its rollout is N times as long)."""
+    return max(1, _per_env(trainer)[1] * int(trainer.cfg["n_envs"]))
+
+
+def _rollout_text(trainer: Any) -> str:
+    name, k = _per_env(trainer)
+    return f"{name}={k} x n_envs={int(trainer.cfg['n_envs'])}"
+
+
+def _planned_steps(trainer: Any, total: int) -> int | None:
+    """The simulator steps SB3 will have trained when it stops for ``total`` (the budget rounded up to
+    whole rollouts from the steps already done), or None where that is not known beforehand
+    (independent rounds, episode-counted train_freq)."""
+    if trainer.mode == "independent" or _per_env(trainer)[1] < 1:
+        return None
+    done, R = trainer.env_steps, _rollout_steps(trainer)
+    return done if done >= total else done + -(-(total - done) // R) * R
+
+
+def check_sizes(params: Any, cfg: dict[str, Any], observation: str = "output") -> None:
+    """Refuse, before anything is built, sizes the run could not hold within the memory budget: the
+    simulator of each batch it runs (``n_envs`` training envs, ``eval_episodes`` evaluation envs, 8
+    for the observation scales) and the exact optimum J* its evaluations solve. ``ValueError`` names
+    the sizes and the estimate (:mod:`hmrc_env.limits`); nothing here allocates what grows with them."""
+    from hmrc_env.limits import check_optimum_memory
+    from hmrc_env.sim import Simulator
+
+    check_optimum_memory(params)
+    for batch in sorted({int(cfg["n_envs"]), int(cfg["eval_episodes"]), 8}, reverse=True):
+        Simulator(params, batch, observation, cost_terms=False)
+
+
+def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, **new: Any) -> Any:
     """The :class:`Trainer` of :func:`train` (its arguments): a resumed run (its newest checkpoint
     that loads, then its config.yaml rewritten) or a new run directory with its config.yaml. ``new``:
     the keyword arguments of :func:`train` that only a new run reads."""
@@ -156,7 +260,9 @@ def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, *
             if int(timesteps) < 1:
                 raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
             run["timesteps"] = int(timesteps)
-        trainer = Trainer(run, run_dir, resume=True)  # the newest checkpoint that loads, else FileNotFoundError
+        trainer = _trainer_class()(
+            run, run_dir, resume=True
+        )  # the newest checkpoint that verifies, else FileNotFoundError
         # Only now that a checkpoint has loaded: a failed resume leaves config.yaml as it was.
         atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
         return trainer
@@ -172,6 +278,11 @@ def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, *
     if Path(out).exists() and not Path(out).is_dir():
         raise ValueError(f"out={str(out)!r} is a file: expected a directory (or a new name)")
     learner = load_config(algo, new["config"], new["hp"])
+    if new["observation"] not in ("output", "state"):
+        raise ValueError(f"observation={new['observation']!r} is invalid: expected 'output' or 'state'")
+    params = make_params(scenario, **dict(new["env"] or {}))  # validate overrides before creating anything
+    check_sizes(params, learner, new["observation"])
+    check_hyperparams(algo, learner["hyperparams"])  # (imports SB3) names and types of hyperparams.NAME
     run = {
         "algo": algo,
         "mode": mode,
@@ -181,13 +292,17 @@ def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, *
         "timesteps": int(timesteps),
         "observation": new["observation"],
         "learner": learner,
-        "versions": versions(("hmrc", "stable-baselines3", "torch", "numpy")),
+        "versions": versions(("hmrc-bench", "stable-baselines3", "torch", "numpy")),
     }
-    make_params(scenario, **run["env"])  # validate overrides before creating anything
+    trainer_class = _trainer_class()
     run_dir = _run_dir(Path(out), run, new["run_name"])
     run_dir.mkdir(parents=True)
-    atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
-    return Trainer(run, run_dir)
+    try:
+        atomic_write(run_dir / "config.yaml", yaml.safe_dump(run, sort_keys=False))
+        return trainer_class(run, run_dir)
+    except BaseException:  # refused (or interrupted) before training: leave no run directory behind
+        remove_dir(run_dir)
+        raise
 
 
 def _run_name(text: str) -> str:
