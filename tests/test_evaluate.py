@@ -45,7 +45,7 @@ def test_ranking_on_paper() -> None:
     ratio = {a: r.summary["J_ratio_mean"] for a, r in res.items()}
     assert ratio["optimum"] == pytest.approx(1.0, abs=1e-9)
     assert res["optimum"].summary["score_mean"] == pytest.approx(1.0, abs=1e-9)
-    assert res["zero"].summary["score_mean"] == pytest.approx(0.0, abs=1e-12)
+    assert res["zero"].summary["score_mean"] == pytest.approx(0.0, abs=1e-9)  # 0 up to rounding: absolute
     assert ratio["optimum"] <= ratio["optimum_output"] + 1e-9
     for baseline in ("zero", "impedance", "load_sharing"):
         assert ratio["optimum_output"] <= ratio[baseline]
@@ -94,7 +94,7 @@ def test_agent_object_is_reused_and_episodes_are_indexed() -> None:
     assert "diag_note" not in res.episodes[0]
     # Each episode of the randomised human is scored against its own optimum.
     assert len({r["J_star"] for r in res.episodes}) == 4
-    assert all(r["score"] == pytest.approx(0.0, abs=1e-12) for r in res.episodes)
+    assert all(r["score"] == pytest.approx(0.0, abs=1e-9) for r in res.episodes)
     # The same seeds replay the same humans.
     again = evaluate(Counter, "randomized_human", seeds=[3, 4], episodes=2, overrides=SHORT, plot=False)
     assert [r["J_star"] for r in again.episodes] == [r["J_star"] for r in res.episodes]
@@ -215,6 +215,36 @@ def test_batched_runner_scores_as_the_episode_runner(scenario: str) -> None:
     zero = lambda obs, start: np.zeros((obs.shape[0], 2))  # noqa: E731
     batch = run_batch(zero, scenario, 3, 5)
     ev = evaluate("zero", scenario, [5, 6, 7], plot=False).summary
-    for key in ("J", "J_ratio", "score", "J_star", "J_zero"):
+    for key in ("J", "J_ratio", "J_star", "J_zero"):  # costs and their ratio: positive, so relative
         assert batch[key] == pytest.approx(ev[f"{key}_mean"], rel=1e-12), key
+    # The zero agent's score is 0 up to rounding, which differs between CPUs: an absolute tolerance
+    # (the score is of order 1; its rounding here is ~1e-12).
+    assert batch["score"] == pytest.approx(ev["score_mean"], abs=1e-9)
     assert batch["J_ratio"] > 1.2  # no help is clearly worse than the optimum (a test that can fail)
+
+
+def test_evaluate_trains_a_learner_as_the_benchmark_does(tmp_path, capsys) -> None:
+    """`hmrc evaluate --agent adp_q` runs the benchmark's cells: it trains (K episodes on seed
+    10000 + s), then scores frozen, and prints the same J/J* and score as `hmrc benchmark` for the
+    same entry, scenario, seeds and budget; with --train-episodes 0 it scores the learner from
+    scratch instead, which is far worse."""
+    from train.benchmark import plan_cells, run_benchmark, summarise
+    from train.benchmark.store import load_result
+
+    cells = plan_cells(["adp_q"], ["paper"], [0, 1], 1, train_episodes=3, curve_points=3)
+    run = run_benchmark(cells, tmp_path / "bench", executor="serial")
+    assert len(run.ran) == 2 and not run.failed
+    bench = summarise(cells, {c.key: load_result(tmp_path / "bench" / "cells", c) for c in cells})[0]
+    argv = ["--agent", "adp_q", "--scenario", "paper", "--seeds", "2", "--no-plot", "--no-progress"]
+    assert main([*argv, "--train-episodes", "3", "--out", str(tmp_path / "ev")]) == 0
+    out = capsys.readouterr().out
+    assert "adp_q @ paper: trained online for 3 episodes per seed (on seed 10000 + s)" in out and "frozen" in out
+    ev = json.loads((tmp_path / "ev" / "paper" / "adp_q" / "summary.json").read_text())["summary"]
+    assert ev["J_ratio_mean"] == pytest.approx(bench["J_ratio_mean"], rel=1e-12)
+    assert ev["score_mean"] == pytest.approx(bench["score_mean"], abs=1e-12)
+    assert ev["train_episodes"] == 3 and ev["phase"] == "frozen after training"
+    assert ev["J_ratio_mean"] < 1.01  # trained: at the optimum (a test that can fail)
+    assert main([*argv, "--train-episodes", "0", "--out", str(tmp_path / "scratch")]) == 0
+    assert "while it learns from scratch" in capsys.readouterr().out
+    scratch = json.loads((tmp_path / "scratch" / "paper" / "adp_q" / "summary.json").read_text())["summary"]
+    assert scratch["J_ratio_mean"] > 1.5

@@ -11,6 +11,12 @@ Command line::
     hmrc evaluate --agent optimum --agent impedance --scenario paper --seeds 5 --out runs/eval
     hmrc evaluate --agent nash --scenario individual_costs --set n_robots=4 --set dt=0.001
 
+A learner entry of the benchmark (``train/benchmark/presets.yaml``: ``adp``, ``adp_q``, ``sb3_ppo``,
+...) is trained before it is scored, by the benchmark's own cells (:func:`train_and_evaluate`): the
+same numbers as ``hmrc benchmark`` for the same entry, scenario, seeds and budget
+(``--train-episodes``, ``--sb3-timesteps``; default the short preset's). ``--train-episodes 0``
+scores an online learner from scratch while it learns.
+
 Per episode, with the episode's own parameters ``p = env.episode_params``:
 
 * ``J``: the episode's summed cost, minus the return (team scenarios: the team cost; individual
@@ -63,7 +69,18 @@ from train.common import (
 )
 from train.plots import plot_trajectory
 
-__all__ = ["EvalResult", "episode_reference", "evaluate", "format_table", "main", "mean_ci", "run_batch", "run_episode"]
+__all__ = [
+    "EvalResult",
+    "episode_reference",
+    "evaluate",
+    "format_table",
+    "learner_entry",
+    "main",
+    "mean_ci",
+    "run_batch",
+    "run_episode",
+    "train_and_evaluate",
+]
 
 AgentSpec = str | Agent | Callable[[], Agent]
 
@@ -379,11 +396,90 @@ def _summarise(
     return s
 
 
+# ----------------------------------------------------------------------------------- learners
+def learner_entry(name: str) -> dict[str, Any] | None:
+    """The benchmark's entry for ``name`` (``train/benchmark/presets.yaml``) if it is a learner
+    (``learner: online`` or ``sb3``), else None: what :func:`train_and_evaluate` trains."""
+    from train.benchmark.plan import load_presets
+
+    spec = load_presets()["entries"].get(name)
+    return spec if spec and spec.get("learner", "none") != "none" else None
+
+
+def train_and_evaluate(
+    entry: str,
+    scenario: str = "paper",
+    seeds: int | Sequence[int] = 1,
+    episodes: int = 1,
+    overrides: dict[str, Any] | None = None,
+    *,
+    train_episodes: int | None = None,
+    sb3_timesteps: int | None = None,
+    agent_kwargs: dict[str, Any] | None = None,
+    plot: bool = True,
+) -> EvalResult:
+    """Train a learner as ``hmrc benchmark`` does, then score it: the benchmark's own cells
+    (:func:`train.benchmark.plan.plan_cells`, :func:`train.benchmark.cell.run_cell`), one per seed,
+    with no learning curve. Seed ``s`` trains on seed ``TRAIN_SEED_OFFSET + s`` (an online learner
+    for ``train_episodes`` episodes, an SB3 entry for ``sb3_timesteps`` env steps; default: the
+    short preset's budgets), then is scored frozen for ``episodes`` episodes from seed ``s``, so
+    the numbers are the benchmark's for the same entry, scenario, seeds and budget.
+
+    ``entry`` is a learner entry of the presets file (:func:`learner_entry`); ``agent_kwargs``
+    update an online entry's keyword arguments. The rows are the evaluation episodes only; the
+    summary adds ``phase`` ("frozen after training"), ``train_episodes`` / ``sb3_timesteps`` and
+    ``train_env_steps`` (mean per seed).
+    """
+    import dataclasses
+
+    from train.benchmark.cell import run_cell
+    from train.benchmark.plan import plan_cells
+
+    if learner_entry(entry) is None:
+        raise ValueError(f"agent {entry!r} is not a learner entry of the benchmark's presets.yaml")
+    overrides = dict(overrides or {})
+    seed_list = list(range(int(seeds))) if isinstance(seeds, int | np.integer) else [int(s) for s in seeds]
+    cells = plan_cells(
+        [entry],
+        [scenario],
+        seed_list,
+        episodes,
+        train_episodes=train_episodes,
+        sb3_timesteps=sb3_timesteps,
+        curve_points=0,
+        overrides=overrides,
+    )
+    if agent_kwargs:
+        if cells[0].learner != "online":
+            raise ValueError(f"--agent-arg is not for {entry!r}: an SB3 entry's learner is set by its presets entry")
+        cells = [dataclasses.replace(c, kwargs={**c.kwargs, **agent_kwargs}) for c in cells]
+    if not plot:
+        cells = [dataclasses.replace(c, record=False) for c in cells]
+    results = [run_cell(c) for c in cells]
+    rows = [{k: v for k, v in r.items() if k != "registry"} for res in results for r in res["rows"]]
+    rows = [r for r in rows if r.pop("phase") == "eval"]
+    summary = _summarise(rows, entry, scenario, overrides, seed_list, episodes)
+    c0 = cells[0]
+    summary["agent_kwargs"] = dict(c0.kwargs)
+    summary["phase"] = "frozen after training" if c0.freeze else "learning on after training"
+    if c0.learner == "online":
+        summary["train_episodes"] = c0.train_episodes
+    else:
+        summary["sb3_timesteps"] = int((c0.sb3 or {})["timesteps"])
+    summary["train_env_steps"] = float(np.mean([res["train_env_steps"] for res in results]))
+    trajectory = results[0]["trajectory"]
+    return EvalResult(entry, scenario, overrides, rows, summary, trajectory)
+
+
 # ----------------------------------------------------------------------------------- output
 def _fmt_ci(mean: float, lo: float, hi: float, spec: str) -> str:
+    def f(x: float) -> str:
+        text = format(x, spec)  # a rounding-level -1e-13 prints as 0, not -0
+        return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
     if math.isnan(lo):
-        return format(mean, spec)
-    return f"{format(mean, spec)} [{format(lo, spec)}, {format(hi, spec)}]"
+        return f(mean)
+    return f"{f(mean)} [{f(lo)}, {f(hi)}]"
 
 
 def format_table(summaries: Sequence[dict[str, Any]]) -> str:
@@ -425,12 +521,18 @@ def _parser() -> argparse.ArgumentParser:
         "all seeds x episodes.",
         epilog="example: hmrc evaluate --agent optimum --agent impedance --scenario paper --seeds 5 --out runs/eval",
     )
+    from train.benchmark.plan import load_presets
+
+    presets = load_presets()
+    short = presets["presets"]["short"]
+    learners = sorted(n for n in presets["entries"] if learner_entry(n))
     ap.add_argument(
         "--agent",
         action="append",
         required=True,
         metavar="NAME",
-        help=f"agent registry name; repeat for several (registered: {', '.join(sorted(AGENTS))})",
+        help=f"agent registry name or benchmark learner entry; repeat for several (registered: "
+        f"{', '.join(sorted(AGENTS))}; learner entries, trained before they are scored: {', '.join(learners)})",
     )
     ap.add_argument(
         "--scenario",
@@ -444,6 +546,25 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed-start", type=int, default=0, metavar="S", help="first seed (default 0)")
     ap.add_argument(
         "--episodes", type=positive_int, default=1, metavar="E", help="episodes per run, agent kept (default 1)"
+    )
+    sb3_default = short.get("sb3_timesteps", 0)
+    sb3_default = sb3_default.get("default", 0) if isinstance(sb3_default, dict) else sb3_default
+    ap.add_argument(
+        "--train-episodes",
+        type=int,
+        default=None,
+        metavar="K",
+        help="a learner entry (e.g. adp_q) first learns online for K episodes per seed, on seed 10000+s, then is "
+        f"scored frozen, as in hmrc benchmark (default: the benchmark's short preset, {short['train_episodes']}); "
+        "0: no training, scored from scratch while it learns",
+    )
+    ap.add_argument(
+        "--sb3-timesteps",
+        type=positive_int,
+        default=None,
+        metavar="T",
+        help=f"an SB3 entry (e.g. sb3_ppo) first trains for T env steps per seed (default: the benchmark's short "
+        f"preset, {sb3_default:,})",
     )
     add_env_overrides(ap, example="--set n_robots=64 --set dt=0.001 --set R=0.01,0.001")
     ap.add_argument(
@@ -495,6 +616,25 @@ def _check_agent_args(name: str, kwargs: dict[str, Any]) -> None:
         raise ValueError("--agent sb3 needs --agent-arg path=DIR: a run or model directory made by hmrc train")
 
 
+def _phase(summary: dict[str, Any]) -> str:
+    """What an evaluated row scores, in one line: built, trained then frozen, or learning."""
+    seeds = summary["seeds"]
+    scored = f"scored on seeds {seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else f"scored on seed {seeds[0]}"
+    scored += f", {summary['episodes_per_seed']} episode(s) each"
+    from train.benchmark.plan import TRAIN_SEED_OFFSET
+
+    phase = summary.get("phase")
+    if phase is None:
+        return f"{scored}, as built"
+    if phase == "while learning, from scratch":
+        return f"{scored}, while it learns from scratch (--train-episodes 0)"
+    if "train_episodes" in summary:
+        budget = f"trained online for {summary['train_episodes']} episodes"
+    else:
+        budget = f"trained for {summary['sb3_timesteps']:,} env steps"
+    return f"{budget} per seed (on seed {TRAIN_SEED_OFFSET} + s), then {scored}, {phase.split(' after')[0]}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """``hmrc evaluate``: run every --agent on every --scenario, print the table, write files."""
     ap = _parser()
@@ -505,10 +645,21 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.seed_start, args.seed_start + args.seeds))
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     # Validate names and options before running anything: a clear message, exit status 2.
+    if args.train_episodes is not None and args.train_episodes < 0:
+        ap.error(f"argument --train-episodes: {args.train_episodes} is invalid: expected an integer >= 0")
+    trained = {}  # agent -> its benchmark entry, if it is trained before it is scored
     try:
         for sc in scenarios:
             parallel_env(sc, **overrides)
         for name in args.agent:
+            entry = learner_entry(name)
+            if entry is not None and not (entry["learner"] == "online" and args.train_episodes == 0):
+                trained[name] = entry
+                if entry["learner"] == "online":
+                    _check_agent_args(entry.get("agent", name), agent_kwargs)
+                continue
+            if entry is not None and entry["learner"] == "sb3":
+                raise ValueError(f"--agent {name} trains an SB3 model; to score a saved one use --agent sb3")
             _check_agent_args(name, agent_kwargs)
             make_agent(name, **agent_kwargs)
     except (ValueError, TypeError, FileNotFoundError) as e:
@@ -517,18 +668,36 @@ def main(argv: list[str] | None = None) -> int:
     for sc in scenarios:
         for name in args.agent:
             out = None if args.out is None else args.out / sc / name
-            res = evaluate(
-                name,
-                sc,
-                seeds,
-                args.episodes,
-                overrides,
-                out,
-                progress,
-                agent_kwargs=agent_kwargs,
-                plot=not args.no_plot,
-            )
+            if name in trained:
+                res = train_and_evaluate(
+                    name,
+                    sc,
+                    seeds,
+                    args.episodes,
+                    overrides,
+                    train_episodes=args.train_episodes,
+                    sb3_timesteps=args.sb3_timesteps,
+                    agent_kwargs=agent_kwargs,
+                    plot=not args.no_plot,
+                )
+                if out is not None:
+                    res.save(out, plot=not args.no_plot)
+            else:
+                res = evaluate(
+                    name,
+                    sc,
+                    seeds,
+                    args.episodes,
+                    overrides,
+                    out,
+                    progress,
+                    agent_kwargs=agent_kwargs,
+                    plot=not args.no_plot,
+                )
+                if learner_entry(name) is not None:
+                    res.summary["phase"] = "while learning, from scratch"
             summaries.append(res.summary)
+            print(f"{name} @ {sc}: {_phase(res.summary)}", flush=True)
     print(format_table(summaries))
     if args.out is not None:
         rows = [{k: v for k, v in s.items() if not isinstance(v, dict | list)} for s in summaries]
