@@ -150,7 +150,8 @@ def test_one_critic_update_reduces_the_hamiltonian_residual_on_a_fixed_sample():
     assert np.all(d[4:-10] == 0)  # observer weights frozen
     sigma = critic_jacobian(zh) @ zd  # E10: sigma = dS2/dz zhat_dot
     cost = zh @ agent._dyn.Qz[0] @ zh + 0.01 * u[0] ** 2 + 0.001 * u[1] ** 2
-    np.testing.assert_allclose(d[-10:], critic_rate(W2, sigma, cost, k5), rtol=1e-12)
+    expected = critic_rate(W2, sigma, cost, k5)  # a component may be ~0: atol on the rate's scale
+    np.testing.assert_allclose(d[-10:], expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
     e0 = critic_residual(W2, sigma, cost)
     e1 = critic_residual(W2 + h * d[-10:], sigma, cost)
     ss = sigma @ sigma

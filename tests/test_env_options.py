@@ -188,7 +188,7 @@ def test_normalize_keeps_the_physics_in_other_units():
     np.testing.assert_allclose(R * s.force**2, R.min() * 10.0**2)  # equal force cost per action unit
     o_si, _ = si.reset(seed=0)
     o_nz, _ = nz.reset(seed=0)
-    np.testing.assert_allclose(o_nz["robot_0"], o_si["robot_0"] / s.obs, rtol=1e-6)
+    np.testing.assert_allclose(o_nz["robot_0"], o_si["robot_0"] / s.obs, rtol=1e-6, atol=1e-9)  # xdot starts at 0
     assert np.abs(o_nz["robot_0"]).max() == pytest.approx(1.0)  # the start distance is the unit
     rng = np.random.default_rng(0)
     for _ in range(40):

@@ -27,7 +27,7 @@ def test_matches_sync_vector_env_through_autoresets(scenario, kwargs):
     assert vec.single_action_space == sync.single_action_space
     o1, i1 = vec.reset(seed=3)
     o2, i2 = sync.reset(seed=3)
-    np.testing.assert_allclose(o1, o2, rtol=1e-6)
+    np.testing.assert_allclose(o1, o2, rtol=1e-6, atol=1e-9)  # xdot, forces start at 0
     same_keys = kwargs.get("info") == "episode"  # else HMRCJointEnv's infos hold every quantity of the step
     assert not same_keys or list(i1) == list(i2)
     rng = np.random.default_rng(0)
@@ -38,7 +38,7 @@ def test_matches_sync_vector_env_through_autoresets(scenario, kwargs):
         for x, y in zip(r1[:4], r2[:4], strict=True):
             np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-8)
         for key in ("J", "J_star", "J_ratio"):
-            np.testing.assert_allclose(r1[4][key], r2[4][key], rtol=1e-9)
+            np.testing.assert_allclose(r1[4][key], r2[4][key], rtol=1e-9, atol=1e-12)  # J is 0 at a reset
         assert not same_keys or list(r1[4]) == list(r2[4])
         truncations += int(r1[3].sum())
     assert truncations == 3 * B
