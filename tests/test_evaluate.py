@@ -36,6 +36,28 @@ def test_mean_ci_against_hand_computed_t_interval() -> None:
     assert all(math.isnan(v) for v in mean_ci([]))
 
 
+def test_bootstrap_ci_is_the_exact_percentile_interval_and_stays_in_range() -> None:
+    from train.evaluate import bootstrap_ci
+
+    # [0, 1]: resampled means 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4 -> 2.5% at 0, 97.5% at 1.
+    assert bootstrap_ci([0.0, 1.0]) == (0.5, 0.0, 1.0)
+    # [0, 0, 1]: means 0, 1/3, 2/3, 1 with probabilities 8, 12, 6, 1 (/27); the CDF reaches 0.975 only at 1,
+    # and at 90% (5%, 95%) the upper end is 2/3 (CDF 26/27 >= 0.95).
+    assert bootstrap_ci([0.0, 0.0, 1.0]) == pytest.approx((1 / 3, 0.0, 1.0), abs=1e-15)
+    assert bootstrap_ci([0.0, 0.0, 1.0], confidence=0.90)[2] == pytest.approx(2 / 3, abs=1e-15)
+    # The issue's three seed scores: a t-interval leaves [.., 1]; the bootstrap stays inside the seeds' range.
+    seeds = [1.0, 1.0, 0.787]
+    m, lo, hi = bootstrap_ci(seeds)
+    assert mean_ci(seeds)[2] > 1.0 and min(seeds) <= lo <= m <= hi <= max(seeds) == 1.0
+    # Large samples: a seeded Monte Carlo, reproducible and close to the normal interval's width.
+    x = np.random.default_rng(1).normal(size=50)
+    b, t = bootstrap_ci(x), mean_ci(x)
+    assert b == bootstrap_ci(x) and b[0] == t[0]
+    assert (b[2] - b[1]) == pytest.approx(t[2] - t[1], rel=0.15)
+    assert bootstrap_ci([2.0, 2.0]) == (2.0, 2.0, 2.0)
+    assert math.isnan(bootstrap_ci([0.7])[1]) and all(math.isnan(v) for v in bootstrap_ci([]))
+
+
 def test_ranking_on_paper() -> None:
     """Full-state optimum (J/J* = 1) <= output-feedback optimum <= every classical baseline."""
     res = {

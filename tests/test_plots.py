@@ -76,7 +76,8 @@ def test_figures_written_as_png_and_svg(tmp_path) -> None:
 
 def test_learning_curves_against_steps_and_wall_clock(tmp_path, monkeypatch) -> None:
     """With wall_time on the points: two panels (env steps, wall clock) sharing a log J/J* axis with
-    readable ticks, each with every learner's frozen median (every point marked), its IQR band, the
+    readable ticks, each with every learner's frozen mean over seeds (every point marked; the tables'
+    statistic), its lowest-to-highest band, the
     faint while-learning trace and the reference line labelled by its kind."""
     import train.plots as tp
 
@@ -92,11 +93,14 @@ def test_learning_curves_against_steps_and_wall_clock(tmp_path, monkeypatch) -> 
     for ax in axes:
         assert ax.get_yscale() == "log"
         lines = {ln.get_label(): ln for ln in ax.get_lines()}
-        med = next(ln for lab, ln in lines.items() if lab == "adp: frozen policy, median and IQR of 3 seeds")
-        assert len(med.get_xdata()) == 6 and med.get_marker() == "o"
+        label = "adp: frozen policy, mean of 3 seeds (band: lowest to highest)"
+        mean = next(ln for lab, ln in lines.items() if lab == label)
+        assert len(mean.get_xdata()) == 6 and mean.get_marker() == "o"
+        expected = [np.mean([pt(i, s)["J_ratio"] for s in range(3)]) for i in range(6)]
+        np.testing.assert_allclose(mean.get_ydata(), expected, rtol=1e-12)  # the mean, not the median
         assert any("while learning (probing on)" in lab for lab in lines)
         assert list(lines[reference_label("Nash equilibrium")].get_ydata()) == [1.0, 1.0]
-        assert len(ax.collections) == 1  # the IQR band
+        assert len(ax.collections) == 1  # the lowest-to-highest band
     assert len([t for t in axes[0].get_yticks() if axes[0].get_ylim()[0] <= t <= axes[0].get_ylim()[1]]) >= 3
 
 

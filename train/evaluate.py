@@ -36,12 +36,15 @@ Runs and seeding: each seed is one run of ``episodes`` episodes. Run ``s`` reset
 so the whole run is reproducible from ``s``); the agent is reset likewise. An agent given by
 registry name or as a factory is built afresh for each run; an :class:`~agents.base.Agent` object
 is reused for every run and episode (learners keep their weights). The summary aggregates every
-episode row: mean and a 95% Student-t interval (:func:`mean_ci`).
+episode row: mean and a 95% bootstrap percentile interval (:func:`bootstrap_ci`), which stays
+within the values' range (a score is at most 1).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import itertools
 import json
 import math
 import sys
@@ -52,6 +55,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import scipy.special
 import scipy.stats
 
 from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
@@ -71,6 +75,7 @@ from train.plots import plot_trajectory
 
 __all__ = [
     "EvalResult",
+    "bootstrap_ci",
     "episode_reference",
     "evaluate",
     "format_table",
@@ -105,6 +110,54 @@ def mean_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, f
     return m, m - half, m + half
 
 
+#: Samples up to this size get the exact bootstrap distribution (every distinct resample, weighted);
+#: larger ones a seeded Monte Carlo of BOOTSTRAP_RESAMPLES resamples.
+BOOTSTRAP_EXACT_MAX = 8
+BOOTSTRAP_RESAMPLES = 4000
+
+
+@functools.cache
+def _resamples(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(index (M, n), weight (M,))``: the bootstrap resamples of n values and their probabilities."""
+    if n <= BOOTSTRAP_EXACT_MAX:  # each multiset once, with its multinomial probability
+        idx = np.array(list(itertools.combinations_with_replacement(range(n), n)), dtype=np.intp)
+        counts = np.stack([(idx == i).sum(axis=1) for i in range(n)], axis=1)
+        log_w = math.lgamma(n + 1) - scipy.special.gammaln(counts + 1).sum(axis=1) - n * math.log(n)
+        return idx, np.exp(log_w)
+    rng = np.random.default_rng(0)  # fixed: the same values give the same interval
+    return rng.integers(0, n, (BOOTSTRAP_RESAMPLES, n)), np.full(BOOTSTRAP_RESAMPLES, 1.0 / BOOTSTRAP_RESAMPLES)
+
+
+def bootstrap_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, float, float]:
+    """``(mean, low, high)``: the mean of the finite values and its bootstrap percentile interval,
+    the ``(1 -/+ confidence)/2`` quantiles of the resampled means (exact for up to
+    :data:`BOOTSTRAP_EXACT_MAX` values, a seeded Monte Carlo beyond). The interval lies within the
+    values' range, so within the quantity's possible range (a score <= 1, say), unlike a t-interval
+    on a few seeds.
+
+    NaNs are dropped; with no finite value all three are NaN, with one the interval is NaN.
+    """
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return math.nan, math.nan, math.nan
+    m = float(x.mean())
+    if x.size == 1:
+        return m, math.nan, math.nan
+    idx, w = _resamples(x.size)
+    means = x[idx].mean(axis=1)
+    order = np.argsort(means, kind="stable")
+    cdf = np.cumsum(w[order]) / w.sum()
+    alpha = (1.0 - confidence) / 2.0
+
+    def quantile(q: float) -> float:  # the smallest resampled mean whose CDF reaches q
+        k = min(int(np.searchsorted(cdf, q - 1e-12)), cdf.size - 1)
+        return float(means[order][k])
+
+    lo, hi = quantile(alpha), quantile(1.0 - alpha)
+    return m, min(lo, m), max(hi, m)
+
+
 @dataclass
 class EvalResult:
     """What :func:`evaluate` measured.
@@ -112,8 +165,9 @@ class EvalResult:
     ``episodes``: one dict per episode (columns in the module docstring), in run order, with its
     ``seed`` and ``episode`` index. ``summary``: ``agent``, ``scenario``, ``overrides``, counts
     and totals, and for every numeric column ``c`` of the rows ``c_mean``, ``c_ci_low``,
-    ``c_ci_high`` (95% t-interval over all episodes). ``trajectory``: arrays of the first run's
-    last episode (``t``, ``x``, ``x_d``, ``x_d1`` of shape ``(T+1, dim)``, ``forces (T, N, dim)``,
+    ``c_ci_high`` (95% bootstrap percentile interval over all episodes, :func:`bootstrap_ci`).
+    ``trajectory``: arrays of the first run's last episode (``t``, ``x``, ``x_d``, ``x_d1`` of shape
+    ``(T+1, dim)``, ``forces (T, N, dim)``,
     ``human_force (T+1, dim)``, ``running_cost (T+1,)``, ``J_star``), or None.
     """
 
@@ -392,7 +446,7 @@ def _summarise(
     peaks = [max(v for k, v in r.items() if k.startswith("peak_force_robot_")) for r in rows]
     columns = [k for k in rows[0] if k not in LABELS and isinstance(rows[0][k], int | float)]
     for c, values in [*((c, [r.get(c) for r in rows]) for c in columns), ("peak_force", peaks)]:
-        s[f"{c}_mean"], s[f"{c}_ci_low"], s[f"{c}_ci_high"] = mean_ci(values)
+        s[f"{c}_mean"], s[f"{c}_ci_low"], s[f"{c}_ci_high"] = bootstrap_ci(values)
     return s
 
 
@@ -483,7 +537,7 @@ def _fmt_ci(mean: float, lo: float, hi: float, spec: str) -> str:
 
 
 def format_table(summaries: Sequence[dict[str, Any]]) -> str:
-    """An aligned text table of summaries (one row each): mean [95% interval] where n > 1."""
+    """An aligned text table of summaries (one row each): mean [95% bootstrap interval] where n > 1."""
     head = ["scenario", "agent", "episodes", "J", "J*", "J/J*", "score", "peak |f| [N]", "env steps", "wall [s]"]
     body = []
     for s in summaries:
@@ -517,7 +571,8 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="hmrc evaluate",
         description="Score agents against the exact optimum of each episode: J, J*, J/J*, the score "
-        "(J_zero - J)/(J_zero - J*), peak forces, wall time and env steps; mean and 95% t-interval over "
+        "(J_zero - J)/(J_zero - J*), peak forces, wall time and env steps; mean and 95% bootstrap percentile "
+        "interval over "
         "all seeds x episodes.",
         epilog="example: hmrc evaluate --agent optimum --agent impedance --scenario paper --seeds 5 --out runs/eval",
     )

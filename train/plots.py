@@ -133,17 +133,18 @@ def save_figure(fig: Any, path: str | Path, dpi: int = 100, formats: Sequence[st
     return out
 
 
-def _quartiles(seeds: list[list[dict[str, float]]], key: str) -> tuple[np.ndarray, ...]:
-    """``x`` (median over seeds of ``key``) and the 25th, 50th and 75th percentiles of J/J* per
-    point index, over the seeds that have that point."""
+def _spread(seeds: list[list[dict[str, float]]], key: str) -> tuple[np.ndarray, ...]:
+    """``x`` (mean over seeds of ``key``) and the minimum, mean and maximum of J/J* over the seeds
+    per point index, over the seeds that have that point (the mean: the statistic of the tables)."""
     n = max(len(cv) for cv in seeds)
     x, q = [], []
     for i in range(n):
         pts = [cv[i] for cv in seeds if i < len(cv) and key in cv[i]]
         if not pts:
             continue
-        x.append(float(np.median([p[key] for p in pts])))
-        q.append(np.nanpercentile([p["J_ratio"] for p in pts], [25, 50, 75]))
+        x.append(float(np.mean([p[key] for p in pts])))
+        j = np.asarray([p["J_ratio"] for p in pts], dtype=float)
+        q.append([np.nanmin(j), np.nanmean(j), np.nanmax(j)])
     qa = np.asarray(q).reshape(-1, 3)
     return np.asarray(x), qa[:, 0], qa[:, 1], qa[:, 2]
 
@@ -159,13 +160,15 @@ def plot_learning_curves(
 ) -> list[Path]:
     """The frozen-evaluation J/J* of every learner against training env steps and, when the points
     carry ``wall_time``, against training wall clock (a second panel): per learner one colour, the
-    median over seeds (every point marked) and the interquartile band; J/J* = 1 is the reference
+    mean over seeds (every point marked; the tables' statistic) and the band from the lowest to the
+    highest seed; J/J* = 1 is the reference
     (optimum, or Nash equilibrium as ``reference_kind`` says), on a log axis with plain-number ticks.
 
     ``curves[label]``: one curve per seed, a list of ``{"env_steps", "J_ratio"[, "wall_time"]}``
     points of the frozen policy. ``learning[label]``: the same for the episodes the learner played
-    while learning (probing on), drawn as a faint dashed median. ``final[label]``: each seed's frozen
-    evaluation after training, ``(env_steps, J_ratio)``, drawn as diamonds (what the tables report).
+    while learning (probing on), drawn as a faint dashed mean. ``final[label]``: each seed's frozen
+    evaluation after training, ``(env_steps, J_ratio)``, drawn as hollow diamonds, and their mean as a
+    filled one (the tables' J/J*).
     Written as PNG and SVG; returns the paths.
     """
     learning, final = learning or {}, final or {}
@@ -183,30 +186,30 @@ def plot_learning_curves(
     ):
         for label, color in colors.items():  # per learner: frozen curve, training episodes, the tables' episodes
             seeds = curves.get(label, [])
-            x, q25, q50, q75 = _quartiles(seeds, key) if seeds else (np.zeros(0),) * 4
+            x, q_lo, q_mean, q_hi = _spread(seeds, key) if seeds else (np.zeros(0),) * 4
             if x.size:
                 n = f"{len(seeds)} seed{'s' if len(seeds) > 1 else ''}"
-                ax.fill_between(x, q25, q75, color=color, alpha=0.2, lw=0)
+                ax.fill_between(x, q_lo, q_hi, color=color, alpha=0.2, lw=0)
                 ax.plot(
                     x,
-                    q50,
+                    q_mean,
                     color=color,
                     lw=1.8,
                     marker="o",
                     ms=4,
-                    label=f"{label}: frozen policy, median and IQR of {n}",
+                    label=f"{label}: frozen policy, mean of {n} (band: lowest to highest)",
                 )
-                values += [*q25, *q75]
-            lx, _, l50, _ = _quartiles(learning[label], key) if learning.get(label) else (np.zeros(0),) * 4
+                values += [*q_lo, *q_hi]
+            lx, _, l_mean, _ = _spread(learning[label], key) if learning.get(label) else (np.zeros(0),) * 4
             if lx.size:
-                lab = f"{label}: its episodes while learning (probing on), median"
-                ax.plot(lx, l50, color=color, ls="--", lw=0.9, alpha=0.5, marker=".", ms=3, label=lab)
-                values += list(l50)
+                lab = f"{label}: its episodes while learning (probing on), mean"
+                ax.plot(lx, l_mean, color=color, ls="--", lw=0.9, alpha=0.5, marker=".", ms=3, label=lab)
+                values += list(l_mean)
             if key == "env_steps" and final.get(label):
                 fx, fy = np.asarray(final[label], dtype=float).T
                 ax.plot(fx, fy, ls="none", marker="D", ms=5, mfc="none", color=color)
-                lab = f"{label}: the tables' evaluation episodes (seeds hollow, median filled)"
-                ax.plot([np.median(fx)], [np.median(fy)], ls="none", marker="D", ms=8, color=color, mec="k", label=lab)
+                lab = f"{label}: the tables' evaluation episodes (each hollow, their mean filled: the tables' J/J*)"
+                ax.plot([np.mean(fx)], [np.mean(fy)], ls="none", marker="D", ms=8, color=color, mec="k", label=lab)
                 values += list(fy)
         ax.axhline(1.0, color="k", ls=":", lw=1.2, label=reference_label(reference_kind), zorder=5)
         ax.set_xlabel(xlabel)

@@ -24,7 +24,8 @@ def reference_kind(cell: Cell) -> str:
 
 def plot_all(plots: Path, cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -> None:
     """Per scenario: ``learning_<scenario>.png/.svg`` (every learner: its frozen evaluations along
-    training against env steps and wall clock, median and IQR over seeds, the online learners'
+    training against env steps and wall clock, mean over seeds (the tables' statistic) and the
+    lowest-to-highest band, the online learners'
     training episodes faintly, and the frozen evaluation the tables report) and
     ``trajectory_<scenario>.png/.svg`` (every agent's recorded episode of the first seed, one row per agent)."""
     plots.mkdir(parents=True, exist_ok=True)
