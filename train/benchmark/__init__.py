@@ -39,7 +39,8 @@ not run again (``--fresh`` starts over). Then it writes, into ``--out`` (default
     README_table.md      all tables, under a header line: exact command, date, machine
     plots/learning_<scenario>.png, plots/trajectory_<scenario>.png   (matplotlib, Agg)
     config.yaml          the resolved configuration: options, entries and every cell with its key
-    versions.json        package versions (importlib.metadata), Python, platform, CPU count
+    versions.json        package versions (importlib.metadata), Python, platform, CPU count, and the
+                         code's git commit and whether its tracked files were modified ("dirty")
     benchmark.log        one line per cell execution (ran / failed / interrupted)
     models/<key>/        the SB3 run directories (on the node that ran the cell)
 

@@ -1,8 +1,10 @@
-"""``index.html``: the results folder on one self-contained page (no network, no scripts): the
-README table's text and tables, and every scenario's figures, referenced by relative path."""
+"""``index.html``: the results folder on one self-contained page (no network, no scripts, no other
+file): a table of contents, the README table's text and tables, and every scenario's figures,
+embedded as ``data:`` URIs, so the page can be mailed or moved on its own."""
 
 from __future__ import annotations
 
+import base64
 import html
 import re
 from pathlib import Path
@@ -12,7 +14,7 @@ __all__ = ["markdown_to_html", "write_page"]
 _CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:1em auto;padding:0 1em;color:#222}
 table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:2px 8px}
 td.num,th.num{text-align:right}code{background:#f4f4f4;padding:0 2px}img{max-width:100%;border:1px solid #eee}
-h3{margin-top:2em}"""
+h3{margin-top:2em}nav ul{columns:3}"""
 
 
 def _inline(text: str) -> str:
@@ -60,21 +62,41 @@ def markdown_to_html(md: str) -> str:
     return "\n".join(out)
 
 
+def _anchor(text: str) -> str:
+    """An ``id`` for a heading: lower case, non-alphanumerics as ``-``."""
+    return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-")
+
+
+def _data_uri(path: Path) -> str:
+    return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+
+
 def write_page(out: Path, readme: str, scenarios: list[str]) -> Path:
-    """Write ``out/index.html``: ``readme`` (README_table.md's text) and, per scenario, the
-    ``plots/`` figures that exist (PNG, each linked to its SVG)."""
-    parts = [markdown_to_html(readme)]
+    """Write ``out/index.html``: a table of contents, ``readme`` (README_table.md's text) and, per
+    scenario, the ``plots/`` PNG figures that exist, embedded (the SVGs stay beside them in
+    ``plots/``)."""
+    body = markdown_to_html(readme)
+    headings = re.findall(r"<h3 id=\"[^\"]*\">(.*?)</h3>", body)
+    body = re.sub(
+        r"<h3 id=\"[^\"]*\">(.*?)</h3>",
+        lambda m: f'<h3 id="{_anchor(re.sub("<[^>]+>", "", m.group(1)))}">{m.group(1)}</h3>',
+        body,
+    )
+    toc = [(_anchor(re.sub("<[^>]+>", "", h)), h) for h in headings]
+    parts = [body]
     for sc in scenarios:
         figs = [p for p in (f"plots/learning_{sc}.png", f"plots/trajectory_{sc}.png") if (out / p).exists()]
         if figs:
-            parts.append(f"<h3>Figures: {html.escape(sc)}</h3>")
+            title = f"Figures: {sc}"
+            toc.append((_anchor(title), html.escape(title)))
+            parts.append(f'<h3 id="{_anchor(title)}">{html.escape(title)}</h3>')
             for p in figs:
-                svg = p[:-4] + ".svg"
-                link = svg if (out / svg).exists() else p
-                parts.append(f'<p><a href="{link}"><img src="{p}" alt="{html.escape(Path(p).stem)}"></a></p>')
+                img = f'<img src="{_data_uri(out / p)}" alt="{html.escape(Path(p).stem)}">'
+                parts.append(f"<figure>{img}<figcaption>{p}</figcaption></figure>")
+    nav = "<nav><h2>Contents</h2><ul>" + "".join(f'<li><a href="#{a}">{h}</a></li>' for a, h in toc) + "</ul></nav>"
     page = (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>hmrc benchmark results</title>'
-        f"<style>{_CSS}</style></head><body>\n<h1>hmrc benchmark results</h1>\n"
+        f"<style>{_CSS}</style></head><body>\n<h1>hmrc benchmark results</h1>\n{nav}\n"
         + "\n".join(parts)
         + "\n</body></html>\n"
     )

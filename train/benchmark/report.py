@@ -22,7 +22,7 @@ from train.benchmark.plots import plot_all
 from train.benchmark.store import load_result
 from train.common import atomic_write, jsonable, versions, write_csv
 
-__all__ = ["render_overview", "render_tables", "summarise", "write_report"]
+__all__ = ["git_state", "render_overview", "render_tables", "summarise", "write_report"]
 
 
 def summarise(cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
@@ -154,6 +154,27 @@ def render_overview(cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -
     return "\n".join(lines) + "\n"
 
 
+def git_state(path: str | Path | None = None) -> dict[str, Any]:
+    """The code's git state for ``versions.json``: ``commit`` (HEAD's hash) and ``dirty`` (tracked
+    files differ from it), of the checkout holding ``path`` (default: this package's); both None
+    outside a git checkout or without git."""
+    import subprocess
+
+    where = Path(path) if path is not None else Path(__file__).resolve().parent
+    try:
+
+        def git(*args: str) -> str:
+            return subprocess.run(
+                ["git", "-C", str(where), *args], capture_output=True, text=True, check=True, timeout=30
+            ).stdout.strip()
+
+        commit = git("rev-parse", "HEAD")
+        dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+    except (OSError, subprocess.SubprocessError):
+        return {"commit": None, "dirty": None}
+    return {"commit": commit, "dirty": dirty}
+
+
 def _machine() -> str:
     return f"{platform.platform()} ({platform.machine()}), {os.cpu_count()} CPUs, Python {platform.python_version()}"
 
@@ -208,7 +229,7 @@ def write_report(
         "cells": [{"key": c.key, **c.to_dict()} for c in cells],
     }
     atomic_write(out / "config.yaml", yaml.safe_dump(jsonable(config), sort_keys=False))
-    atomic_write(out / "versions.json", json.dumps(versions(), indent=2) + "\n")
+    atomic_write(out / "versions.json", json.dumps({**versions(), "git": git_state()}, indent=2) + "\n")
     if plots:
         plot_all(out / "plots", cells, results)
     write_page(out, readme, list(tables))
