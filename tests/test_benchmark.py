@@ -163,13 +163,14 @@ def test_learning_curve_spacing_follows_curve_points() -> None:
     ceil(train_episodes / points) episodes, SB3 an eval_freq of ceil(timesteps / points)."""
     from train.benchmark.plan import curve_evaluations
 
-    short = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0])}
-    assert short["adp"].eval_every == 1 and curve_evaluations(short["adp"]) == short["adp"].train_episodes + 1
+    short = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0])}  # 3 points, 5 episodes
+    # before training and after episodes 2 and 4 (after 5, the last, the point is the first evaluation episode)
+    assert short["adp"].eval_every == 2 and curve_evaluations(short["adp"]) == 3
     steps = short["sb3_ppo"].sb3["timesteps"]
-    assert f"eval_freq={-(-steps // 8)}" in short["sb3_ppo"].sb3["hp"] and short["sb3_ppo"].eval_every == 0
-    assert curve_evaluations(short["sb3_ppo"]) == 2 + 8  # before, every 3,125 steps of 25,000, and at the end
+    assert f"eval_freq={-(-steps // 3)}" in short["sb3_ppo"].sb3["hp"] and short["sb3_ppo"].eval_every == 0
+    assert curve_evaluations(short["sb3_ppo"]) == 2 + 2  # before, every 8,334 steps of 25,000, and at the end
     cs = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0], train_episodes=7, curve_points=3)}
-    assert cs["adp"].eval_every == 3 and curve_evaluations(cs["adp"]) == 1 + 2 + 1  # before, after 3 and 6, and 7
+    assert cs["adp"].eval_every == 3 and curve_evaluations(cs["adp"]) == 1 + 2  # before, after 3 and 6 (7: the eval)
     assert f"eval_freq={-(-steps // 3)}" in cs["sb3_ppo"].sb3["hp"]
     none = bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0], curve_points=0)
     assert [c.eval_every for c in none] == [0, 0] and not any("eval_freq" in h for h in none[1].sb3["hp"])
@@ -275,6 +276,10 @@ def test_learning_curve_leaves_training_unchanged(entry: str) -> None:
     assert len(frozen) == 4 and [p for p in without["learning_curve"] if p["phase"] == "frozen"] == []
     assert frozen[-1]["J_ratio"] == next(r["J_ratio"] for r in with_curve["rows"] if r["phase"] == "eval")
     assert with_curve["curve_wall_time"] > 0 and without["curve_wall_time"] == 0
+    # That last point is taken from the evaluation, not played: it equals the point a deep copy played
+    # after as many training episodes in a longer run (the same training episodes, the same policy).
+    shorter = run_cell(dataclasses.replace(cell, train_episodes=2))
+    assert [p for p in shorter["learning_curve"] if p["phase"] == "frozen"][-1]["J_ratio"] == frozen[2]["J_ratio"]
 
 
 def test_results_folder(process_run: bm.BenchmarkRun, cells: list[bm.Cell]) -> None:
@@ -517,7 +522,9 @@ def test_expected_cost_orders_cells_and_weighs_the_progress_bar(tmp_path: Path, 
     online = dataclasses.replace(base, learner="online", train_episodes=5)
     sb3 = dataclasses.replace(base, learner="sb3", sb3={"timesteps": 25_000})
     assert expected_cost(base) == 2 and expected_cost(online) == 7
-    assert expected_cost(dataclasses.replace(online, eval_every=2)) == 7 + 4  # frozen at 0, 2, 4 and 5 episodes
+    # frozen at 0, 2 and 4 episodes (at 5, the end, the curve takes the first evaluation episode)
+    assert expected_cost(dataclasses.replace(online, eval_every=2)) == 7 + 3
+    assert expected_cost(dataclasses.replace(online, eval_every=1)) == 7 + 5
     assert expected_cost(sb3) == pytest.approx(2 + 25_000 / SB3_STEPS_PER_EPISODE)
     cells = bm.plan_cells("zero,impedance", "paper", 1, 1, overrides=HORIZON)
     run = bm.run_benchmark(cells, tmp_path, executor="serial", progress=True)

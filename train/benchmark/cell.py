@@ -109,10 +109,11 @@ def _train_online(c: Cell, t0: float) -> tuple[Any, list[dict[str, Any]], list[d
     The curve has two kinds of point (``phase``): ``"train"``, every training episode as the learner
     played it (learning and probing on), and ``"frozen"``, before training and every ``c.eval_every``
     training episodes (and after the last): one episode on the cell's evaluation seed of a deep copy
-    of the agent, prepared as the final evaluation prepares it (:func:`_prepared`), so the last frozen
-    point is the first episode the tables report. The copy is played in its own env, so the agent
-    being trained sees exactly the episodes and random streams it would without the curve.
-    ``wall_time`` is the training wall clock since ``t0``, the curve's own evaluations excluded.
+    of the agent, prepared as the final evaluation prepares it (:func:`_prepared`). The copy is played
+    in its own env, so the agent being trained sees exactly the episodes and random streams it would
+    without the curve. The point after the last episode would be the first episode the tables report
+    (the same policy on the same seed), so it is not played here: :func:`run_cell` adds it from that
+    episode. ``wall_time`` is the training wall clock since ``t0``, the curve's own evaluations excluded.
     """
     from agents import make_agent
     from train.evaluate import evaluate
@@ -134,7 +135,7 @@ def _train_online(c: Cell, t0: float) -> tuple[Any, list[dict[str, Any]], list[d
     def on_episode(ag: Any, row: dict[str, Any]) -> None:
         point("train", row["total_env_steps"], row, time.perf_counter() - t0 - spent)
         k = row["episode"] + 1
-        if c.eval_every and (k % c.eval_every == 0 or k == c.train_episodes):
+        if c.eval_every and k % c.eval_every == 0 and k < c.train_episodes:
             frozen(ag, row["total_env_steps"])
 
     if c.eval_every:
@@ -201,6 +202,10 @@ def run_cell(cell: Cell | dict[str, Any], models_dir: str | None = None) -> dict
         agent_kwargs=None if agent is not None else c.kwargs,
         plot=c.record,
     )
+    if c.learner == "online" and c.eval_every:  # the curve's last point: the first evaluation episode
+        curve.append(
+            {"phase": "frozen", "env_steps": train_steps, "wall_time": t_train, **{k: ev.episodes[0][k] for k in KEEP}}
+        )
     rows += [{**r, "phase": "eval"} for r in ev.episodes]
     if agent is not None:
         diagnostics = _scalars(agent.diagnostics())

@@ -115,13 +115,14 @@ def expected_cost(cell: Cell) -> float:
 
 
 def curve_evaluations(cell: Cell) -> int:
-    """The frozen evaluations of a learner's learning curve: online, one episode before training,
-    one every ``eval_every`` training episodes and one after the last; SB3, with ``eval_freq`` in its
+    """The frozen evaluations of a learner's learning curve: online, one episode before training and
+    one every ``eval_every`` training episodes before the last (the point after the last is the first
+    evaluation episode, not played again); SB3, with ``eval_freq`` in its
     ``hp``, one before, about one per ``eval_freq`` steps and one at the end (each a batch of a few
     episodes, costing about one ParallelEnv episode). 0 without a curve."""
     if cell.learner == "online" and cell.eval_every:
         k, every = cell.train_episodes, cell.eval_every
-        return 1 + k // every + (k % every != 0)
+        return 1 + (k - 1) // every
     hp = dict(h.split("=", 1) for h in (cell.sb3 or {}).get("hp", []) if "=" in h)
     if cell.learner == "sb3" and "eval_freq" in hp:
         return 2 + int(cell.sb3["timesteps"]) // max(1, int(hp["eval_freq"]))

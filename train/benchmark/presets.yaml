@@ -38,7 +38,7 @@ entries:
   sb3_td3: {agent: sb3, learner: sb3, algo: td3, mode: centralised}
 
 presets:
-  # The default: every default agent on every scenario, 3 seeds, in under 5 minutes on 2 cores.
+  # The default: every default agent on every scenario, 3 seeds, in under 4 minutes on 2 idle cores.
   # Learners get tiny budgets (ADP: 5 episodes = 4,000 env steps; PPO: 25k env steps, a few seconds):
   # enough to show where they stand early on, not what they can reach (see --full).
   short:
@@ -49,7 +49,10 @@ presets:
     episodes: 2
     train_episodes: 5
     sb3_timesteps: 25000
-    curve_points: 8  # ADP: every episode (6 points); PPO: every 3,125 steps (9 points, ~1 CPU s each)
+    # ADP: before training, after episodes 2 and 4, and the evaluation after 5 (4 points); PPO: every
+    # 8,334 steps (4 points, ~0.6 CPU s each). Each point costs an evaluation: 8 points took a third
+    # of the preset's CPU time.
+    curve_points: 3
   # `--full`: the published table. About 4 hours of CPU on 2 cores (SAC is bound by gradient steps,
   # ~40/s on this kind of CPU, hence its smaller budget); meant for `--executor ray --address ...`.
   full:
