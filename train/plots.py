@@ -281,8 +281,10 @@ def plot_trajectories(
     d = ref["x"].shape[1]
     mag = _magnitude(d)
     bar = "" if d == 1 else "|"
-    fig = new_figure((11, 0.3 + 1.45 * len(labels)))
+    height = 0.3 + 1.45 * len(labels)
+    fig = new_figure((11, height), layout=None)  # a regular grid: fixed margins, no layout solve
     axes = fig.subplots(len(labels), 3, sharex=True, squeeze=False)
+    fig.subplots_adjust(left=0.08, right=0.99, top=1 - 0.6 / height, bottom=0.45 / height, wspace=0.28, hspace=0.12)
     trs = list(trajectories.values())
     pos = [np.concatenate([mag(tr[k]) for k in ("x", "x_d", "x_d1")]) for tr in trs]
     frc = [np.concatenate([mag(tr["human_force"]), mag(tr["forces"].sum(axis=1))]) for tr in trs]
