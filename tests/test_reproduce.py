@@ -47,7 +47,7 @@ def test_adp_comparison_plots_the_real_per_episode_ratios(tmp_path, monkeypatch)
         return real_save(fig, path, **kwargs)
 
     monkeypatch.setattr(plots, "save_figure", spy)
-    paths = plots.plot_adp_comparison(curves, frozen, tmp_path / "cmp.png")
+    paths = plots.plot_adp_comparison(curves, frozen, tmp_path / "cmp.png", seed=0)
     assert sorted(p.suffix for p in paths) == [".png", ".svg"]
     assert all(p.is_file() and p.stat().st_size > 1000 for p in paths)
     ax = saved["fig"].axes[0]
@@ -57,5 +57,6 @@ def test_adp_comparison_plots_the_real_per_episode_ratios(tmp_path, monkeypatch)
         assert np.array_equal(lines[name].get_xdata(), np.arange(1, 8))
         star = next(ln for label, ln in lines.items() if label.startswith(f"{name} frozen"))
         assert star.get_ydata()[0] == frozen[name] and star.get_xdata()[0] == 8
-    assert ax.get_yscale() == "log"
+    assert ax.get_yscale() == "log" and "(log scale)" in ax.get_ylabel()
+    assert "one run, seed 0" in ax.get_title()  # one seed, and it says so
     assert any(np.all(np.asarray(ln.get_ydata()) == 1.0) for ln in ax.get_lines())  # the optimum line

@@ -441,11 +441,14 @@ def plot_adp_comparison(
     path: str | Path,
     scenario: str = "paper",
     notes: dict[str, str] | None = None,
+    *,
+    seed: int | None = None,
 ) -> list[Path]:
     """J/J* per episode of each ADP agent's online run (one line per agent, log y, the optimum line
     at 1), and each agent's frozen J/J* after the run as a star one episode to the right of its
-    curve. ``notes`` adds a few words per agent to its legend entry (its budget, say). Writes PNG
-    and SVG (:func:`save_figure`)."""
+    curve. It plots one run per agent, of ``seed``, and says so in its title (a table of means over
+    seeds is a different statistic). ``notes`` adds a few words per agent to its legend entry (its
+    budget, say). Writes PNG and SVG (:func:`save_figure`)."""
     fig = new_figure((8, 5.5))
     ax = fig.subplots()
     values = [v for c in curves.values() for v in c] + list(frozen.values())
@@ -472,8 +475,9 @@ def plot_adp_comparison(
     ax.set_ylim(lo / 1.05, hi * 1.05)
     log_ticks(ax, lo / 1.05, hi * 1.05)
     ax.set_xlabel("episode of the online run (the agent keeps what it learned across episodes)")
-    ax.set_ylabel("J / J* per episode [1]")
+    ax.set_ylabel("J / J* per episode [1] (log scale)")
     ax.grid(True, which="major", axis="y", color="0.9", lw=0.6)
     fig.legend(fontsize=7.5, loc="outside lower center", ncol=2)
-    ax.set_title(f"The ADP agents learning on {scenario}: J/J* per episode (stars: frozen, after the run)")
+    run = "one run" if seed is None else f"one run, seed {seed}"
+    ax.set_title(f"The ADP agents learning on {scenario} ({run}): J/J* per episode (stars: frozen, after the run)")
     return save_figure(fig, path, dpi=110)

@@ -336,7 +336,12 @@ def main(argv: list[str] | None = None) -> int:
             n_q = cmp["adp_q_training_episodes"]
             notes = {"adp_q": f"learns for {n_q} episodes, then plays frozen"}
             paths = plot_adp_comparison(
-                cmp["episode_J_ratio"], cmp["frozen_J_ratio"], args.out / COMPARE_FIGURE, COMPARE_SCENARIO, notes
+                cmp["episode_J_ratio"],
+                cmp["frozen_J_ratio"],
+                args.out / COMPARE_FIGURE,
+                COMPARE_SCENARIO,
+                notes,
+                seed=args.seed,
             )
             cmp["figures"] = [str(p) for p in paths]
         frozen = ", ".join(f"{k} {v:.5g}" for k, v in cmp["frozen_J_ratio"].items())
