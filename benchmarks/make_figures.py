@@ -4,8 +4,9 @@
     python benchmarks/make_figures.py --summary R/summary.csv --out docs/img
 
 * ``docs/img/scene.png``: three frames of the scene (``hmrc_v0``'s ``rgb_array`` rendering, pygame)
-  along one episode of the exact optimum on ``--scene-scenario``: the object, the human and the
-  robots with their force arrows, the human's reference ``x_d`` and the robots' ``x_d1``;
+  along one episode (seed 0) of the exact optimum on ``--scene-scenario`` (default ``paper``, the
+  default scenario: the object starts 0.2 m from the target): the object, the human and the robots
+  with their force arrows, the human's reference ``x_d`` and the robots' ``x_d1``;
 * ``docs/img/results.png`` (and ``.svg``): J/J* of every agent on every scenario from a benchmark's
   ``summary.csv`` (``hmrc benchmark`` writes it), on a log colour scale centred on 1.
 """
@@ -26,7 +27,7 @@ from train.plots import new_figure, save_figure
 SCENE_TIMES = (0.0, 0.4, 1.5)  # [s]: the start, the robots pushing hardest, settling
 
 
-def scene(out: Path, scenario: str = "randomized_human", seed: int = 0) -> Path:
+def scene(out: Path, scenario: str = "paper", seed: int = 0) -> Path:
     """Frames of the optimum's episode at :data:`SCENE_TIMES`, stacked, as ``out/scene.png``."""
     import matplotlib.image
 
@@ -56,9 +57,14 @@ def scene(out: Path, scenario: str = "randomized_human", seed: int = 0) -> Path:
     return path
 
 
-def _read_summary(path: Path) -> dict[tuple[str, str], float]:
+def _read_summary(path: Path) -> tuple[dict[tuple[str, str], float], str]:
+    """J/J* per (agent, scenario), and the samples behind each mean ("3 seeds x 2 episodes")."""
     with path.open() as f:
-        return {(r["agent"], r["scenario"]): float(r["J_ratio_mean"] or "nan") for r in csv.DictReader(f)}
+        rows = list(csv.DictReader(f))
+    data = {(r["agent"], r["scenario"]): float(r["J_ratio_mean"] or "nan") for r in rows}
+    sizes = {(int(r["seeds"]), int(r["episodes"]) // max(1, int(r["seeds"]))) for r in rows}
+    samples = " or ".join(f"{s} seeds x {e} episodes" for s, e in sorted(sizes))
+    return data, samples
 
 
 def results(out: Path, summary: Path) -> list[Path]:
@@ -67,7 +73,7 @@ def results(out: Path, summary: Path) -> list[Path]:
 
     from hmrc_env import make_params
 
-    data = _read_summary(summary)
+    data, samples = _read_summary(summary)
     agents = list(dict.fromkeys(a for a, _ in data))
     scen = list(dict.fromkeys(s for _, s in data))
     J = np.array([[data.get((a, s), math.nan) for s in scen] for a in agents])
@@ -92,7 +98,7 @@ def results(out: Path, summary: Path) -> list[Path]:
     ticks = [v for v in cands if abs(math.log10(v)) <= span]
     cb.set_ticks([math.log10(v) for v in ticks], labels=[f"{v:g}" for v in ticks])
     cb.set_label("J / J*  (log scale; 1 = the reference)")
-    ax.set_title("J/J* per agent and scenario\n(mean over seeds and episodes; white = 1, the reference)", fontsize=10)
+    ax.set_title(f"J/J* per agent and scenario: the mean of {samples}\n(white = 1, the reference)", fontsize=10)
     return save_figure(fig, out / "results.png", dpi=100)
 
 
@@ -102,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--summary", type=Path, default=Path("results/summary.csv"), help="a benchmark's summary.csv")
     ap.add_argument("--out", type=Path, default=Path("docs/img"), help="output folder (default docs/img)")
-    ap.add_argument("--scene-scenario", default="randomized_human", help="scenario of the scene frames")
+    ap.add_argument("--scene-scenario", default="paper", help="scenario of the scene frames (default paper)")
     ap.add_argument("--only", choices=("scene", "results"), help="make one of the two")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)

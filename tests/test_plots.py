@@ -115,11 +115,25 @@ def _make_figures():
     return mod
 
 
+def _summary(tmp_path):
+    summary = tmp_path / "summary.csv"
+    rows = ["agent,scenario,seeds,episodes,J_ratio_mean", "zero,paper,3,6,2.27", "optimum,paper,3,6,1.0"]
+    rows += ["zero,individual_costs,3,6,2.1", "adp,paper,3,6,83.7", "optimum,individual_costs,3,6,"]
+    summary.write_text("\n".join(rows) + "\n")
+    return summary
+
+
+def test_results_picture_states_its_samples(tmp_path) -> None:
+    mf = _make_figures()
+    data, samples = mf._read_summary(_summary(tmp_path))
+    assert samples == "3 seeds x 2 episodes" and data[("adp", "paper")] == 83.7
+    assert mf.main(["--summary", str(_summary(tmp_path)), "--out", str(tmp_path / "img"), "--only", "results"]) == 0
+    assert (tmp_path / "img" / "results.png").read_bytes()[:4] == b"\x89PNG"
+
+
 def test_readme_pictures_are_small_pngs(tmp_path) -> None:
     pytest.importorskip("pygame")
-    summary = tmp_path / "summary.csv"
-    rows = ["agent,scenario,J_ratio_mean", "zero,paper,2.27", "optimum,paper,1.0", "zero,individual_costs,2.1"]
-    summary.write_text("\n".join([*rows, "adp,paper,83.7", "optimum,individual_costs,"]) + "\n")
+    summary = _summary(tmp_path)
     assert _make_figures().main(["--summary", str(summary), "--out", str(tmp_path / "img")]) == 0
     for name in ("scene.png", "results.png"):
         p = tmp_path / "img" / name
