@@ -41,6 +41,7 @@ import gymnasium
 import numpy as np
 from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.stacked_observations import StackedObservations
 
@@ -301,9 +302,29 @@ class Controller:
     def __call__(self, obs: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
         """Forces [N] ``(B, N dim)`` (``(B, dim)`` for layout ``"robot"``) for raw observations."""
         B = np.shape(obs)[0]
-        act, _ = self.model.predict(self.features(obs, episode_start), deterministic=self.deterministic)
+        act = _predict(self.model, self.features(obs, episode_start), self.deterministic)
         forces = np.clip(act, -1.0, 1.0).astype(np.float64) * self.action_scale
         return forces.reshape(B, -1)
+
+
+def _predict(model: BaseAlgorithm | BasePolicy, obs: np.ndarray, deterministic: bool) -> np.ndarray:
+    """``model.predict(obs, deterministic)[0]`` (an algorithm or its policy) for a batch of Box
+    observations and a Box action
+    space, the same operations in the same order, but switching the policy to evaluation mode only
+    when it is not in it already: ``predict`` walks every module to do that at each call, a third of
+    an evaluation step's time."""
+    import torch
+
+    policy = model if isinstance(model, BasePolicy) else model.policy
+    if policy.training:
+        policy.set_training_mode(False)
+    obs_tensor, _ = policy.obs_to_tensor(obs)
+    with torch.no_grad():
+        actions = policy._predict(obs_tensor, deterministic=deterministic)
+    actions = actions.cpu().numpy().reshape((-1, *policy.action_space.shape))
+    if policy.squash_output:
+        return policy.unscale_action(actions)
+    return np.clip(actions, policy.action_space.low, policy.action_space.high)
 
 
 def frozen_vecnorm(venv: VecEnv | None) -> VecNormalize | None:
