@@ -163,12 +163,12 @@ def test_learning_curve_spacing_follows_curve_points() -> None:
     ceil(train_episodes / points) episodes, SB3 an eval_freq of ceil(timesteps / points)."""
     from train.benchmark.plan import curve_evaluations
 
-    short = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0])}  # 3 points, 5 episodes
-    # before training and after episodes 2 and 4 (after 5, the last, the point is the first evaluation episode)
-    assert short["adp"].eval_every == 2 and curve_evaluations(short["adp"]) == 3
+    short = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0])}  # 2 points, 5 episodes
+    # before training and after episode 3 (after 5, the last, the point is the first evaluation episode)
+    assert short["adp"].eval_every == 3 and curve_evaluations(short["adp"]) == 2
     steps = short["sb3_ppo"].sb3["timesteps"]
-    assert f"eval_freq={-(-steps // 3)}" in short["sb3_ppo"].sb3["hp"] and short["sb3_ppo"].eval_every == 0
-    assert curve_evaluations(short["sb3_ppo"]) == 2 + 2  # before, every 8,334 steps of 25,000, and at the end
+    assert f"eval_freq={-(-steps // 2)}" in short["sb3_ppo"].sb3["hp"] and short["sb3_ppo"].eval_every == 0
+    assert curve_evaluations(short["sb3_ppo"]) == 2 + 2  # before, every 12,500 steps of 25,000, and at the end
     cs = {c.entry: c for c in bm.plan_cells(["adp", "sb3_ppo"], ["paper"], [0], train_episodes=7, curve_points=3)}
     assert cs["adp"].eval_every == 3 and curve_evaluations(cs["adp"]) == 1 + 2  # before, after 3 and 6 (7: the eval)
     assert f"eval_freq={-(-steps // 3)}" in cs["sb3_ppo"].sb3["hp"]

@@ -49,10 +49,10 @@ presets:
     episodes: 2
     train_episodes: 5
     sb3_timesteps: 25000
-    # ADP: before training, after episodes 2 and 4, and the evaluation after 5 (4 points); PPO: every
-    # 8,334 steps (4 points, ~0.6 CPU s each). Each point costs an evaluation: 8 points took a third
-    # of the preset's CPU time.
-    curve_points: 3
+    # ADP: before training, after episode 3, and the evaluation after 5 (with the 5 training
+    # episodes themselves); PPO: every 12,500 steps (3 points). Each frozen point costs an evaluation
+    # episode (8 points took a third of the preset's CPU time).
+    curve_points: 2
   # `--full`: the published table. About 4 hours of CPU on 2 cores (SAC is bound by gradient steps,
   # ~40/s on this kind of CPU, hence its smaller budget); meant for `--executor ray --address ...`.
   full:
