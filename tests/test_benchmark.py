@@ -266,7 +266,7 @@ def test_learning_curve_leaves_training_unchanged(entry: str) -> None:
     bit-identical, and the curve's last frozen point is the tables' first evaluation episode."""
     from train.benchmark.cell import run_cell
 
-    cell = bm.plan_cells([entry], ["randomized_human"], [1], 2, train_episodes=3, overrides=HORIZON)[0]
+    cell = bm.plan_cells([entry], ["randomized_human"], [1], 2, train_episodes=3, curve_points=3, overrides=HORIZON)[0]
     assert cell.eval_every == 1
     with_curve = run_cell(cell)
     without = run_cell(dataclasses.replace(cell, eval_every=0))

@@ -14,7 +14,7 @@ from agents.base import Agent, EnvConfig, Transition
 from hmrc_env import make_params
 from hmrc_env.optimum import reference_cost
 from train.common import parse_value
-from train.evaluate import evaluate, format_table, main, mean_ci
+from train.evaluate import bootstrap_ci, evaluate, format_table, main, mean_ci
 
 SHORT = {"dt": 0.05, "horizon": 2.0}  # 40 steps: the evaluator's logic, cheaply
 
@@ -37,8 +37,6 @@ def test_mean_ci_against_hand_computed_t_interval() -> None:
 
 
 def test_bootstrap_ci_is_the_exact_percentile_interval_and_stays_in_range() -> None:
-    from train.evaluate import bootstrap_ci
-
     # [0, 1]: resampled means 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4 -> 2.5% at 0, 97.5% at 1.
     assert bootstrap_ci([0.0, 1.0]) == (0.5, 0.0, 1.0)
     # [0, 0, 1]: means 0, 1/3, 2/3, 1 with probabilities 8, 12, 6, 1 (/27); the CDF reaches 0.975 only at 1,
@@ -123,7 +121,9 @@ def test_agent_object_is_reused_and_episodes_are_indexed() -> None:
     s = res.summary
     assert s["n_episodes"] == 4 and s["total_env_steps"] == 160
     assert s["J_mean"] == pytest.approx(np.mean([r["J"] for r in res.episodes]))
-    assert (s["J_ci_low"], s["J_ci_high"]) == pytest.approx(mean_ci([r["J"] for r in res.episodes])[1:])
+    J = [r["J"] for r in res.episodes]  # the interval: the bootstrap's, inside the values' range
+    assert (s["J_ci_low"], s["J_ci_high"]) == pytest.approx(bootstrap_ci(J)[1:], rel=1e-12)
+    assert min(J) <= s["J_ci_low"] <= s["J_mean"] <= s["J_ci_high"] <= max(J)
 
 
 def test_factory_and_name_build_a_fresh_agent_per_seed() -> None:
