@@ -187,6 +187,7 @@ def test_cli_help_documents_every_option(capsys) -> None:
     text = capsys.readouterr().out
     for option in ("--agent", "--scenario", "--seeds", "--seed-start", "--episodes", "--set", "--agent-arg", "--out"):
         assert option in text
+    assert "--train-episodes" in text and "--sb3-timesteps" in text and "sb3_ppo" in text  # learners train first
     assert "--no-plot" in text and "--progress" in text and "optimum_output" in text and "randomized_human" in text
 
 

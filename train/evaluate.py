@@ -685,8 +685,8 @@ def _phase(summary: dict[str, Any]) -> str:
         return f"{scored}, while it learns from scratch (--train-episodes 0)"
     if "train_episodes" in summary:
         budget = f"trained online for {summary['train_episodes']} episodes"
-    else:
-        budget = f"trained for {summary['sb3_timesteps']:,} env steps"
+    else:  # SB3 rounds the budget up to whole rollouts
+        budget = f"trained for {int(summary['train_env_steps']):,} env steps (budget {summary['sb3_timesteps']:,})"
     return f"{budget} per seed (on seed {TRAIN_SEED_OFFSET} + s), then {scored}, {phase.split(' after')[0]}"
 
 
@@ -712,6 +712,8 @@ def main(argv: list[str] | None = None) -> int:
                 trained[name] = entry
                 if entry["learner"] == "online":
                     _check_agent_args(entry.get("agent", name), agent_kwargs)
+                elif agent_kwargs:
+                    raise ValueError(f"--agent-arg is not for {name!r}: its learner is set by its presets entry")
                 continue
             if entry is not None and entry["learner"] == "sb3":
                 raise ValueError(f"--agent {name} trains an SB3 model; to score a saved one use --agent sb3")
