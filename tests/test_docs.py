@@ -31,3 +31,20 @@ def test_cited_section_exists(source, page, title):
     assert doc.is_file(), f"{source} cites docs/{page}, which does not exist"
     headings = {m.strip() for m in re.findall(r"^#{1,6} (.+)$", doc.read_text(encoding="utf-8"), flags=re.M)}
     assert title in headings, f'{source} cites docs/{page} ("{title}"); its sections are {sorted(headings)}'
+
+
+def test_license_and_citation():
+    """The licence the package declares is the LICENSE file's, and CITATION.cff cites the project
+    and, as a reference, the paper it implements (Liu & Ge)."""
+    import yaml
+
+    text = (ROOT / "LICENSE").read_text(encoding="utf-8")
+    assert text.startswith("MIT License") and "Copyright (c) 2026 The HMRC authors" in text
+    pyproject = (ROOT / "pyproject.toml").read_text(encoding="utf-8")  # (tomllib is Python >= 3.11)
+    assert re.search(r'^license = \{ text = "MIT" \}$', pyproject, flags=re.M)
+    version = re.search(r'^version = "([^"]+)"$', pyproject, flags=re.M).group(1)
+    cff = yaml.safe_load((ROOT / "CITATION.cff").read_text(encoding="utf-8"))
+    assert cff["cff-version"] == "1.2.0" and cff["license"] == "MIT" and cff["version"] == version
+    (paper,) = cff["references"]
+    assert paper["title"].startswith("Optimized Control for Human-Multi-Robot Collaboration")
+    assert [a["family-names"] for a in paper["authors"]] == ["Liu", "Ge"]
