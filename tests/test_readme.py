@@ -1,30 +1,51 @@
-"""The README's Python examples run as written."""
+"""The README is a front page whose examples run as written, whose links and pictures exist, and
+whose quick start prints what it says; the agent example of docs/usage.md is a working agent."""
 
 import re
 from pathlib import Path
 
 import numpy as np
 
-README = (Path(__file__).resolve().parents[1] / "README.md").read_text()
-BLOCKS = re.findall(r"```python\n(.*?)```", README, flags=re.S)
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text()
+USAGE = (ROOT / "docs" / "usage.md").read_text()
 
 
-def _block(marker: str) -> str:
-    (code,) = [b for b in BLOCKS if marker in b]
+def _block(marker: str, text: str = README) -> str:
+    (code,) = [b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if marker in b]
     return "\n".join(line[3:] if line.startswith("   ") else line for line in code.splitlines())
 
 
-def test_usage_example_runs_and_returns_a_cost(capsys):
+def test_quick_start_prints_the_numbers_it_shows(capsys):
+    """Seeded: the printed J, J* and J/J* are the ones in the block's last comment."""
+    code = _block('parallel_env("paper"')
     ns: dict = {}
-    exec(_block('parallel_env("paper"'), ns)
-    assert ns["J"] > 0 and "J = " in capsys.readouterr().out
+    exec(code, ns)
+    printed = capsys.readouterr().out.strip()
+    shown = re.search(r"^# (J = .*?J/J\* = [\d.]+)", code, flags=re.M).group(1)
+    assert printed == shown
+    assert ns["info"]["J_ratio"] > 1.0 and ns["info"]["J_star"] > 0
+
+
+def test_readme_is_a_front_page_whose_links_and_pictures_exist():
+    assert len(README.splitlines()) <= 200
+    targets = re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", README)
+    local = [t for t in targets if not t.startswith("http")]
+    assert "docs/img/scene.png" in local and "docs/img/results.png" in local
+    for page in ("results", "performance", "design", "integrations", "adp", "adp_q", "sb3"):
+        assert f"docs/{page}.md" in local, page
+    for t in local:
+        assert (ROOT / t).exists(), t
+    # the set-up commands keep the CPU torch pin first
+    for cmd in re.findall(r"```bash\n(.*?)```", README, flags=re.S):
+        assert cmd.index("pip install torch==2.13.0") < cmd.index('pip install -e ".[all]"')
 
 
 def test_how_to_add_an_agent_example_is_a_working_agent():
     from train.evaluate import evaluate
 
     ns: dict = {}
-    exec(_block("class MyAgent(Agent)"), ns)
+    exec(_block("class MyAgent(Agent)", USAGE), ns)
     res = evaluate(ns["MyAgent"](), "paper", seeds=1, plot=False)
     ratio = res.episodes[0]["J_ratio"]
     assert np.isfinite(ratio) and 1.0 <= ratio < 2.27  # it helps, and cannot beat the optimum
