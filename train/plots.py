@@ -479,5 +479,5 @@ def plot_adp_comparison(
     ax.grid(True, which="major", axis="y", color="0.9", lw=0.6)
     fig.legend(fontsize=7.5, loc="outside lower center", ncol=2)
     run = "one run" if seed is None else f"one run, seed {seed}"
-    ax.set_title(f"The ADP agents learning on {scenario} ({run}): J/J* per episode (stars: frozen, after the run)")
+    ax.set_title(f"The ADP agents learning on {scenario} ({run})\nJ/J* per episode; stars: frozen, after the run")
     return save_figure(fig, path, dpi=110)
