@@ -1,4 +1,4 @@
-"""Rendering of ``hmrc_v0`` with pygame (imported lazily: ``pip install "hmrc[render]"``).
+"""Rendering of ``hmrc_v0`` with pygame (imported lazily: ``pip install -e ".[render]"`` from the checkout).
 
 A top view: the object (grey disc), the human (blue) with its force arrow, the robots (orange)
 around the object with their force arrows, the human's reference ``x_d`` (blue tick), the
@@ -35,7 +35,7 @@ class Renderer:
         try:
             import pygame
         except ImportError as e:  # pragma: no cover - depends on the install
-            raise ImportError('rendering needs pygame: pip install "hmrc[render]"') from e
+            raise ImportError('rendering needs pygame: pip install -e ".[render]" (from the checkout)') from e
         self.pg = pygame
         self.mode, self.fps, self.p = mode, fps, params
         if mode == "human":

@@ -55,11 +55,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.special
-import scipy.stats
 
 from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
 from hmrc_env import parallel_env, scenario_names
+from hmrc_env.limits import check_optimum_memory
 from hmrc_env.optimum import Reference, cached_reference, reference, score
 from hmrc_env.params import HMRCParams
 from train.common import (
@@ -106,6 +105,8 @@ def mean_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, f
     m = float(x.mean())
     if x.size == 1:
         return m, math.nan, math.nan
+    import scipy.stats  # here: its import takes seconds, which a refused command never needs
+
     half = float(scipy.stats.t.ppf(0.5 + confidence / 2.0, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
     return m, m - half, m + half
 
@@ -122,7 +123,8 @@ def _resamples(n: int) -> tuple[np.ndarray, np.ndarray]:
     if n <= BOOTSTRAP_EXACT_MAX:  # each multiset once, with its multinomial probability
         idx = np.array(list(itertools.combinations_with_replacement(range(n), n)), dtype=np.intp)
         counts = np.stack([(idx == i).sum(axis=1) for i in range(n)], axis=1)
-        log_w = math.lgamma(n + 1) - scipy.special.gammaln(counts + 1).sum(axis=1) - n * math.log(n)
+        log_factorial = np.array([math.lgamma(k + 1) for k in range(n + 1)])
+        log_w = math.lgamma(n + 1) - log_factorial[counts].sum(axis=1) - n * math.log(n)
         return idx, np.exp(log_w)
     rng = np.random.default_rng(0)  # fixed: the same values give the same interval
     return rng.integers(0, n, (BOOTSTRAP_RESAMPLES, n)), np.full(BOOTSTRAP_RESAMPLES, 1.0 / BOOTSTRAP_RESAMPLES)
@@ -705,7 +707,7 @@ def main(argv: list[str] | None = None) -> int:
     trained = {}  # agent -> its benchmark entry, if it is trained before it is scored
     try:
         for sc in scenarios:
-            parallel_env(sc, **overrides)
+            check_optimum_memory(parallel_env(sc, **overrides).params)  # every score needs J*: sizes first
         for name in args.agent:
             entry = learner_entry(name)
             if entry is not None and not (entry["learner"] == "online" and args.train_episodes == 0):
