@@ -14,7 +14,7 @@ from agents.base import Agent, EnvConfig, Transition
 from hmrc_env import make_params
 from hmrc_env.optimum import reference_cost
 from train.common import parse_value
-from train.evaluate import evaluate, format_table, main, mean_ci
+from train.evaluate import bootstrap_ci, evaluate, format_table, main, mean_ci
 
 SHORT = {"dt": 0.05, "horizon": 2.0}  # 40 steps: the evaluator's logic, cheaply
 
@@ -36,6 +36,26 @@ def test_mean_ci_against_hand_computed_t_interval() -> None:
     assert all(math.isnan(v) for v in mean_ci([]))
 
 
+def test_bootstrap_ci_is_the_exact_percentile_interval_and_stays_in_range() -> None:
+    # [0, 1]: resampled means 0, 0.5, 1 with probabilities 1/4, 1/2, 1/4 -> 2.5% at 0, 97.5% at 1.
+    assert bootstrap_ci([0.0, 1.0]) == (0.5, 0.0, 1.0)
+    # [0, 0, 1]: means 0, 1/3, 2/3, 1 with probabilities 8, 12, 6, 1 (/27); the CDF reaches 0.975 only at 1,
+    # and at 90% (5%, 95%) the upper end is 2/3 (CDF 26/27 >= 0.95).
+    assert bootstrap_ci([0.0, 0.0, 1.0]) == pytest.approx((1 / 3, 0.0, 1.0), abs=1e-15)
+    assert bootstrap_ci([0.0, 0.0, 1.0], confidence=0.90)[2] == pytest.approx(2 / 3, abs=1e-15)
+    # The issue's three seed scores: a t-interval leaves [.., 1]; the bootstrap stays inside the seeds' range.
+    seeds = [1.0, 1.0, 0.787]
+    m, lo, hi = bootstrap_ci(seeds)
+    assert mean_ci(seeds)[2] > 1.0 and min(seeds) <= lo <= m <= hi <= max(seeds) == 1.0
+    # Large samples: a seeded Monte Carlo, reproducible and close to the normal interval's width.
+    x = np.random.default_rng(1).normal(size=50)
+    b, t = bootstrap_ci(x), mean_ci(x)
+    assert b == bootstrap_ci(x) and b[0] == t[0]
+    assert (b[2] - b[1]) == pytest.approx(t[2] - t[1], rel=0.15)
+    assert bootstrap_ci([2.0, 2.0]) == (2.0, 2.0, 2.0)
+    assert math.isnan(bootstrap_ci([0.7])[1]) and all(math.isnan(v) for v in bootstrap_ci([]))
+
+
 def test_ranking_on_paper() -> None:
     """Full-state optimum (J/J* = 1) <= output-feedback optimum <= every classical baseline."""
     res = {
@@ -45,7 +65,7 @@ def test_ranking_on_paper() -> None:
     ratio = {a: r.summary["J_ratio_mean"] for a, r in res.items()}
     assert ratio["optimum"] == pytest.approx(1.0, abs=1e-9)
     assert res["optimum"].summary["score_mean"] == pytest.approx(1.0, abs=1e-9)
-    assert res["zero"].summary["score_mean"] == pytest.approx(0.0, abs=1e-12)
+    assert res["zero"].summary["score_mean"] == pytest.approx(0.0, abs=1e-9)  # 0 up to rounding: absolute
     assert ratio["optimum"] <= ratio["optimum_output"] + 1e-9
     for baseline in ("zero", "impedance", "load_sharing"):
         assert ratio["optimum_output"] <= ratio[baseline]
@@ -94,14 +114,16 @@ def test_agent_object_is_reused_and_episodes_are_indexed() -> None:
     assert "diag_note" not in res.episodes[0]
     # Each episode of the randomised human is scored against its own optimum.
     assert len({r["J_star"] for r in res.episodes}) == 4
-    assert all(r["score"] == pytest.approx(0.0, abs=1e-12) for r in res.episodes)
+    assert all(r["score"] == pytest.approx(0.0, abs=1e-9) for r in res.episodes)
     # The same seeds replay the same humans.
     again = evaluate(Counter, "randomized_human", seeds=[3, 4], episodes=2, overrides=SHORT, plot=False)
     assert [r["J_star"] for r in again.episodes] == [r["J_star"] for r in res.episodes]
     s = res.summary
     assert s["n_episodes"] == 4 and s["total_env_steps"] == 160
     assert s["J_mean"] == pytest.approx(np.mean([r["J"] for r in res.episodes]))
-    assert (s["J_ci_low"], s["J_ci_high"]) == pytest.approx(mean_ci([r["J"] for r in res.episodes])[1:])
+    J = [r["J"] for r in res.episodes]  # the interval: the bootstrap's, inside the values' range
+    assert (s["J_ci_low"], s["J_ci_high"]) == pytest.approx(bootstrap_ci(J)[1:], rel=1e-12)
+    assert min(J) <= s["J_ci_low"] <= s["J_mean"] <= s["J_ci_high"] <= max(J)
 
 
 def test_factory_and_name_build_a_fresh_agent_per_seed() -> None:
@@ -165,6 +187,7 @@ def test_cli_help_documents_every_option(capsys) -> None:
     text = capsys.readouterr().out
     for option in ("--agent", "--scenario", "--seeds", "--seed-start", "--episodes", "--set", "--agent-arg", "--out"):
         assert option in text
+    assert "--train-episodes" in text and "--sb3-timesteps" in text and "sb3_ppo" in text  # learners train first
     assert "--no-plot" in text and "--progress" in text and "optimum_output" in text and "randomized_human" in text
 
 
@@ -215,6 +238,36 @@ def test_batched_runner_scores_as_the_episode_runner(scenario: str) -> None:
     zero = lambda obs, start: np.zeros((obs.shape[0], 2))  # noqa: E731
     batch = run_batch(zero, scenario, 3, 5)
     ev = evaluate("zero", scenario, [5, 6, 7], plot=False).summary
-    for key in ("J", "J_ratio", "score", "J_star", "J_zero"):
+    for key in ("J", "J_ratio", "J_star", "J_zero"):  # costs and their ratio: positive, so relative
         assert batch[key] == pytest.approx(ev[f"{key}_mean"], rel=1e-12), key
+    # The zero agent's score is 0 up to rounding, which differs between CPUs: an absolute tolerance
+    # (the score is of order 1; its rounding here is ~1e-12).
+    assert batch["score"] == pytest.approx(ev["score_mean"], abs=1e-9)
     assert batch["J_ratio"] > 1.2  # no help is clearly worse than the optimum (a test that can fail)
+
+
+def test_evaluate_trains_a_learner_as_the_benchmark_does(tmp_path, capsys) -> None:
+    """`hmrc evaluate --agent adp_q` runs the benchmark's cells: it trains (K episodes on seed
+    10000 + s), then scores frozen, and prints the same J/J* and score as `hmrc benchmark` for the
+    same entry, scenario, seeds and budget; with --train-episodes 0 it scores the learner from
+    scratch instead, which is far worse."""
+    from train.benchmark import plan_cells, run_benchmark, summarise
+    from train.benchmark.store import load_result
+
+    cells = plan_cells(["adp_q"], ["paper"], [0, 1], 1, train_episodes=3, curve_points=3)
+    run = run_benchmark(cells, tmp_path / "bench", executor="serial")
+    assert len(run.ran) == 2 and not run.failed
+    bench = summarise(cells, {c.key: load_result(tmp_path / "bench" / "cells", c) for c in cells})[0]
+    argv = ["--agent", "adp_q", "--scenario", "paper", "--seeds", "2", "--no-plot", "--no-progress"]
+    assert main([*argv, "--train-episodes", "3", "--out", str(tmp_path / "ev")]) == 0
+    out = capsys.readouterr().out
+    assert "adp_q @ paper: trained online for 3 episodes per seed (on seed 10000 + s)" in out and "frozen" in out
+    ev = json.loads((tmp_path / "ev" / "paper" / "adp_q" / "summary.json").read_text())["summary"]
+    assert ev["J_ratio_mean"] == pytest.approx(bench["J_ratio_mean"], rel=1e-12)
+    assert ev["score_mean"] == pytest.approx(bench["score_mean"], abs=1e-12)
+    assert ev["train_episodes"] == 3 and ev["phase"] == "frozen after training"
+    assert ev["J_ratio_mean"] < 1.01  # trained: at the optimum (a test that can fail)
+    assert main([*argv, "--train-episodes", "0", "--out", str(tmp_path / "scratch")]) == 0
+    assert "while it learns from scratch" in capsys.readouterr().out
+    scratch = json.loads((tmp_path / "scratch" / "paper" / "adp_q" / "summary.json").read_text())["summary"]
+    assert scratch["J_ratio_mean"] > 1.5

@@ -76,7 +76,8 @@ def test_figures_written_as_png_and_svg(tmp_path) -> None:
 
 def test_learning_curves_against_steps_and_wall_clock(tmp_path, monkeypatch) -> None:
     """With wall_time on the points: two panels (env steps, wall clock) sharing a log J/J* axis with
-    readable ticks, each with every learner's frozen median (every point marked), its IQR band, the
+    readable ticks, each with every learner's frozen mean over seeds (every point marked; the tables'
+    statistic), its lowest-to-highest band, the
     faint while-learning trace and the reference line labelled by its kind."""
     import train.plots as tp
 
@@ -92,11 +93,14 @@ def test_learning_curves_against_steps_and_wall_clock(tmp_path, monkeypatch) -> 
     for ax in axes:
         assert ax.get_yscale() == "log"
         lines = {ln.get_label(): ln for ln in ax.get_lines()}
-        med = next(ln for lab, ln in lines.items() if lab == "adp: frozen policy, median and IQR of 3 seeds")
-        assert len(med.get_xdata()) == 6 and med.get_marker() == "o"
+        label = "adp: frozen policy, mean of 3 seeds (band: lowest to highest)"
+        mean = next(ln for lab, ln in lines.items() if lab == label)
+        assert len(mean.get_xdata()) == 6 and mean.get_marker() == "o"
+        expected = [np.mean([pt(i, s)["J_ratio"] for s in range(3)]) for i in range(6)]
+        np.testing.assert_allclose(mean.get_ydata(), expected, rtol=1e-12)  # the mean, not the median
         assert any("while learning (probing on)" in lab for lab in lines)
         assert list(lines[reference_label("Nash equilibrium")].get_ydata()) == [1.0, 1.0]
-        assert len(ax.collections) == 1  # the IQR band
+        assert len(ax.collections) == 1  # the lowest-to-highest band
     assert len([t for t in axes[0].get_yticks() if axes[0].get_ylim()[0] <= t <= axes[0].get_ylim()[1]]) >= 3
 
 
@@ -111,11 +115,25 @@ def _make_figures():
     return mod
 
 
+def _summary(tmp_path):
+    summary = tmp_path / "summary.csv"
+    rows = ["agent,scenario,seeds,episodes,J_ratio_mean", "zero,paper,3,6,2.27", "optimum,paper,3,6,1.0"]
+    rows += ["zero,individual_costs,3,6,2.1", "adp,paper,3,6,83.7", "optimum,individual_costs,3,6,"]
+    summary.write_text("\n".join(rows) + "\n")
+    return summary
+
+
+def test_results_picture_states_its_samples(tmp_path) -> None:
+    mf = _make_figures()
+    data, samples = mf._read_summary(_summary(tmp_path))
+    assert samples == "3 seeds x 2 episodes" and data[("adp", "paper")] == 83.7
+    assert mf.main(["--summary", str(_summary(tmp_path)), "--out", str(tmp_path / "img"), "--only", "results"]) == 0
+    assert (tmp_path / "img" / "results.png").read_bytes()[:4] == b"\x89PNG"
+
+
 def test_readme_pictures_are_small_pngs(tmp_path) -> None:
     pytest.importorskip("pygame")
-    summary = tmp_path / "summary.csv"
-    rows = ["agent,scenario,J_ratio_mean", "zero,paper,2.27", "optimum,paper,1.0", "zero,individual_costs,2.1"]
-    summary.write_text("\n".join([*rows, "adp,paper,83.7", "optimum,individual_costs,"]) + "\n")
+    summary = _summary(tmp_path)
     assert _make_figures().main(["--summary", str(summary), "--out", str(tmp_path / "img")]) == 0
     for name in ("scene.png", "results.png"):
         p = tmp_path / "img" / name

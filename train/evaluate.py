@@ -11,6 +11,12 @@ Command line::
     hmrc evaluate --agent optimum --agent impedance --scenario paper --seeds 5 --out runs/eval
     hmrc evaluate --agent nash --scenario individual_costs --set n_robots=4 --set dt=0.001
 
+A learner entry of the benchmark (``train/benchmark/presets.yaml``: ``adp``, ``adp_q``, ``sb3_ppo``,
+...) is trained before it is scored, by the benchmark's own cells (:func:`train_and_evaluate`): the
+same numbers as ``hmrc benchmark`` for the same entry, scenario, seeds and budget
+(``--train-episodes``, ``--sb3-timesteps``; default the short preset's). ``--train-episodes 0``
+scores an online learner from scratch while it learns.
+
 Per episode, with the episode's own parameters ``p = env.episode_params``:
 
 * ``J``: the episode's summed cost, minus the return (team scenarios: the team cost; individual
@@ -30,12 +36,15 @@ Runs and seeding: each seed is one run of ``episodes`` episodes. Run ``s`` reset
 so the whole run is reproducible from ``s``); the agent is reset likewise. An agent given by
 registry name or as a factory is built afresh for each run; an :class:`~agents.base.Agent` object
 is reused for every run and episode (learners keep their weights). The summary aggregates every
-episode row: mean and a 95% Student-t interval (:func:`mean_ci`).
+episode row: mean and a 95% bootstrap percentile interval (:func:`bootstrap_ci`), which stays
+within the values' range (a score is at most 1).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
+import itertools
 import json
 import math
 import sys
@@ -63,7 +72,19 @@ from train.common import (
 )
 from train.plots import plot_trajectory
 
-__all__ = ["EvalResult", "episode_reference", "evaluate", "format_table", "main", "mean_ci", "run_batch", "run_episode"]
+__all__ = [
+    "EvalResult",
+    "bootstrap_ci",
+    "episode_reference",
+    "evaluate",
+    "format_table",
+    "learner_entry",
+    "main",
+    "mean_ci",
+    "run_batch",
+    "run_episode",
+    "train_and_evaluate",
+]
 
 AgentSpec = str | Agent | Callable[[], Agent]
 
@@ -90,6 +111,55 @@ def mean_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, f
     return m, m - half, m + half
 
 
+#: Samples up to this size get the exact bootstrap distribution (every distinct resample, weighted);
+#: larger ones a seeded Monte Carlo of BOOTSTRAP_RESAMPLES resamples.
+BOOTSTRAP_EXACT_MAX = 8
+BOOTSTRAP_RESAMPLES = 4000
+
+
+@functools.cache
+def _resamples(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(index (M, n), weight (M,))``: the bootstrap resamples of n values and their probabilities."""
+    if n <= BOOTSTRAP_EXACT_MAX:  # each multiset once, with its multinomial probability
+        idx = np.array(list(itertools.combinations_with_replacement(range(n), n)), dtype=np.intp)
+        counts = np.stack([(idx == i).sum(axis=1) for i in range(n)], axis=1)
+        log_factorial = np.array([math.lgamma(k + 1) for k in range(n + 1)])
+        log_w = math.lgamma(n + 1) - log_factorial[counts].sum(axis=1) - n * math.log(n)
+        return idx, np.exp(log_w)
+    rng = np.random.default_rng(0)  # fixed: the same values give the same interval
+    return rng.integers(0, n, (BOOTSTRAP_RESAMPLES, n)), np.full(BOOTSTRAP_RESAMPLES, 1.0 / BOOTSTRAP_RESAMPLES)
+
+
+def bootstrap_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, float, float]:
+    """``(mean, low, high)``: the mean of the finite values and its bootstrap percentile interval,
+    the ``(1 -/+ confidence)/2`` quantiles of the resampled means (exact for up to
+    :data:`BOOTSTRAP_EXACT_MAX` values, a seeded Monte Carlo beyond). The interval lies within the
+    values' range, so within the quantity's possible range (a score <= 1, say), unlike a t-interval
+    on a few seeds.
+
+    NaNs are dropped; with no finite value all three are NaN, with one the interval is NaN.
+    """
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return math.nan, math.nan, math.nan
+    m = float(x.mean())
+    if x.size == 1:
+        return m, math.nan, math.nan
+    idx, w = _resamples(x.size)
+    means = x[idx].mean(axis=1)
+    order = np.argsort(means, kind="stable")
+    cdf = np.cumsum(w[order]) / w.sum()
+    alpha = (1.0 - confidence) / 2.0
+
+    def quantile(q: float) -> float:  # the smallest resampled mean whose CDF reaches q
+        k = min(int(np.searchsorted(cdf, q - 1e-12)), cdf.size - 1)
+        return float(means[order][k])
+
+    lo, hi = quantile(alpha), quantile(1.0 - alpha)
+    return m, min(lo, m), max(hi, m)
+
+
 @dataclass
 class EvalResult:
     """What :func:`evaluate` measured.
@@ -97,8 +167,9 @@ class EvalResult:
     ``episodes``: one dict per episode (columns in the module docstring), in run order, with its
     ``seed`` and ``episode`` index. ``summary``: ``agent``, ``scenario``, ``overrides``, counts
     and totals, and for every numeric column ``c`` of the rows ``c_mean``, ``c_ci_low``,
-    ``c_ci_high`` (95% t-interval over all episodes). ``trajectory``: arrays of the first run's
-    last episode (``t``, ``x``, ``x_d``, ``x_d1`` of shape ``(T+1, dim)``, ``forces (T, N, dim)``,
+    ``c_ci_high`` (95% bootstrap percentile interval over all episodes, :func:`bootstrap_ci`).
+    ``trajectory``: arrays of the first run's last episode (``t``, ``x``, ``x_d``, ``x_d1`` of shape
+    ``(T+1, dim)``, ``forces (T, N, dim)``,
     ``human_force (T+1, dim)``, ``running_cost (T+1,)``, ``J_star``), or None.
     """
 
@@ -377,19 +448,98 @@ def _summarise(
     peaks = [max(v for k, v in r.items() if k.startswith("peak_force_robot_")) for r in rows]
     columns = [k for k in rows[0] if k not in LABELS and isinstance(rows[0][k], int | float)]
     for c, values in [*((c, [r.get(c) for r in rows]) for c in columns), ("peak_force", peaks)]:
-        s[f"{c}_mean"], s[f"{c}_ci_low"], s[f"{c}_ci_high"] = mean_ci(values)
+        s[f"{c}_mean"], s[f"{c}_ci_low"], s[f"{c}_ci_high"] = bootstrap_ci(values)
     return s
+
+
+# ----------------------------------------------------------------------------------- learners
+def learner_entry(name: str) -> dict[str, Any] | None:
+    """The benchmark's entry for ``name`` (``train/benchmark/presets.yaml``) if it is a learner
+    (``learner: online`` or ``sb3``), else None: what :func:`train_and_evaluate` trains."""
+    from train.benchmark.plan import load_presets
+
+    spec = load_presets()["entries"].get(name)
+    return spec if spec and spec.get("learner", "none") != "none" else None
+
+
+def train_and_evaluate(
+    entry: str,
+    scenario: str = "paper",
+    seeds: int | Sequence[int] = 1,
+    episodes: int = 1,
+    overrides: dict[str, Any] | None = None,
+    *,
+    train_episodes: int | None = None,
+    sb3_timesteps: int | None = None,
+    agent_kwargs: dict[str, Any] | None = None,
+    plot: bool = True,
+) -> EvalResult:
+    """Train a learner as ``hmrc benchmark`` does, then score it: the benchmark's own cells
+    (:func:`train.benchmark.plan.plan_cells`, :func:`train.benchmark.cell.run_cell`), one per seed,
+    with no learning curve. Seed ``s`` trains on seed ``TRAIN_SEED_OFFSET + s`` (an online learner
+    for ``train_episodes`` episodes, an SB3 entry for ``sb3_timesteps`` env steps; default: the
+    short preset's budgets), then is scored frozen for ``episodes`` episodes from seed ``s``, so
+    the numbers are the benchmark's for the same entry, scenario, seeds and budget.
+
+    ``entry`` is a learner entry of the presets file (:func:`learner_entry`); ``agent_kwargs``
+    update an online entry's keyword arguments. The rows are the evaluation episodes only; the
+    summary adds ``phase`` ("frozen after training"), ``train_episodes`` / ``sb3_timesteps`` and
+    ``train_env_steps`` (mean per seed).
+    """
+    import dataclasses
+
+    from train.benchmark.cell import run_cell
+    from train.benchmark.plan import plan_cells
+
+    if learner_entry(entry) is None:
+        raise ValueError(f"agent {entry!r} is not a learner entry of the benchmark's presets.yaml")
+    overrides = dict(overrides or {})
+    seed_list = list(range(int(seeds))) if isinstance(seeds, int | np.integer) else [int(s) for s in seeds]
+    cells = plan_cells(
+        [entry],
+        [scenario],
+        seed_list,
+        episodes,
+        train_episodes=train_episodes,
+        sb3_timesteps=sb3_timesteps,
+        curve_points=0,
+        overrides=overrides,
+    )
+    if agent_kwargs:
+        if cells[0].learner != "online":
+            raise ValueError(f"--agent-arg is not for {entry!r}: an SB3 entry's learner is set by its presets entry")
+        cells = [dataclasses.replace(c, kwargs={**c.kwargs, **agent_kwargs}) for c in cells]
+    if not plot:
+        cells = [dataclasses.replace(c, record=False) for c in cells]
+    results = [run_cell(c) for c in cells]
+    rows = [{k: v for k, v in r.items() if k != "registry"} for res in results for r in res["rows"]]
+    rows = [r for r in rows if r.pop("phase") == "eval"]
+    summary = _summarise(rows, entry, scenario, overrides, seed_list, episodes)
+    c0 = cells[0]
+    summary["agent_kwargs"] = dict(c0.kwargs)
+    summary["phase"] = "frozen after training" if c0.freeze else "learning on after training"
+    if c0.learner == "online":
+        summary["train_episodes"] = c0.train_episodes
+    else:
+        summary["sb3_timesteps"] = int((c0.sb3 or {})["timesteps"])
+    summary["train_env_steps"] = float(np.mean([res["train_env_steps"] for res in results]))
+    trajectory = results[0]["trajectory"]
+    return EvalResult(entry, scenario, overrides, rows, summary, trajectory)
 
 
 # ----------------------------------------------------------------------------------- output
 def _fmt_ci(mean: float, lo: float, hi: float, spec: str) -> str:
+    def f(x: float) -> str:
+        text = format(x, spec)  # a rounding-level -1e-13 prints as 0, not -0
+        return text[1:] if text.startswith("-") and float(text) == 0.0 else text
+
     if math.isnan(lo):
-        return format(mean, spec)
-    return f"{format(mean, spec)} [{format(lo, spec)}, {format(hi, spec)}]"
+        return f(mean)
+    return f"{f(mean)} [{f(lo)}, {f(hi)}]"
 
 
 def format_table(summaries: Sequence[dict[str, Any]]) -> str:
-    """An aligned text table of summaries (one row each): mean [95% interval] where n > 1."""
+    """An aligned text table of summaries (one row each): mean [95% bootstrap interval] where n > 1."""
     head = ["scenario", "agent", "episodes", "J", "J*", "J/J*", "score", "peak |f| [N]", "env steps", "wall [s]"]
     body = []
     for s in summaries:
@@ -423,16 +573,23 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="hmrc evaluate",
         description="Score agents against the exact optimum of each episode: J, J*, J/J*, the score "
-        "(J_zero - J)/(J_zero - J*), peak forces, wall time and env steps; mean and 95% t-interval over "
+        "(J_zero - J)/(J_zero - J*), peak forces, wall time and env steps; mean and 95% bootstrap percentile "
+        "interval over "
         "all seeds x episodes.",
         epilog="example: hmrc evaluate --agent optimum --agent impedance --scenario paper --seeds 5 --out runs/eval",
     )
+    from train.benchmark.plan import load_presets
+
+    presets = load_presets()
+    short = presets["presets"]["short"]
+    learners = sorted(n for n in presets["entries"] if learner_entry(n))
     ap.add_argument(
         "--agent",
         action="append",
         required=True,
         metavar="NAME",
-        help=f"agent registry name; repeat for several (registered: {', '.join(sorted(AGENTS))})",
+        help=f"agent registry name or benchmark learner entry; repeat for several (registered: "
+        f"{', '.join(sorted(AGENTS))}; learner entries, trained before they are scored: {', '.join(learners)})",
     )
     ap.add_argument(
         "--scenario",
@@ -446,6 +603,25 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed-start", type=int, default=0, metavar="S", help="first seed (default 0)")
     ap.add_argument(
         "--episodes", type=positive_int, default=1, metavar="E", help="episodes per run, agent kept (default 1)"
+    )
+    sb3_default = short.get("sb3_timesteps", 0)
+    sb3_default = sb3_default.get("default", 0) if isinstance(sb3_default, dict) else sb3_default
+    ap.add_argument(
+        "--train-episodes",
+        type=int,
+        default=None,
+        metavar="K",
+        help="a learner entry (e.g. adp_q) first learns online for K episodes per seed, on seed 10000+s, then is "
+        f"scored frozen, as in hmrc benchmark (default: the benchmark's short preset, {short['train_episodes']}); "
+        "0: no training, scored from scratch while it learns",
+    )
+    ap.add_argument(
+        "--sb3-timesteps",
+        type=positive_int,
+        default=None,
+        metavar="T",
+        help=f"an SB3 entry (e.g. sb3_ppo) first trains for T env steps per seed (default: the benchmark's short "
+        f"preset, {sb3_default:,})",
     )
     add_env_overrides(ap, example="--set n_robots=64 --set dt=0.001 --set R=0.01,0.001")
     ap.add_argument(
@@ -497,6 +673,25 @@ def _check_agent_args(name: str, kwargs: dict[str, Any]) -> None:
         raise ValueError("--agent sb3 needs --agent-arg path=DIR: a run or model directory made by hmrc train")
 
 
+def _phase(summary: dict[str, Any]) -> str:
+    """What an evaluated row scores, in one line: built, trained then frozen, or learning."""
+    seeds = summary["seeds"]
+    scored = f"scored on seeds {seeds[0]}..{seeds[-1]}" if len(seeds) > 1 else f"scored on seed {seeds[0]}"
+    scored += f", {summary['episodes_per_seed']} episode(s) each"
+    from train.benchmark.plan import TRAIN_SEED_OFFSET
+
+    phase = summary.get("phase")
+    if phase is None:
+        return f"{scored}, as built"
+    if phase == "while learning, from scratch":
+        return f"{scored}, while it learns from scratch (--train-episodes 0)"
+    if "train_episodes" in summary:
+        budget = f"trained online for {summary['train_episodes']} episodes"
+    else:  # SB3 rounds the budget up to whole rollouts
+        budget = f"trained for {int(summary['train_env_steps']):,} env steps (budget {summary['sb3_timesteps']:,})"
+    return f"{budget} per seed (on seed {TRAIN_SEED_OFFSET} + s), then {scored}, {phase.split(' after')[0]}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """``hmrc evaluate``: run every --agent on every --scenario, print the table, write files."""
     ap = _parser()
@@ -507,10 +702,23 @@ def main(argv: list[str] | None = None) -> int:
     seeds = list(range(args.seed_start, args.seed_start + args.seeds))
     progress = sys.stderr.isatty() if args.progress is None else args.progress
     # Validate names and options before running anything: a clear message, exit status 2.
+    if args.train_episodes is not None and args.train_episodes < 0:
+        ap.error(f"argument --train-episodes: {args.train_episodes} is invalid: expected an integer >= 0")
+    trained = {}  # agent -> its benchmark entry, if it is trained before it is scored
     try:
         for sc in scenarios:
             check_optimum_memory(parallel_env(sc, **overrides).params)  # every score needs J*: sizes first
         for name in args.agent:
+            entry = learner_entry(name)
+            if entry is not None and not (entry["learner"] == "online" and args.train_episodes == 0):
+                trained[name] = entry
+                if entry["learner"] == "online":
+                    _check_agent_args(entry.get("agent", name), agent_kwargs)
+                elif agent_kwargs:
+                    raise ValueError(f"--agent-arg is not for {name!r}: its learner is set by its presets entry")
+                continue
+            if entry is not None and entry["learner"] == "sb3":
+                raise ValueError(f"--agent {name} trains an SB3 model; to score a saved one use --agent sb3")
             _check_agent_args(name, agent_kwargs)
             make_agent(name, **agent_kwargs)
     except (ValueError, TypeError, FileNotFoundError) as e:
@@ -519,18 +727,36 @@ def main(argv: list[str] | None = None) -> int:
     for sc in scenarios:
         for name in args.agent:
             out = None if args.out is None else args.out / sc / name
-            res = evaluate(
-                name,
-                sc,
-                seeds,
-                args.episodes,
-                overrides,
-                out,
-                progress,
-                agent_kwargs=agent_kwargs,
-                plot=not args.no_plot,
-            )
+            if name in trained:
+                res = train_and_evaluate(
+                    name,
+                    sc,
+                    seeds,
+                    args.episodes,
+                    overrides,
+                    train_episodes=args.train_episodes,
+                    sb3_timesteps=args.sb3_timesteps,
+                    agent_kwargs=agent_kwargs,
+                    plot=not args.no_plot,
+                )
+                if out is not None:
+                    res.save(out, plot=not args.no_plot)
+            else:
+                res = evaluate(
+                    name,
+                    sc,
+                    seeds,
+                    args.episodes,
+                    overrides,
+                    out,
+                    progress,
+                    agent_kwargs=agent_kwargs,
+                    plot=not args.no_plot,
+                )
+                if learner_entry(name) is not None:
+                    res.summary["phase"] = "while learning, from scratch"
             summaries.append(res.summary)
+            print(f"{name} @ {sc}: {_phase(res.summary)}", flush=True)
     print(format_table(summaries))
     if args.out is not None:
         rows = [{k: v for k, v in s.items() if not isinstance(v, dict | list)} for s in summaries]
