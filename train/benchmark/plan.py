@@ -31,6 +31,7 @@ __all__ = [
     "Cell",
     "code_fingerprint",
     "curve_evaluations",
+    "entry_notes",
     "expected_cost",
     "load_presets",
     "plan_cells",
@@ -47,6 +48,12 @@ SB3_STEPS_PER_EPISODE = 300
 
 #: Frozen evaluations along a learner's training (its learning curve) when the preset does not say.
 DEFAULT_CURVE_POINTS = 10
+
+
+def entry_notes(path: str | Path | None = None) -> dict[str, str]:
+    """Each entry's ``above_zero`` text: why it may score worse than no robot force."""
+    entries = load_presets(path)["entries"]
+    return {name: str(e["above_zero"]) for name, e in entries.items() if isinstance(e, dict) and e.get("above_zero")}
 
 
 def load_presets(path: str | Path | None = None) -> dict[str, Any]:
@@ -206,6 +213,7 @@ def plan_cells(
     """
     from agents import AGENTS
     from hmrc_env import make_params, scenario_names
+    from hmrc_env.limits import check_optimum_memory
 
     raw = load_presets(presets_file)
     if preset not in raw["presets"]:
@@ -234,8 +242,8 @@ def plan_cells(
     if not seed_list or episodes < 1:
         raise ValueError(f"seeds={seeds!r}, episodes={episodes!r}: expected at least one seed and episodes >= 1")
     overrides = dict(overrides or {})
-    for s in scen:  # validates override names and values per scenario
-        make_params(s, **{k: v for k, v in overrides.items() if k != "observation"})
+    for s in scen:  # validates override names and values per scenario, and sizes before any work
+        check_optimum_memory(make_params(s, **{k: v for k, v in overrides.items() if k != "observation"}))
     version = hmrc_version()
     cells: list[Cell] = []
     for name in dict.fromkeys(agent_names):  # de-duplicated, in order
@@ -275,6 +283,7 @@ def _resolve_entry(
     from agents import AGENTS, make_agent
 
     spec = dict(spec)
+    spec.pop("above_zero", None)  # read by the report (entry_notes), not part of the cell
     reg = spec.pop("agent", name)
     learner = str(spec.pop("learner", "none"))
     if learner not in LEARNERS:
@@ -289,7 +298,7 @@ def _resolve_entry(
         spec = {}
     kwargs = dict(spec.pop("kwargs", {}) or {})
     if spec:
-        valid = "agent, learner, kwargs, freeze"
+        valid = "agent, learner, kwargs, freeze, above_zero"
         raise ValueError(f"entry {name!r}: unknown key(s) {sorted(spec)}: valid keys are {valid}")
     if learner == "online" and train_episodes < 1:
         raise ValueError(f"entry {name!r} learns online: train_episodes must be >= 1, got {train_episodes}")

@@ -20,14 +20,14 @@
 entries:
   zero: {agent: zero}
   impedance: {agent: impedance}
-  load_sharing: {agent: load_sharing}
+  load_sharing: {agent: load_sharing, above_zero: "it amplifies the human's force, estimated with a nominal mass; where the human's reference lags the robots' it pushes the wrong way (agents/classical.py)"}
   optimum: {agent: optimum}
   optimum_output: {agent: optimum_output}
   optimum_output_blind: {agent: optimum_output_blind}
   nash: {agent: nash}
-  adp: {agent: adp, learner: online}
-  adp_tuned: {agent: adp_tuned, learner: online}
-  adp_printed: {agent: adp_printed, learner: online}
+  adp: {agent: adp, learner: online, above_zero: "with the paper's gains the leakage terms of (13) drive the observer weights to zero, so it applies almost no force, and what it applies does not help (docs/adp.md)"}
+  adp_tuned: {agent: adp_tuned, learner: online, above_zero: "its critic law (17) does not reach the optimum even with the true state; after 5 episodes its gain destabilises the coupled 3-D human and does not fit a new human each episode (docs/adp.md)"}
+  adp_printed: {agent: adp_printed, learner: online, above_zero: "the printed equations diverge within the first second (docs/adp.md)"}
   # Model-free policy iteration on a Q-function of the measured history (agents/adp_q): one policy
   # improvement per training episode, five in all, then it plays frozen (no probing).
   adp_q: {agent: adp_q, learner: online, kwargs: {episodes_per_step: 1, improvements: 5}}
@@ -36,7 +36,7 @@ entries:
   # no training; every episode starts from the paper's values as its prior.
   adaptive: {agent: adaptive}
   adaptive_decentralised: {agent: adaptive_decentralised}
-  sb3_ppo: {agent: sb3, learner: sb3, algo: ppo, mode: centralised}
+  sb3_ppo: {agent: sb3, learner: sb3, algo: ppo, mode: centralised, above_zero: "25k steps are far from converged (docs/sb3.md)"}
   sb3_a2c: {agent: sb3, learner: sb3, algo: a2c, mode: centralised}
   sb3_sac: {agent: sb3, learner: sb3, algo: sac, mode: centralised}
   sb3_td3: {agent: sb3, learner: sb3, algo: td3, mode: centralised}

@@ -60,6 +60,7 @@ def summarise(cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -> list
                 "wall_time": float(np.mean([d["wall_time"] for d in done])) if done else math.nan,
                 "train_wall_time": float(np.mean([d["train_wall_time"] for d in done])) if done else math.nan,
                 "diverged": sum(bool(d.get("diagnostics", {}).get("diverged")) for d in done),
+                "premise": sorted({str(p) for d in done if (p := d.get("diagnostics", {}).get("premise"))}),
                 "identical_episodes": bool(same),
             }
         )
@@ -151,7 +152,27 @@ def render_overview(cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -
     ]
     for a in dict.fromkeys(r["agent"] for r in rows):
         lines.append(f"| `{a}` | " + " | ".join(_num(J.get((a, s), math.nan), 4) for s in scen) + " |")
+    lines += _above_zero(rows)
     return "\n".join(lines) + "\n"
+
+
+def _above_zero(rows: list[dict[str, Any]]) -> list[str]:
+    """Why each agent that scores worse than ``zero`` (no robot force) on a scenario does: what the
+    run recorded (diverged seeds, a learner's premise given up) and the entry's ``above_zero`` note."""
+    from train.benchmark.plan import entry_notes
+
+    zero = {r["scenario"]: r["J_ratio_mean"] for r in rows if r["agent"] == "zero"}
+    notes, out = entry_notes(), []
+    for a in dict.fromkeys(r["agent"] for r in rows):
+        worse = [r for r in rows if r["agent"] == a and r["J_ratio_mean"] > zero.get(r["scenario"], math.inf)]
+        if a == "zero" or not worse:
+            continue
+        where = ", ".join(f"`{r['scenario']}` ({_num(r['J_ratio_mean'], 4)})" for r in worse)
+        why = [f"diverged in {r['diverged']} seed(s) on `{r['scenario']}`" for r in worse if r["diverged"]]
+        why += [p for r in worse for p in r["premise"]]
+        why += [notes[a]] if a in notes else []
+        out.append(f"- `{a}` is above `zero` on {where}: {'; '.join(why) if why else 'no reason recorded'}.")
+    return ["", "Worse than no robot force, and why:", "", *out] if out else []
 
 
 def git_state(path: str | Path | None = None) -> dict[str, Any]:
