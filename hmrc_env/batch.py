@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from hmrc_env.agent_obs import AgentView
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
 from hmrc_env.parallel import check_env_options, env_params, resolve_optimum_info
@@ -25,7 +26,7 @@ __all__ = ["Episodes"]
 
 class Episodes:
     """``num_envs`` episodes of ``scenario``, with the ``ParallelEnv``'s options (checked alike;
-    ``info`` can only be ``"episode"``).
+    ``info`` can only be ``"episode"``), ``agent_obs`` included (:meth:`observe_agents`).
 
     ``J`` is each episode's cost so far (the team's, or the robots' summed individual costs) and
     ``J_star`` its optimum's (NaN without ``optimum_info``).
@@ -37,6 +38,7 @@ class Episodes:
         scenario: str | HMRCParams,
         *,
         observation: str,
+        agent_obs: str = "common",
         max_cycles: int | None,
         normalize: bool,
         force_scale: float | Sequence[float] | None,
@@ -45,7 +47,7 @@ class Episodes:
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
-        check_env_options(observation, info, normalize, force_scale)
+        check_env_options(observation, info, normalize, force_scale, agent_obs)
         if info != "episode":
             raise ValueError(
                 f"info={info!r} is invalid: the batched views' infos hold only J, J_star, J_ratio; expected "
@@ -58,6 +60,9 @@ class Episodes:
         self.optimum_info = resolve_optimum_info(optimum_info, p)
         self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
         self.bound = 1.0 if normalize else p.force_limit  # the action box, in the action's units
+        # Each robot's own view (agent_obs="own"), or None: every robot sees the common vector.
+        self.view = AgentView(self.sim.n_obs, p.n_robots, p.dim) if agent_obs == "own" else None
+        self.n_agent_obs = self.sim.n_obs if self.view is None else self.view.n_obs
         self.J = np.zeros(num_envs)
         self.J_star = np.full(num_envs, np.nan)
 
@@ -94,3 +99,11 @@ class Episodes:
         """Every env's observation ``(B, n_obs)`` float32, in the env's units."""
         obs = self.sim.observe(np.empty((self.num_envs, self.sim.n_obs), np.float32))
         return obs if self.scaling is None else obs / self.scaling.obs
+
+    def observe_agents(self) -> np.ndarray:
+        """Every robot's observation ``(B, N, n_agent_obs)`` float32: the ``ParallelEnv``'s, robot by
+        robot (the common vector repeated, or each robot's own view with ``agent_obs="own"``)."""
+        obs = self.observe()
+        if self.view is not None:
+            return self.view(obs)
+        return np.repeat(obs[:, None], self.params.n_robots, axis=1)

@@ -16,7 +16,8 @@ __all__ = ["HMRCJointEnv"]
 class HMRCJointEnv(gymnasium.Env):
     """The centralised view of :class:`~hmrc_env.parallel.HMRCParallelEnv` as a ``gymnasium.Env``.
 
-    * Observation: the robots' common observation ``[y, previous forces]`` (float32).
+    * Observation: the robots' common observation ``[y, previous forces]`` (float32); with
+      ``agent_obs="own"`` every robot's own view (see the ``ParallelEnv``), concatenated in robot order.
     * Action: the joint force ``[f_1, ..., f_N]`` in newtons, ``Box(-force_limit, force_limit,
       (N dim,), float32)`` (``normalize=True``: in units of each robot's force scale ``s_i``, ``Box(-1, 1)``).
     * Reward: the team reward; with ``cost="individual"`` the sum of the robots' rewards.
@@ -34,7 +35,11 @@ class HMRCJointEnv(gymnasium.Env):
         self.par = HMRCParallelEnv(scenario, render_mode=render_mode, **kwargs)
         self.render_mode = render_mode
         p = self.par.params
-        self.observation_space = self.par.observation_space(self.par.possible_agents[0])
+        one = self.par.observation_space(self.par.possible_agents[0])
+        # agent_obs="own": every robot's view, concatenated in robot order
+        n_obs = one.shape[0] * (p.n_robots if self.par.agent_obs == "own" else 1)
+        joint = gymnasium.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
+        self.observation_space = one if n_obs == one.shape[0] else joint
         bound = float(self.par.action_space(self.par.possible_agents[0]).high[0])  # force_limit, or 1 normalised
         self.action_space = gymnasium.spaces.Box(-bound, bound, (p.n_robots * p.dim,), np.float32)
         self._d = p.dim
@@ -50,7 +55,7 @@ class HMRCJointEnv(gymnasium.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         obs, infos = self.par.reset(seed=seed, options=options)
-        return obs[self.par.possible_agents[0]], self._info(infos)
+        return self._obs(obs), self._info(infos)
 
     def step(self, action: np.ndarray):
         a = np.asarray(action, dtype=np.float64)
@@ -63,7 +68,12 @@ class HMRCJointEnv(gymnasium.Env):
         )
         a0 = self.par.possible_agents[0]
         reward = rewards[a0] if self.par.params.cost == "team" else sum(rewards.values())
-        return obs[a0], float(reward), False, bool(truncs[a0]), self._info(infos)
+        return self._obs(obs), float(reward), False, bool(truncs[a0]), self._info(infos)
+
+    def _obs(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+        if self.par.agent_obs == "own":
+            return np.concatenate([obs[a] for a in self.par.possible_agents])
+        return obs[self.par.possible_agents[0]]
 
     def _info(self, infos: dict[str, dict[str, Any]]) -> dict[str, Any]:
         a0 = self.par.possible_agents[0]

@@ -40,8 +40,10 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
       on unless every episode draws a new human or is very long).
 
     Same keyword arguments as the ``ParallelEnv`` (``max_cycles``, ``normalize``, ``force_scale``,
-    ``optimum_info``, ``observation``, ``memory_budget_gib`` and any ``HMRCParams`` field), checked
-    alike; no rendering. ``info`` can only be ``"episode"``, the keys above
+    ``optimum_info``, ``observation``, ``agent_obs``, ``memory_budget_gib`` and any ``HMRCParams``
+    field), checked alike; no rendering. With ``agent_obs="own"`` the observation is every robot's
+    own view, concatenated in robot order (as ``HMRCJointEnv`` gives it). ``info`` can only be
+    ``"episode"``, the keys above
     (``HMRCJointEnv(info="episode")`` gives the same ones).
     """
 
@@ -53,6 +55,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         scenario: str | HMRCParams = "paper",
         *,
         observation: str = "output",
+        agent_obs: str = "common",
         max_cycles: int | None = None,
         normalize: bool = False,
         force_scale: float | Sequence[float] | None = None,
@@ -65,6 +68,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
             num_envs,
             scenario,
             observation=observation,
+            agent_obs=agent_obs,
             max_cycles=max_cycles,
             normalize=normalize,
             force_scale=force_scale,
@@ -76,7 +80,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         self.params, self.sim, self.num_envs = e.params, e.sim, num_envs
         self.optimum_info, self.scaling = e.optimum_info, e.scaling
         bound, p = e.bound, e.params
-        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (self.sim.n_obs,), np.float32)
+        n_obs = self.sim.n_obs if e.view is None else p.n_robots * e.n_agent_obs
+        self.single_observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32)
         self.single_action_space = gymnasium.spaces.Box(-bound, bound, (p.n_robots * p.dim,), np.float32)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.action_space = batch_space(self.single_action_space, num_envs)
@@ -91,7 +96,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         self._episodes.reset(np.arange(self.num_envs))
         self._done[:] = False
         self._started = True
-        return self._episodes.observe(), self._infos()
+        return self._observe(), self._infos()
 
     def step(self, actions: np.ndarray):
         if not self._started:
@@ -105,7 +110,12 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
             self._episodes.reset(restart)
             rewards[restart], truncated[restart] = 0.0, False
         self._done = truncated
-        return self._episodes.observe(), rewards, np.zeros(self.num_envs, dtype=bool), truncated, self._infos()
+        return self._observe(), rewards, np.zeros(self.num_envs, dtype=bool), truncated, self._infos()
+
+    def _observe(self) -> np.ndarray:
+        """``(B, n_obs)``: the common vector, or (``agent_obs="own"``) every robot's view, concatenated."""
+        e = self._episodes
+        return e.observe() if e.view is None else e.observe_agents().reshape(self.num_envs, -1)
 
     def _infos(self) -> dict[str, np.ndarray]:
         every = np.ones(self.num_envs, dtype=bool)

@@ -14,6 +14,7 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from hmrc_env import model
+from hmrc_env.agent_obs import AGENT_OBS, AgentView
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
@@ -50,10 +51,15 @@ def resolve_optimum_info(optimum_info: bool | None, p: HMRCParams) -> bool:
 
 
 def check_env_options(
-    observation: str, info: str, normalize: bool, force_scale: float | Sequence[float] | None
+    observation: str,
+    info: str,
+    normalize: bool,
+    force_scale: float | Sequence[float] | str | None,
+    agent_obs: str = "common",
 ) -> None:
     """The checks of the options every Gymnasium and PettingZoo view takes, in one place."""
     check_choice("observation", observation, OBSERVATIONS)
+    check_choice("agent_obs", agent_obs, AGENT_OBS)
     check_choice("info", info, INFOS)
     if not isinstance(normalize, bool):
         raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
@@ -96,7 +102,7 @@ class HMRCParallelEnv(ParallelEnv):
     |---|---|
     | Agents | ``robot_0 ... robot_{N-1}`` |
     | Action space | ``Box(-force_limit, force_limit, (dim,), float32)`` per robot (``normalize``: ``Box(-1, 1)``) |
-    | Observation space | ``Box(-inf, inf, (n_y + N dim,), float32)`` per robot |
+    | Observation space | ``Box(-inf, inf, (n_y + N dim,), float32)`` per robot (``agent_obs="own"``: ``+ N``) |
     | State space | ``Box(-inf, inf, (n + N dim,), float32)`` |
     | Import | ``from hmrc_env import parallel_env`` |
 
@@ -109,7 +115,8 @@ class HMRCParallelEnv(ParallelEnv):
 
     ## Observation space
 
-    Every robot sees the same vector, in SI units and unscaled (scaling is the learner's job):
+    By default (``agent_obs="common"``) every robot sees the same vector, in SI units (``normalize``:
+    below):
 
     | index | entry | unit |
     |---|---|---|
@@ -124,6 +131,22 @@ class HMRCParallelEnv(ParallelEnv):
     copy it (``np.array(obs[agent])``) to modify it in place. In ``noisy``, Gaussian noise is added to y. With
     ``observation="state"`` the first block is the full state ``z = [xdot, x, w, w1]``
     (privileged, meant for oracles; no noise).
+
+    ``agent_obs="own"`` gives each robot a view of its own instead, for a policy shared by the
+    robots (parameter sharing), which sees the same input on every robot and so must act alike:
+
+    | index | entry | unit |
+    |---|---|---|
+    | ``0 : n_y`` | ``[xdot, x - x_target, w1]``, as above (``z`` with ``observation="state"``) | m/s, m |
+    | ``n_y : n_y + dim`` | this robot's own force of the previous step | N |
+    | ``n_y + dim : n_y + N dim`` | the other robots' previous forces, in the order ``i+1, ..., N-1, 0, ..., i-1`` | N |
+    | ``n_y + N dim : n_y + N dim + N`` | the robot's one-hot id (``robot_i``: 1 at entry i) | 1 |
+
+    The first ``n_y + N dim`` entries are the common vector's, permuted (so in the same units,
+    with ``normalize`` too); the id is SuperSuit's ``agent_indicator_v0`` convention. Each robot
+    then gets its own read-only row of one new array. A linear policy shared by the robots gains
+    nothing from it (its actions stay alike: ``hmrc_env.shared_policy``), but a nonlinear one
+    (an MLP) can compute a different gain for each robot from the id.
 
     ## Learner-friendly units (``normalize=True``)
 
@@ -197,8 +220,9 @@ class HMRCParallelEnv(ParallelEnv):
 
     ## Arguments
 
-    ``parallel_env(scenario="paper", *, observation="output", render_mode=None, max_cycles=None,
-    normalize=False, force_scale=None, optimum_info=None, info="full", memory_budget_gib=8.0, **overrides)``:
+    ``parallel_env(scenario="paper", *, observation="output", agent_obs="common", render_mode=None,
+    max_cycles=None, normalize=False, force_scale=None, optimum_info=None, info="full",
+    memory_budget_gib=8.0, **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
     and values of the wrong type (``normalize="yes"``, ``info=None``) raise ``TypeError`` naming
@@ -227,6 +251,7 @@ class HMRCParallelEnv(ParallelEnv):
         scenario: str | HMRCParams = "paper",
         *,
         observation: str = "output",
+        agent_obs: str = "common",
         render_mode: str | None = None,
         max_cycles: int | None = None,
         normalize: bool = False,
@@ -240,7 +265,7 @@ class HMRCParallelEnv(ParallelEnv):
             raise ValueError(
                 f"render_mode={render_mode!r} is invalid: expected None or one of {self.metadata['render_modes']}"
             )
-        check_env_options(observation, info, normalize, force_scale)
+        check_env_options(observation, info, normalize, force_scale, agent_obs)
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.max_cycles = p.n_steps
         self.optimum_info = resolve_optimum_info(optimum_info, p)
@@ -249,6 +274,7 @@ class HMRCParallelEnv(ParallelEnv):
         self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
         self.scenario = scenario if isinstance(scenario, str) else "custom"
         self.observation = observation
+        self.agent_obs = agent_obs
         self.render_mode = render_mode
         # One observation copy per agent, plus the buffer.
         self.simulator = Simulator(
@@ -262,8 +288,11 @@ class HMRCParallelEnv(ParallelEnv):
         self._in_order = getter if p.n_robots > 1 else (lambda actions: (getter(actions),))
         self._team = p.cost == "team"
         d = p.dim
+        # Each robot's own view (agent_obs="own"), or None: the common vector.
+        self._view = AgentView(self.simulator.n_obs, p.n_robots, d) if agent_obs == "own" else None
+        n_obs = self.simulator.n_obs if self._view is None else self._view.n_obs
         self.observation_spaces = {
-            a: gymnasium.spaces.Box(-np.inf, np.inf, (self.simulator.n_obs,), np.float32) for a in self.possible_agents
+            a: gymnasium.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32) for a in self.possible_agents
         }
         bound = 1.0 if normalize else p.force_limit
         self.action_spaces = {a: gymnasium.spaces.Box(-bound, bound, (d,), np.float32) for a in self.possible_agents}
@@ -388,10 +417,15 @@ class HMRCParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------ helpers
     def _observations(self) -> dict[str, np.ndarray]:
-        """One new read-only observation array, shared by every agent (they all see the same vector)."""
+        """One new read-only observation array, shared by every agent (they all see the same vector);
+        with ``agent_obs="own"`` each agent's own row of one new read-only array."""
         o = self.simulator.observe_one()
         if self.scaling is not None:
             o = o / self.scaling.obs
+        if self._view is not None:
+            own = self._view(o)
+            own.flags.writeable = False
+            return dict(zip(self.possible_agents, own, strict=True))
         o.flags.writeable = False
         return dict.fromkeys(self._all_false, o)  # every agent is live when this is called
 

@@ -51,7 +51,7 @@ class HMRCTorchRLEnv(EnvBase):
       (saturation); NaN or inf raise ``ValueError``.
 
     Keywords: the ``ParallelEnv``'s (``max_cycles``, ``normalize``, ``force_scale``,
-    ``optimum_info``, ``observation``, ``memory_budget_gib`` and any ``HMRCParams`` field), checked
+    ``optimum_info``, ``observation``, ``agent_obs``, ``memory_budget_gib`` and any ``HMRCParams`` field), checked
     alike, plus ``device``. The infos are the ``ParallelEnv``'s ``info="episode"`` ones, the only
     level (``info="full"`` is refused).
     """
@@ -65,6 +65,7 @@ class HMRCTorchRLEnv(EnvBase):
         *,
         device: torch.device | str = "cpu",
         observation: str = "output",
+        agent_obs: str = "common",
         max_cycles: int | None = None,
         normalize: bool = False,
         force_scale: float | Sequence[float] | None = None,
@@ -77,6 +78,7 @@ class HMRCTorchRLEnv(EnvBase):
             num_envs,
             scenario,
             observation=observation,
+            agent_obs=agent_obs,
             max_cycles=max_cycles,
             normalize=normalize,
             force_scale=force_scale,
@@ -101,10 +103,8 @@ class HMRCTorchRLEnv(EnvBase):
 
         keys = ("J", "J_star", "J_ratio") if e.optimum_info else ("J",)
         info = Composite({k: real(N) for k in keys}, shape=(B, N), device=dev)
-        self.observation_spec = Composite(
-            {GROUP: Composite(observation=real(N, e.sim.n_obs), info=info, shape=(B, N)), "state": real(self.n_state)},
-            shape=(B,),
-        )
+        group = Composite(observation=real(N, e.n_agent_obs), info=info, shape=(B, N))
+        self.observation_spec = Composite({GROUP: group, "state": real(self.n_state)}, shape=(B,))
         box = Bounded(-e.bound, e.bound, shape=(B, N, d), dtype=torch.float32, device=dev)
         self.action_spec = Composite({GROUP: Composite(action=box, shape=(B, N))}, shape=(B,))
         self.reward_spec = Composite({GROUP: Composite(reward=real(N, 1), shape=(B, N))}, shape=(B,))
@@ -159,14 +159,14 @@ class HMRCTorchRLEnv(EnvBase):
         def per_robot(x: np.ndarray) -> torch.Tensor:  # (B,) -> (B, N), float32
             return torch.as_tensor(np.asarray(x, np.float32), device=dev)[:, None].expand(B, N).contiguous()
 
-        obs = torch.as_tensor(e.observe(), device=dev)
+        obs = torch.as_tensor(e.observe_agents(), device=dev)
         state = torch.as_tensor(e.sim.state(), device=dev)
         info = {"J": per_robot(e.J)}
         if e.optimum_info:
             info["J_star"], info["J_ratio"] = per_robot(e.J_star), per_robot(e.J / e.J_star)
         trunc = torch.as_tensor(truncated, device=dev)[:, None]
         group = {
-            "observation": obs[:, None].expand(B, N, obs.shape[-1]).contiguous(),
+            "observation": obs,
             "info": TensorDict(info, batch_size=(B, N), device=dev),
             "done": trunc[:, None].expand(B, N, 1).contiguous(),
             "terminated": torch.zeros(B, N, 1, dtype=torch.bool, device=dev),

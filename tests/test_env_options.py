@@ -8,6 +8,7 @@ import pytest
 from pettingzoo.test import max_cycles_test, parallel_api_test
 
 from hmrc_env import hmrc_v0, parallel_env, scenario_names
+from hmrc_env.agent_obs import AGENT_OBS
 from hmrc_env.gym_env import HMRCJointEnv
 from hmrc_env.model import initial_state
 from hmrc_env.optimum import reference
@@ -95,8 +96,10 @@ def test_every_view_checks_the_options_alike(make):
         (TypeError, "info", ["episode"]),
         (ValueError, "observation", "pixels"),
         (TypeError, "observation", 3),
+        (ValueError, "agent_obs", "mine"),
+        (TypeError, "agent_obs", True),
     ]:
-        valid = INFOS if option == "info" else OBSERVATIONS
+        valid = {"info": INFOS, "observation": OBSERVATIONS, "agent_obs": AGENT_OBS}[option]
         with pytest.raises(error, match=re.escape(f"{option}={bad!r} is invalid: expected one of {valid}")):
             make(**{option: bad})
     with pytest.raises(TypeError, match=re.escape("normalize='yes' is invalid: expected True or False")):
@@ -283,3 +286,58 @@ def test_joint_action_fast_path_and_checked_path_agree():
     ]:
         with pytest.raises(ValueError, match=match):
             a.step({**bad, "robot_3": value})
+
+
+@pytest.mark.parametrize(
+    ("scenario", "kwargs"),
+    [
+        ("paper", {}),
+        ("paper", {"normalize": True}),
+        ("many_robots", {"n_robots": 4}),
+        ("spatial", {"normalize": True}),
+        ("noisy", {"observation": "state"}),
+    ],
+)
+def test_agent_obs_own_is_each_robots_view_of_the_same_episode(scenario, kwargs):
+    """Robot i's own view: the common vector with its forces reordered (own first, then cyclic) and
+    its one-hot id; the physics (rewards, infos, states) bit for bit the common env's."""
+    common = parallel_env(scenario, max_cycles=4, **kwargs)
+    own = parallel_env(scenario, max_cycles=4, agent_obs="own", **kwargs)
+    parallel_api_test(parallel_env(scenario, max_cycles=4, agent_obs="own", **kwargs), num_cycles=6)
+    N, d = common.params.n_robots, common.params.dim
+    n_c = common.observation_space("robot_0").shape[0]
+    n_head = n_c - N * d
+    assert own.observation_space("robot_0").shape == (n_c + N,)
+    oc, _ = common.reset(seed=5)
+    oo, _ = own.reset(seed=5)
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        for i, a in enumerate(common.possible_agents):
+            c, o = oc[a], oo[a]
+            assert o.dtype == np.float32 and not o.flags.writeable
+            np.testing.assert_array_equal(o[:n_head], c[:n_head])
+            for j in range(N):  # slot j holds robot (i + j) mod N's force
+                r = (i + j) % N
+                np.testing.assert_array_equal(
+                    o[n_head + j * d : n_head + (j + 1) * d], c[n_head + r * d : n_head + (r + 1) * d]
+                )
+            np.testing.assert_array_equal(o[n_c:], np.eye(N)[i])
+        act = {a: rng.uniform(-1, 1, d).astype(np.float32) for a in common.possible_agents}
+        oc, rc, _, tc, ic = common.step(act)
+        oo, ro, _, to, io = own.step(act)
+        assert rc == ro and tc == to and common.state().tobytes() == own.state().tobytes()
+        assert [i["J"] for i in ic.values()] == [i["J"] for i in io.values()]
+    # the robots' views differ once their forces do
+    assert not np.array_equal(oo["robot_0"], oo["robot_1"])
+
+
+def test_agent_obs_reaches_the_batched_views():
+    from hmrc_env.gym_vector import HMRCGymVectorEnv
+
+    vec = HMRCGymVectorEnv(2, "many_robots", n_robots=3, max_cycles=3, agent_obs="own", normalize=True)
+    obs, _ = vec.reset(seed=2)
+    refs = [parallel_env("many_robots", n_robots=3, max_cycles=3, agent_obs="own", normalize=True) for _ in range(2)]
+    for b, ref in enumerate(refs):
+        o, _ = ref.reset(seed=2 + b)
+        np.testing.assert_array_equal(obs[b], np.concatenate([o[a] for a in ref.possible_agents]))
+    assert vec.single_observation_space.shape == (3 * (3 + 3 + 3),)  # N (n_y + N dim + N)

@@ -17,6 +17,7 @@ from hmrc_env.gym_vector import HMRCGymVectorEnv
         ("individual_costs", {}),
         ("spatial", {}),
         ("paper", {"info": "episode"}),
+        ("many_robots", {"agent_obs": "own", "n_robots": 3, "normalize": True}),
     ],
 )
 def test_matches_sync_vector_env_through_autoresets(scenario, kwargs):
