@@ -26,13 +26,15 @@ class HMRCJointEnv(gymnasium.Env):
       episode's ``J`` so far, ``J_star`` and ``J_ratio`` (see the ``ParallelEnv``); with
       ``info="episode"`` only the last three.
 
-    Same arguments as the ``ParallelEnv``; registered with Gymnasium as ``hmrc/HMRC-v0``.
+    Same arguments as the ``ParallelEnv``; registered with Gymnasium as ``hmrc/HMRC-v0``. Its
+    ``metadata["render_modes"]`` are those this install can serve (none without pygame).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
 
     def __init__(self, scenario: str | HMRCParams = "paper", *, render_mode: str | None = None, **kwargs: Any) -> None:
         self.par = HMRCParallelEnv(scenario, render_mode=render_mode, **kwargs)
+        self.metadata = {**type(self).metadata, "render_modes": self.par.metadata["render_modes"]}
         self.render_mode = render_mode
         p = self.par.params
         one = self.par.observation_space(self.par.possible_agents[0])

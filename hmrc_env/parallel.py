@@ -18,6 +18,7 @@ from hmrc_env.agent_obs import AGENT_OBS, AgentView
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
+from hmrc_env.rendering import check_render_mode, render_modes
 from hmrc_env.scaling import Scaling
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, Simulator, check_choice, check_seed
@@ -233,6 +234,9 @@ class HMRCParallelEnv(ParallelEnv):
     or one per robot; default per robot, above) needs ``normalize=True``. ``memory_budget_gib``:
     the estimated memory of the simulator and the observations (from ``n_robots``,
     ``horizon / dt``) above which construction raises ``ValueError`` with the estimate.
+    ``render_mode``: ``"human"`` or ``"rgb_array"``, drawn with pygame (``hmrc[render]``); without
+    pygame ``metadata["render_modes"]`` is empty (so Gymnasium's ``check_env`` tests only what can be
+    served) and asking for a render mode raises ``ImportError`` naming the install.
     ``reset(seed=None, options=None)``: ``seed`` is None or a Python or NumPy integer >= 0 (else
     ``TypeError``/``ValueError`` naming ``seed``). The env takes no reset options; any given are
     reported with a warning (PettingZoo's API test passes a dummy one, so they are not an error).
@@ -261,10 +265,9 @@ class HMRCParallelEnv(ParallelEnv):
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r} is invalid: expected None or one of {self.metadata['render_modes']}"
-            )
+        check_render_mode(render_mode)
+        # the modes this install can serve (none without pygame), for the upstream checkers
+        self.metadata = {**type(self).metadata, "render_modes": render_modes()}
         check_env_options(observation, info, normalize, force_scale, agent_obs)
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.max_cycles = p.n_steps

@@ -1,5 +1,9 @@
 """Rendering of ``hmrc_v0`` with pygame (imported lazily: ``pip install "hmrc[render]"``).
 
+Without pygame the envs declare no render modes (:func:`render_modes`), so the upstream checkers
+(Gymnasium's ``check_env``, PettingZoo's ``render_test``) test only what can be served, and asking
+for a render mode raises one clear error.
+
 A top view: the object (grey disc), the human (blue) with its force arrow, the robots (orange)
 around the object with their force arrows, the human's reference ``x_d`` (blue tick), the
 robots' reference ``x_d1`` (orange tick) and the target (green). In 3-D the first two axes are
@@ -8,6 +12,7 @@ drawn.
 
 from __future__ import annotations
 
+import importlib.util
 import os
 
 import numpy as np
@@ -26,6 +31,35 @@ BLUE, ORANGE, GREY, GREEN, BLACK, WHITE = (
 )
 
 
+#: What the envs can render with pygame.
+RENDER_MODES = ("human", "rgb_array")
+INSTALL_HINT = "rendering needs pygame: pip install 'hmrc[render]'"
+
+
+def pygame_available() -> bool:
+    """Whether pygame can be imported (without importing it)."""
+    try:
+        return importlib.util.find_spec("pygame") is not None
+    except (ImportError, ValueError):  # ValueError: sys.modules["pygame"] is None (import blocked)
+        return False
+
+
+def render_modes() -> list[str]:
+    """The render modes this install can serve: both with pygame, none without."""
+    return list(RENDER_MODES) if pygame_available() else []
+
+
+def check_render_mode(render_mode: str | None) -> None:
+    """``ValueError`` for an unknown render mode, ``ImportError`` (with the install hint) for a
+    known one that this install cannot serve."""
+    if render_mode is None:
+        return
+    if render_mode not in RENDER_MODES:
+        raise ValueError(f"render_mode={render_mode!r} is invalid: expected None or one of {list(RENDER_MODES)}")
+    if render_mode not in render_modes():
+        raise ImportError(f"render_mode={render_mode!r}: {INSTALL_HINT}")
+
+
 class Renderer:
     def __init__(self, params: HMRCParams, mode: str, fps: int) -> None:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
@@ -35,7 +69,7 @@ class Renderer:
         try:
             import pygame
         except ImportError as e:  # pragma: no cover - depends on the install
-            raise ImportError('rendering needs pygame: pip install "hmrc[render]"') from e
+            raise ImportError(INSTALL_HINT) from e
         self.pg = pygame
         self.mode, self.fps, self.p = mode, fps, params
         if mode == "human":

@@ -42,6 +42,11 @@ def test_gymnasium_and_sb3_check_env():
     from gymnasium.utils.env_checker import check_env
 
     check_env(HMRCJointEnv("paper", horizon=0.5), skip_render_check=True)
+    # with the render check: through gymnasium.make every declared render mode is made and rendered
+    pytest.importorskip("pygame")
+    env = gymnasium.make("hmrc/HMRC-v0", horizon=0.2)
+    assert env.metadata["render_modes"] == ["human", "rgb_array"]
+    check_env(gymnasium.make("hmrc/HMRC-v0", horizon=0.2, render_mode="rgb_array"))
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     sb3_checker.check_env(HMRCJointEnv("randomized_human", horizon=0.5), warn=True)
 
@@ -256,3 +261,36 @@ def test_reset_seeds_accept_numpy_integers_and_reject_negative_or_non_integers()
     for bad in (1.5, "3", np.array([3]), True):
         with pytest.raises(TypeError, match="seed="):
             e.reset(seed=bad)
+
+
+# The base install has no pygame: check_env must pass there too, and asking for a render mode is one
+# clear error at construction (PettingZoo's render_test constructs with "human" first, so it needs
+# pygame). A subprocess blocks the import.
+_NO_PYGAME = """
+import sys
+sys.modules["pygame"] = None  # import pygame now raises ImportError
+import gymnasium
+from gymnasium.utils.env_checker import check_env
+import hmrc_env
+from hmrc_env import parallel_env
+
+env = gymnasium.make("hmrc/HMRC-v0", horizon=0.2)
+assert env.metadata["render_modes"] == [], env.metadata
+check_env(env.unwrapped)  # has the spec: would make and render every declared render mode
+for mode in ("rgb_array", "human"):
+    try:
+        parallel_env("paper", render_mode=mode)
+    except ImportError as e:
+        assert str(e).endswith("rendering needs pygame: pip install 'hmrc[render]'"), e
+    else:
+        raise AssertionError("no error")
+print("ok")
+"""
+
+
+def test_check_env_and_render_test_pass_without_pygame():
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _NO_PYGAME], capture_output=True, text=True, check=False)
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr[-2000:]
