@@ -157,8 +157,11 @@ class HMRCParallelEnv(ParallelEnv):
       ``s_i = 10 N sqrt(R_min / R_i)`` (``env.scaling.force``): every robot's action unit costs
       the same, ``R_i s_i^2 = R_min (10 N)^2`` (``paper``: 3.16 N and 10 N, above the optimum's
       0.78 N and 7.8 N peaks). ``force_scale`` gives one scale [N] for every robot, or one per
-      robot. ``|a| > 1`` is clipped to 1 and reported as ``force_clipped``; ``force_limit`` still
-      applies;
+      robot, or ``"team_split"``: ``s_i = 10 N R_min / R_i``, the team optimum's split of the force
+      (``paper``: 1 N and 10 N, both optimum peaks at 0.78 units), with which one action shared by
+      the robots can be optimal (``hmrc_env.shared_policy``; the default scales cap a shared policy
+      at 1.1305 J* on ``paper``, 1.094 on ``many_robots``). ``|a| > 1`` is clipped to 1 and
+      reported as ``force_clipped``; ``force_limit`` still applies;
     * observations are divided entrywise by ``env.scaling.obs``: velocities by ``x_scale`` per
       second, positions and reference states by ``x_scale = max |x_start - x_target|`` (0.2 m on
       ``paper``), robot i's forces by ``s_i``;
@@ -231,7 +234,7 @@ class HMRCParallelEnv(ParallelEnv):
     horizon must be a whole number of control periods), and so do parameters whose motion would
     leave the float32 range of the observations within the horizon (``hmrc_env.limits``).
     ``max_cycles`` (steps) and ``horizon`` together are an error; ``force_scale`` (N: one number,
-    or one per robot; default per robot, above) needs ``normalize=True``. ``memory_budget_gib``:
+    or one per robot, or ``"team_split"``; default per robot, above) needs ``normalize=True``. ``memory_budget_gib``:
     the estimated memory of the simulator and the observations (from ``n_robots``,
     ``horizon / dt``) above which construction raises ``ValueError`` with the estimate.
     ``render_mode``: ``"human"`` or ``"rgb_array"``, drawn with pygame (``hmrc[render]``); without

@@ -15,7 +15,10 @@ force cost of random unit-scale actions swamps the task. The normalised view cha
   scale first: the scales are above the optimum's peak on every preset (``paper``: 0.25 and 0.78
   action units) except ``noisy``, whose 3 N limit binds anyway, and the larger drawn humans and
   starts of ``randomized_human``. ``force_scale=`` gives one scale [N] for every robot, or one per
-  robot. ``a`` beyond +-1 is clipped to +-1, then the scenario's ``force_limit`` applies as usual;
+  robot, or ``"team_split"``: ``s_i = FORCE_UNIT R_min / R_i``, the ratio in which the team optimum
+  splits the force, for policies shared by the robots (``hmrc_env.shared_policy``: with the default
+  scales the best shared policy is 1.1305 J* on ``paper``, with these exactly J*). ``a`` beyond
+  +-1 is clipped to +-1, then the scenario's ``force_limit`` applies as usual;
 * observations are divided entrywise by :attr:`Scaling.obs`: velocities by ``x_scale / (1 s)``,
   positions and reference states by ``x_scale = max |x_start - x_target|`` (the start distance,
   0.2 m on ``paper``), robot i's forces by ``s_i``;
@@ -36,9 +39,12 @@ from hmrc_env import model
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 
-__all__ = ["FORCE_UNIT", "Scaling", "default_force_scale"]
+__all__ = ["FORCE_SCALES", "FORCE_UNIT", "Scaling", "default_force_scale", "team_split_force_scale"]
 
 FORCE_UNIT = 10.0  # N per action unit of the robot with the smallest force weight R_i
+
+#: Named choices of ``force_scale`` (besides None, one number, or one per robot).
+FORCE_SCALES = ("team_split",)
 
 
 def default_force_scale(params: HMRCParams) -> np.ndarray:
@@ -48,12 +54,23 @@ def default_force_scale(params: HMRCParams) -> np.ndarray:
     return FORCE_UNIT * np.sqrt(R.min() / R)
 
 
+def team_split_force_scale(params: HMRCParams) -> np.ndarray:
+    """``(N,)`` newtons per action unit, ``s_i = FORCE_UNIT R_min / R_i`` (``force_scale="team_split"``):
+    in the ratio in which the team optimum splits the force (``f_i ∝ 1/R_i``, every robot pushing
+    the same object), so one action shared by the robots can be optimal
+    (:mod:`hmrc_env.shared_policy`)."""
+    R = np.asarray(params.R_resolved, float)
+    return FORCE_UNIT * R.min() / R
+
+
 def _robot_scales(params: HMRCParams, force_scale: float | Sequence[float] | None) -> np.ndarray:
     """The ``(N,)`` scales of ``force_scale``: None (the default), one number, or one per robot."""
     N = params.n_robots
     if force_scale is None:
         return default_force_scale(params)
-    expected = f"a positive finite number of newtons, or {N} of them (one per robot)"
+    if isinstance(force_scale, str) and force_scale == "team_split":
+        return team_split_force_scale(params)
+    expected = f"a positive finite number of newtons, or {N} of them (one per robot), or one of {FORCE_SCALES}"
     if isinstance(force_scale, bool | np.bool_):
         raise ValueError(f"force_scale={force_scale!r} is invalid: expected {expected}")
     if isinstance(force_scale, numbers.Real):
