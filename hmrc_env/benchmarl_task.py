@@ -1,31 +1,47 @@
-"""BenchMARL tasks for the HMRC scenarios (``pip install "hmrc[benchmarl]"``), and a runner.
+"""BenchMARL tasks for the HMRC scenarios (``pip install "hmrc[benchmarl]"``), HMRC's configs, and a runner.
 
 Every scenario is a member of :class:`HMRCTask`; its config holds any ``parallel_env`` keyword
-(``max_cycles``, ``normalize``, ``n_robots``, ...) and ``batched``. By default (``batched=True``)
+(``max_cycles``, ``normalize``, ``agent_obs``, ...) and ``batched``. By default (``batched=True``)
 BenchMARL's ``n_envs_per_worker`` episodes are stepped together by
 :class:`~hmrc_env.torchrl_env.HMRCTorchRLEnv`, as its VMAS tasks are; ``batched=False`` gives
 TorchRL's ``PettingZooWrapper`` over one ``ParallelEnv`` per episode (BenchMARL then runs them in a
-``SerialEnv``), which is slower but offers ``info="full"``::
+``SerialEnv``), which is slower but offers ``info="full"``.
 
-    from benchmarl.algorithms import MappoConfig
-    from benchmarl.experiment import Experiment, ExperimentConfig
-    from benchmarl.models.mlp import MlpConfig
-    from hmrc_env.benchmarl_task import HMRCTask
+HMRC's configurations, BenchMARL's defaults with HMRC's overrides (Python, so they ship with the
+package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normalize``,
+``force_scale="team_split"``, ``agent_obs="own"``), :data:`EXPERIMENT_CONFIG` (CSV logging,
+evaluation every 12,000 frames, 300,000 frames) and :data:`ALGORITHM_CONFIGS` for ``mappo``,
+``ippo`` and ``masac``; :func:`experiment` builds a BenchMARL ``Experiment`` from them::
 
-    task = HMRCTask.PAPER.get_task({"normalize": True})
-    Experiment(task, MappoConfig.get_from_yaml(), MlpConfig.get_from_yaml(), seed=0,
-               config=ExperimentConfig.get_from_yaml(), critic_model_config=MlpConfig.get_from_yaml()).run()
+    from hmrc_env.benchmarl_task import experiment
 
-BenchMARL logs ``collection/info/J_ratio``, the mean ``J/J*`` of the episodes that ended in each
-collected batch. ``python -m hmrc_env.benchmarl_task --algorithm mappo --scenario paper`` trains
-with BenchMARL's defaults and prints the deterministic policy's ``J/J*``.
+    exp = experiment("mappo", "paper", seed=0, max_n_frames=12_000, save_folder="runs")
+    exp.run()   # J/J* of the deterministic policy in runs/<name>/<name>/scalars/eval_J_ratio_mean.csv
+
+What is logged about J/J* (:class:`JRatioCallback` and :meth:`HMRCTaskClass.log_info`):
+
+* ``eval/J_ratio_mean`` (and ``_min``, ``_max``): J/J* of the deterministic policy's evaluation
+  episodes, at every evaluation; in the marl-eval JSON, ``J_ratio`` per evaluation step (one value
+  per episode) and ``absolute_metrics["J_ratio"]``, the best (lowest) mean of any evaluation
+  (BenchMARL keeps the highest of its ``return``; J/J* is a cost, so the lowest);
+* ``collection/info/J_ratio`` and ``collection/<group>/info/J_ratio``, ``.../J``: of the training
+  (stochastic) policy's episodes that ended in the collected batch, NaN when none ended (an 800-step
+  episode ends in a 6,000-frame batch of 10 envs at most every other batch). They replace BenchMARL's
+  per-step means of the infos, which for ``J`` and ``J_ratio`` average the running cost so far.
+
+``python -m hmrc_env.benchmarl_task --algorithm mappo --scenario paper`` trains with these configs
+(12,000 frames by default, a few minutes), logs to CSV (``--tensorboard`` adds TensorBoard) in
+``--folder`` and prints the deterministic policy's ``J/J*``.
 """
 
 from __future__ import annotations
 
 import argparse
 import copy
+import dataclasses
 import inspect
+import json
+import math
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -33,6 +49,7 @@ from typing import Any
 import torch
 from benchmarl.environments.common import Task
 from benchmarl.environments.pettingzoo.common import PettingZooClass
+from benchmarl.experiment.callback import Callback
 from tensordict import TensorDictBase
 from torchrl.data import Composite
 from torchrl.envs import EnvBase, PettingZooWrapper
@@ -41,7 +58,40 @@ from hmrc_env.parallel import HMRCParallelEnv, env_params
 from hmrc_env.scenarios import scenario_names
 from hmrc_env.torchrl_env import HMRCTorchRLEnv
 
-__all__ = ["HMRCTask", "HMRCTaskClass", "main"]
+__all__ = [
+    "ALGORITHM_CONFIGS",
+    "EXPERIMENT_CONFIG",
+    "TASK_CONFIG",
+    "HMRCTask",
+    "HMRCTaskClass",
+    "JRatioCallback",
+    "algorithm_config",
+    "experiment",
+    "experiment_config",
+    "main",
+]
+
+#: HMRC's task options for parameter sharing (any ``parallel_env`` keyword, and ``batched``). With
+#: them one action shared by the robots can be optimal and each robot sees its own view
+#: (``hmrc_env.shared_policy``: BenchMARL's shared policy is capped at 1.1305 J* on ``paper`` with
+#: the default force scales, at 1.0000 with ``team_split``).
+TASK_CONFIG: dict[str, Any] = {"normalize": True, "force_scale": "team_split", "agent_obs": "own", "batched": True}
+
+#: HMRC's overrides of BenchMARL's ``base_experiment.yaml``; every other field keeps its default.
+EXPERIMENT_CONFIG: dict[str, Any] = {
+    "loggers": ["csv"],  # BenchMARL's default [csv, wandb] needs wandb
+    "render": False,  # HMRC's tasks have no render callback
+    "max_n_frames": 300_000,  # the learning targets' budget
+    "evaluation": True,
+    "evaluation_interval": 12_000,  # every 2 on-policy batches of 6,000 frames
+    "evaluation_episodes": 10,
+    "evaluation_deterministic_actions": True,
+    "create_json": True,  # the marl-eval JSON, with J_ratio (JRatioCallback)
+}
+
+#: HMRC's overrides of BenchMARL's algorithm configs: none, BenchMARL's defaults on HMRC's task and
+#: experiment configs.
+ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {"mappo": {}, "ippo": {}, "masac": {}}
 
 # Config keys that are not HMRCParams fields: the env's keyword-only arguments, and the task's own.
 _ENV_OPTIONS = frozenset(
@@ -118,14 +168,27 @@ class HMRCTaskClass(PettingZooClass):
 
     @staticmethod
     def log_info(batch: TensorDictBase) -> dict[str, float]:
-        """``J/J*`` of the episodes that ended in ``batch`` (the env's final ``J_ratio`` info)."""
+        """``J/J*`` and ``J`` of the episodes that ended in ``batch`` (the env's final infos), NaN
+        when none ended: ``collection/info/J_ratio``, and per group ``collection/<group>/info/J_ratio``
+        and ``.../J``, which replace BenchMARL's per-step means of the running values."""
         nxt = batch.get("next")
         ended = nxt.get("done").squeeze(-1)
-        groups = [nxt.get(k) for k in nxt.keys() if isinstance(nxt.get(k), TensorDictBase)]
-        ratios = [g.get(("info", "J_ratio"))[ended] for g in groups if ("info", "J_ratio") in g.keys(True)]
-        if not ended.any() or not ratios:
-            return {}
-        return {"collection/info/J_ratio": torch.cat([r.flatten() for r in ratios]).float().mean().item()}
+        out: dict[str, float] = {}
+        ratios = []
+        for name in nxt.keys():
+            g = nxt.get(name)
+            if not isinstance(g, TensorDictBase) or ("info", "J") not in g.keys(True):
+                continue
+            for key in ("J", "J_ratio"):
+                if ("info", key) in g.keys(True):
+                    v = g.get(("info", key))[ended].float()  # (episodes ended, agents)
+                    out[f"collection/{name}/info/{key}"] = v.mean().item() if v.numel() else math.nan
+                    if key == "J_ratio":
+                        ratios.append(v.flatten())
+        if ratios:
+            r = torch.cat(ratios)
+            out["collection/info/J_ratio"] = r.mean().item() if r.numel() else math.nan
+        return out
 
     @staticmethod
     def env_name() -> str:
@@ -173,54 +236,152 @@ def evaluate_policy(task: HMRCTaskClass, policy: Any, seed: int = 0, episodes: i
     return out
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Train one BenchMARL algorithm (its default config) on one HMRC scenario and print ``J/J*``."""
+class JRatioCallback(Callback):
+    """Logs J/J* of the evaluation episodes (the deterministic policy's, at every evaluation) as
+    ``eval/J_ratio_mean``, ``_min`` and ``_max``, and writes it into BenchMARL's marl-eval JSON:
+    ``J_ratio`` (one value per episode) at the evaluation's step and, in ``absolute_metrics``, the
+    lowest evaluation mean so far. :func:`experiment` adds it; for an ``Experiment`` built by hand
+    pass ``callbacks=[JRatioCallback()]``."""
+
+    def on_evaluation_end(self, rollouts: list[TensorDictBase]) -> None:
+        exp = self.experiment
+        ratios = []
+        for td in rollouts:  # one episode each, cut at its end by BenchMARL's logger
+            nxt = td.get("next")
+            if not bool(nxt.get("done")[-1].all()):
+                continue  # did not end within the evaluation's steps: no J/J*
+            for group in exp.group_map:
+                if (group, "info", "J_ratio") in nxt.keys(True):
+                    ratios.append(nxt.get((group, "info", "J_ratio"))[-1].float().mean().item())
+        if not ratios:
+            return
+        r = torch.tensor(ratios)
+        exp.logger.log(
+            {
+                "eval/J_ratio_mean": r.mean().item(),
+                "eval/J_ratio_min": r.min().item(),
+                "eval/J_ratio_max": r.max().item(),
+            },
+            step=exp.n_iters_performed,
+        )
+        writer = exp.logger.json_writer
+        if writer is None:
+            return
+        # the step BenchMARL's JsonWriter.write used for this evaluation's returns
+        step = writer.run_data.setdefault(f"step_{exp.total_frames // exp.config.evaluation_interval}", {})
+        step.setdefault("step_count", exp.total_frames)
+        step["J_ratio"] = ratios
+        best = writer.run_data["absolute_metrics"].get("J_ratio", [math.inf])[0]
+        writer.run_data["absolute_metrics"]["J_ratio"] = [min(best, r.mean().item())]
+        with open(writer.path, "w") as f:
+            json.dump(writer.data, f, indent=4)
+
+
+def experiment_config(**overrides: Any):
+    """BenchMARL's default ``ExperimentConfig`` with :data:`EXPERIMENT_CONFIG`, then ``overrides``
+    (any of its fields, e.g. ``max_n_frames=12_000``, ``loggers=["csv", "tensorboard"]``)."""
+    from benchmarl.experiment import ExperimentConfig
+
+    return _replace(ExperimentConfig.get_from_yaml(), {**EXPERIMENT_CONFIG, **overrides}, "ExperimentConfig")
+
+
+def algorithm_config(name: str, **overrides: Any):
+    """BenchMARL's default config of algorithm ``name`` with HMRC's (:data:`ALGORITHM_CONFIGS`, for
+    ``mappo``, ``ippo`` and ``masac``; none for the others), then ``overrides``."""
     from benchmarl.algorithms import algorithm_config_registry
-    from benchmarl.experiment import Experiment, ExperimentConfig
+
+    if name not in algorithm_config_registry:
+        raise ValueError(f"algorithm={name!r} is invalid: expected one of {sorted(algorithm_config_registry)}")
+    cls = algorithm_config_registry[name]
+    return _replace(cls.get_from_yaml(), {**ALGORITHM_CONFIGS.get(name, {}), **overrides}, cls.__name__)
+
+
+def _replace(config: Any, overrides: dict[str, Any], what: str) -> Any:
+    fields = {f.name for f in dataclasses.fields(config)}
+    unknown = sorted(set(overrides) - fields)
+    if unknown:
+        raise TypeError(f"unknown {what} field(s) {unknown}")
+    return dataclasses.replace(config, **overrides)
+
+
+def experiment(
+    algorithm: str = "mappo",
+    scenario: str = "paper",
+    *,
+    seed: int = 0,
+    task: dict[str, Any] | None = None,
+    algorithm_overrides: dict[str, Any] | None = None,
+    **experiment_overrides: Any,
+):
+    """A BenchMARL ``Experiment`` of ``algorithm`` on ``scenario`` with HMRC's configs: the task's
+    config ``task`` (default :data:`TASK_CONFIG`; ``{}`` for the env's defaults),
+    :func:`algorithm_config`, :func:`experiment_config`
+    (``experiment_overrides``), BenchMARL's default MLP for the policy and the critic, and
+    :class:`JRatioCallback`."""
+    from benchmarl.experiment import Experiment
     from benchmarl.models.mlp import MlpConfig
+
+    if scenario not in scenario_names():
+        raise ValueError(f"scenario={scenario!r} is invalid: expected one of {scenario_names()}")
+    return Experiment(
+        HMRCTask[scenario.upper()].get_task(dict(TASK_CONFIG) if task is None else task),
+        algorithm_config(algorithm, **(algorithm_overrides or {})),
+        MlpConfig.get_from_yaml(),
+        seed=seed,
+        config=experiment_config(**experiment_overrides),
+        critic_model_config=MlpConfig.get_from_yaml(),
+        callbacks=[JRatioCallback()],
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Train one BenchMARL algorithm with HMRC's configs on one HMRC scenario and print ``J/J*``."""
+    from benchmarl.algorithms import algorithm_config_registry
 
     ap = argparse.ArgumentParser(prog="python -m hmrc_env.benchmarl_task", description=main.__doc__)
     ap.add_argument("--algorithm", default="mappo", choices=sorted(algorithm_config_registry))
     ap.add_argument("--scenario", default="paper", choices=scenario_names())
-    ap.add_argument("--frames", type=int, default=120_000, help="training frames (max_n_frames)")
+    ap.add_argument("--frames", type=int, default=12_000, help="training frames (max_n_frames; default 12,000)")
+    ap.add_argument("--eval-every", type=int, default=12_000, help="frames between evaluations (default 12,000)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--normalize", action="store_true", help="the env's learner-friendly units")
+    ap.add_argument(
+        "--env-defaults",
+        action="store_true",
+        help="the env's default options (SI units, common observation) instead of HMRC's TASK_CONFIG",
+    )
+    ap.add_argument("--normalize", action="store_true", help="normalize=True (already in TASK_CONFIG)")
     ap.add_argument("--max-cycles", type=int, default=None, help="episode length in steps")
-    ap.add_argument("--folder", default=None, help="BenchMARL's save folder (default: a temporary one)")
+    ap.add_argument("--folder", default=".", help="BenchMARL's save folder (default: the current directory)")
+    ap.add_argument("--tensorboard", action="store_true", help="log to TensorBoard too (beside the CSV)")
     args = ap.parse_args(argv)
     if args.frames < 1:
         ap.error(f"--frames {args.frames} is invalid: expected a positive number of frames")
+    if args.eval_every < 1:
+        ap.error(f"--eval-every {args.eval_every} is invalid: expected a positive number of frames")
     if not algorithm_config_registry[args.algorithm].supports_continuous_actions():
         ap.error(f"--algorithm {args.algorithm} needs discrete actions; HMRC's are continuous")
-    import tempfile
-
-    config: dict[str, Any] = {"normalize": args.normalize}
+    frames_per_batch = min(6_000, args.frames)  # BenchMARL's default batch, or the whole run
+    overrides: dict[str, Any] = {
+        "max_n_frames": args.frames,
+        "on_policy_collected_frames_per_batch": frames_per_batch,
+        "off_policy_collected_frames_per_batch": frames_per_batch,
+        "off_policy_n_optimizer_steps": min(1_000, frames_per_batch),
+        # evaluations at every --eval-every frames (a multiple of the batch) and at the end
+        "evaluation_interval": max(frames_per_batch, args.eval_every // frames_per_batch * frames_per_batch),
+        "loggers": ["csv", "tensorboard"] if args.tensorboard else ["csv"],
+        "save_folder": args.folder,
+    }
+    task: dict[str, Any] = {} if args.env_defaults else dict(TASK_CONFIG)
+    if args.normalize:
+        task["normalize"] = True
     if args.max_cycles is not None:
-        config["max_cycles"] = args.max_cycles
-    task = HMRCTask[args.scenario.upper()].get_task(config)
-    exp_config = ExperimentConfig.get_from_yaml()
-    frames_per_batch = min(exp_config.on_policy_collected_frames_per_batch, args.frames)
-    exp_config.max_n_frames = args.frames
-    exp_config.on_policy_collected_frames_per_batch = frames_per_batch
-    exp_config.off_policy_collected_frames_per_batch = frames_per_batch
-    exp_config.off_policy_n_optimizer_steps = min(exp_config.off_policy_n_optimizer_steps, frames_per_batch)
-    exp_config.loggers, exp_config.create_json, exp_config.render, exp_config.evaluation = [], False, False, False
-    with tempfile.TemporaryDirectory() as tmp:
-        exp_config.save_folder = args.folder or tmp
-        algorithm = algorithm_config_registry[args.algorithm].get_from_yaml()
-        experiment = Experiment(
-            task,
-            algorithm,
-            MlpConfig.get_from_yaml(),
-            seed=args.seed,
-            config=exp_config,
-            critic_model_config=MlpConfig.get_from_yaml(),
-        )
-        experiment.run()
-        ratios = evaluate_policy(task, experiment.policy, seed=args.seed)
+        task["max_cycles"] = args.max_cycles
+    exp = experiment(args.algorithm, args.scenario, seed=args.seed, task=task, **overrides)
+    exp.run()
+    ratios = evaluate_policy(exp.task, exp.policy, seed=args.seed)
     print(
-        f"benchmarl {args.algorithm} on {args.scenario} (normalize={args.normalize}), "
-        f"{experiment.total_frames} frames: J/J* = {ratios[0]:.4f}"
+        f"benchmarl {args.algorithm} on {args.scenario} ({exp.task.config}), {exp.total_frames} frames: "
+        f"J/J* = {ratios[0]:.4f}; logs in {exp.folder_name}"
     )
     return 0
 

@@ -192,6 +192,119 @@ def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch, b
         assert unbatched == pytest.approx(ratio, rel=1e-5)
 
 
+def _small(tmp_path, **kw):
+    """A BenchMARL run of HMRC's configs sized for a test: 2 envs, 20-step episodes, 200 frames."""
+    from hmrc_env.benchmarl_task import TASK_CONFIG, experiment
+
+    return experiment(
+        kw.pop("algorithm", "mappo"),
+        "paper",
+        seed=0,
+        task={**TASK_CONFIG, "max_cycles": 20},
+        max_n_frames=400,
+        on_policy_collected_frames_per_batch=200,
+        on_policy_n_envs_per_worker=2,
+        on_policy_n_minibatch_iters=1,
+        on_policy_minibatch_size=100,
+        evaluation_interval=200,
+        evaluation_episodes=3,
+        save_folder=str(tmp_path),
+        **kw,
+    )
+
+
+def _csv(folder, name):
+    import csv
+
+    (path,) = folder.rglob(f"scalars/{name}.csv")
+    with open(path) as f:
+        return [(int(r[0]), float(r[1])) for r in csv.reader(f)]
+
+
+def test_benchmarl_logs_the_evaluation_policys_j_ratio_to_csv_and_marl_eval_json(tmp_path):
+    """eval/J_ratio_mean at every evaluation, J_ratio in the marl-eval JSON, both equal to J/J* of
+    the evaluation episodes: with normalize on a fixed system, -(episode return) / steps."""
+    need("benchmarl")
+    import json
+
+    exp = _small(tmp_path)
+    exp.run()
+    assert exp.total_frames == 400
+    evals = _csv(tmp_path, "eval_J_ratio_mean")
+    assert [step for step, _ in evals] == [0, 1]  # after each of the 2 iterations
+    returns = _csv(tmp_path, "eval_reward_episode_reward_mean")
+    for (_, ratio), (_, ret) in zip(evals, returns, strict=True):
+        assert ratio == pytest.approx(-ret / 20, rel=1e-5)  # mean reward per step is -J/J*
+    (path,) = tmp_path.glob("*/*.json")
+    run = json.loads(path.read_text())["hmrc"]["paper"]["mappo"]["seed_0"]
+    steps = [run[k] for k in sorted(k for k in run if k.startswith("step_"))]
+    assert [len(st["J_ratio"]) for st in steps] == [3, 3]  # one per evaluation episode
+    for st, (_, ratio) in zip(steps, evals, strict=True):
+        assert np.mean(st["J_ratio"]) == pytest.approx(ratio, rel=1e-6)
+        np.testing.assert_allclose(st["J_ratio"], -np.asarray(st["return"]) / 20, rtol=1e-5)
+    assert run["absolute_metrics"]["J_ratio"] == [pytest.approx(min(r for _, r in evals), rel=1e-6)]
+    # collection: J/J* of the training episodes that ended (every 20-step episode ends in a batch)
+    collected = _csv(tmp_path, "collection_robot_info_J_ratio")
+    assert len(collected) == 2 and all(np.isfinite(r) and r > 0 for _, r in collected)
+    assert collected == _csv(tmp_path, "collection_info_J_ratio")
+
+
+def test_benchmarl_collection_j_ratio_is_nan_without_an_ended_episode():
+    need("benchmarl")
+    import torch
+    from tensordict import TensorDict
+
+    from hmrc_env.benchmarl_task import HMRCTaskClass
+
+    def batch(done):
+        info = TensorDict({"J": torch.full((3, 2), 5.0), "J_ratio": torch.tensor([[2.0] * 2, [4.0] * 2, [9.0] * 2])})
+        robot = TensorDict({"info": info}, batch_size=(3, 2))
+        return TensorDict({"next": TensorDict({"robot": robot, "done": done}, batch_size=(3,))}, batch_size=(3,))
+
+    logged = HMRCTaskClass.log_info(batch(torch.tensor([[False], [True], [False]])))
+    assert logged == {
+        "collection/robot/info/J": 5.0,
+        "collection/robot/info/J_ratio": 4.0,
+        "collection/info/J_ratio": 4.0,
+    }
+    none = HMRCTaskClass.log_info(batch(torch.zeros(3, 1, dtype=torch.bool)))
+    assert sorted(none) == sorted(logged) and all(np.isnan(v) for v in none.values())
+
+
+def test_benchmarl_configs_refuse_unknown_fields_and_the_cli_refuses_bad_budgets(capsys):
+    need("benchmarl")
+    from hmrc_env.benchmarl_task import algorithm_config, experiment_config, main
+
+    assert experiment_config().loggers == ["csv"] and experiment_config(max_n_frames=7).max_n_frames == 7
+    with pytest.raises(TypeError, match=r"unknown ExperimentConfig field\(s\) \['bogus'\]"):
+        experiment_config(bogus=1)
+    with pytest.raises(ValueError, match="algorithm='nope' is invalid"):
+        algorithm_config("nope")
+    with pytest.raises(SystemExit) as e:
+        main(["--frames", "0"])
+    assert e.value.code == 2 and "--frames 0 is invalid" in capsys.readouterr().err
+
+
+def test_the_docs_benchmarl_python_example_runs_without_wandb(tmp_path, monkeypatch):
+    """docs/integrations.md's BenchMARL example, as written but for a smaller budget."""
+    need("benchmarl")
+    import re
+    import sys
+    from pathlib import Path
+
+    monkeypatch.setitem(sys.modules, "wandb", None)  # not installed in CI's MARL virtualenv either
+    text = (Path(__file__).parents[1] / "docs" / "integrations.md").read_text()
+    (code,) = re.findall(r"```python\n(# BenchMARL.*?)```", text, flags=re.S)
+    assert "max_n_frames=12_000" in code
+    code = code.replace("max_n_frames=12_000", "max_n_frames=200, on_policy_collected_frames_per_batch=200, "
+                        "on_policy_n_envs_per_worker=2, on_policy_n_minibatch_iters=1, evaluation_interval=200, "
+                        "evaluation_episodes=2, task={**TASK_CONFIG, 'max_cycles': 20}")  # fmt: skip
+    code = code.replace('save_folder="runs"', f"save_folder={str(tmp_path)!r}")
+    monkeypatch.chdir(tmp_path)
+    exec(compile("from hmrc_env.benchmarl_task import TASK_CONFIG\n" + code, "integrations.md", "exec"), {})
+    assert _csv(tmp_path, "eval_J_ratio_mean")
+
+
 def test_benchmarl_lists_every_scenario():
     need("benchmarl")
     from hmrc_env import scenario_names
