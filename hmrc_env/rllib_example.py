@@ -6,7 +6,13 @@ RLlib's own ``ParallelPettingZooEnv`` wraps the env; no other glue::
     algo = ppo_config("paper", shared=True, normalize=True).build_algo()
     for _ in range(10):
         result = algo.train()
-    print(result["env_runners"]["J_ratio"])  # J/J* of the episodes that ended, from the final info
+    print(result["evaluation"]["env_runners"]["J_ratio"])  # the deterministic policy's J/J*
+    print(result["env_runners"]["J_ratio"])  # the training (exploring) policy's episodes that ended
+
+``ppo_config`` adds RLlib's evaluation (``evaluation_interval`` iterations, one episode, ``explore=False``:
+the mean action), so every result holds the deterministic policy's J/J* under
+``result["evaluation"]["env_runners"]["J_ratio"]``, beside the training episodes' under
+``result["env_runners"]["J_ratio"]`` (a smoothed mean over the episodes that ended).
 
 ``python -m hmrc_env.rllib_example --scenario paper --iterations 10 [--independent] [--normalize]``
 trains with RLlib's PPO defaults (one local env runner) and prints the deterministic policy's J/J*.
@@ -49,12 +55,16 @@ class JRatioCallback(RLlibCallback):
             metrics_logger.log_value("J_ratio", float(np.mean(ratios)))
 
 
-def ppo_config(scenario: str = "paper", *, shared: bool = True, **env_kwargs: Any) -> PPOConfig:
-    """RLlib's default PPO on ``scenario``: one policy for every robot (``shared``) or one per robot."""
+def ppo_config(
+    scenario: str = "paper", *, shared: bool = True, evaluation_interval: int | None = 1, **env_kwargs: Any
+) -> PPOConfig:
+    """RLlib's default PPO on ``scenario``: one policy for every robot (``shared``) or one per robot,
+    with :class:`JRatioCallback`, and every ``evaluation_interval`` iterations (None: never) one
+    evaluation episode of the deterministic policy (``explore=False``) in the local env runner."""
     register_env(ENV_NAME, make_env)
     agents = HMRCParallelEnv(scenario, optimum_info=False, **env_kwargs).possible_agents
     policies = {"shared"} if shared else set(agents)
-    return (
+    config = (
         PPOConfig()
         .environment(ENV_NAME, env_config={"scenario": scenario, **env_kwargs})
         .env_runners(num_env_runners=0)
@@ -65,6 +75,15 @@ def ppo_config(scenario: str = "paper", *, shared: bool = True, **env_kwargs: An
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={p: RLModuleSpec() for p in policies}))
         .callbacks(JRatioCallback)
     )
+    if evaluation_interval is not None:
+        config = config.evaluation(
+            evaluation_interval=evaluation_interval,
+            evaluation_duration=1,
+            evaluation_duration_unit="episodes",
+            evaluation_num_env_runners=0,
+            evaluation_config=PPOConfig.overrides(explore=False),
+        )
+    return config
 
 
 def evaluate(algo: Any, config: PPOConfig, seed: int = 0) -> float:
@@ -80,7 +99,7 @@ def evaluate(algo: Any, config: PPOConfig, seed: int = 0) -> float:
         actions = {}
         for aid, o in obs.items():
             m = algo.get_module(mapping(aid, None))
-            out = m.forward_inference({"obs": torch.as_tensor(o[None])})
+            out = m.forward_inference({"obs": torch.as_tensor(np.array(o)[None])})  # obs are read-only
             dist = m.get_inference_action_dist_cls().from_logits(out["action_dist_inputs"])
             a = dist.to_deterministic().sample()[0].numpy()
             space = env.action_space[aid]

@@ -334,6 +334,8 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
             assert result["num_env_steps_sampled_lifetime"] >= 60
             assert result["env_runners"]["J_ratio"] > 0
             assert sorted(algo.config.policies) == (["shared"] if shared else ["robot_0", "robot_1"])
-            assert evaluate(algo, config) > 0
+            # RLlib's own evaluation is the deterministic policy: the same J/J* as evaluate()'s episode
+            det = result["evaluation"]["env_runners"]["J_ratio"]
+            assert det == pytest.approx(evaluate(algo, config), rel=1e-4)
         finally:
             algo.stop()
