@@ -339,3 +339,21 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
             assert det == pytest.approx(evaluate(algo, config), rel=1e-4)
         finally:
             algo.stop()
+
+
+def test_check_env_passes_in_the_marl_install():
+    """Gymnasium's check_env (render modes included, through gymnasium.make) with the MARL extras'
+    pinned Gymnasium, and SB3's checker, which the docs' SB3 section relies on."""
+    need("stable_baselines3")
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    import hmrc_env  # noqa: F401  (registers hmrc/HMRC-v0)
+    from hmrc_env.gym_env import HMRCJointEnv
+
+    env = gymnasium.make("hmrc/HMRC-v0", horizon=0.2, normalize=True)
+    need("pygame")  # the [marl] extra brings it: every declared render mode is then made and rendered
+    assert env.metadata["render_modes"] == ["human", "rgb_array"]
+    check_env(env.unwrapped)
+    sb3_check_env(HMRCJointEnv("paper", horizon=0.2, normalize=True))
