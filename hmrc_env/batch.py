@@ -41,13 +41,14 @@ class Episodes:
         agent_obs: str = "common",
         max_cycles: int | None,
         normalize: bool,
-        force_scale: float | Sequence[float] | None,
+        force_scale: float | Sequence[float] | str | None,
         optimum_info: bool | None,
         info: str,
+        reward_unit: str = "step",
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
-        check_env_options(observation, info, normalize, force_scale, agent_obs)
+        check_env_options(observation, info, normalize, force_scale, agent_obs, reward_unit)
         if info != "episode":
             raise ValueError(
                 f"info={info!r} is invalid: the batched views' infos hold only J, J_star, J_ratio; expected "
@@ -58,7 +59,7 @@ class Episodes:
         self.num_envs = num_envs
         self.n_joint = p.n_robots * p.dim
         self.optimum_info = resolve_optimum_info(optimum_info, p)
-        self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
+        self.scaling = Scaling.of(p, observation, force_scale, reward_unit) if normalize else None
         self.bound = 1.0 if normalize else p.force_limit  # the action box, in the action's units
         # Each robot's own view (agent_obs="own"), or None: every robot sees the common vector.
         self.view = AgentView(self.sim.n_obs, p.n_robots, p.dim) if agent_obs == "own" else None

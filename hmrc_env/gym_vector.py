@@ -39,7 +39,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
       episode they are its J, J* and J/J* (``optimum_info`` as in the ``ParallelEnv``: by default
       on unless every episode draws a new human or is very long).
 
-    Same keyword arguments as the ``ParallelEnv`` (``max_cycles``, ``normalize``, ``force_scale``,
+    Same keyword arguments as the ``ParallelEnv`` (``max_cycles``, ``normalize``, ``force_scale``, ``reward_unit``,
     ``optimum_info``, ``observation``, ``agent_obs``, ``memory_budget_gib`` and any ``HMRCParams``
     field), checked alike; no rendering. With ``agent_obs="own"`` the observation is every robot's
     own view, concatenated in robot order (as ``HMRCJointEnv`` gives it). ``info`` can only be
@@ -58,7 +58,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         agent_obs: str = "common",
         max_cycles: int | None = None,
         normalize: bool = False,
-        force_scale: float | Sequence[float] | None = None,
+        force_scale: float | Sequence[float] | str | None = None,
+        reward_unit: str = "step",
         optimum_info: bool | None = None,
         info: str = "episode",
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
@@ -72,6 +73,7 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
             max_cycles=max_cycles,
             normalize=normalize,
             force_scale=force_scale,
+            reward_unit=reward_unit,
             optimum_info=optimum_info,
             info=info,
             memory_budget_gib=memory_budget_gib,

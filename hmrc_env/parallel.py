@@ -19,7 +19,7 @@ from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 from hmrc_env.rendering import check_render_mode, render_modes
-from hmrc_env.scaling import Scaling
+from hmrc_env.scaling import REWARD_UNITS, Scaling
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, Simulator, check_choice, check_seed
 
@@ -57,10 +57,14 @@ def check_env_options(
     normalize: bool,
     force_scale: float | Sequence[float] | str | None,
     agent_obs: str = "common",
+    reward_unit: str = "step",
 ) -> None:
     """The checks of the options every Gymnasium and PettingZoo view takes, in one place."""
     check_choice("observation", observation, OBSERVATIONS)
     check_choice("agent_obs", agent_obs, AGENT_OBS)
+    check_choice("reward_unit", reward_unit, REWARD_UNITS)
+    if reward_unit != "step" and not normalize:
+        raise ValueError(f"reward_unit={reward_unit!r} is only meaningful with normalize=True")
     check_choice("info", info, INFOS)
     if not isinstance(normalize, bool):
         raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
@@ -167,7 +171,9 @@ class HMRCParallelEnv(ParallelEnv):
       ``paper``), robot i's forces by ``s_i``;
     * rewards are the exact negative cost in units of ``env.scaling.cost_unit = J* / n_steps``
       (the nominal episode's optimum's mean cost per step), so on a fixed-system scenario an
-      episode's mean reward per step is exactly ``-J/J*``.
+      episode's mean reward per step is exactly ``-J/J*``. ``reward_unit="episode"``: in units of
+      ``J*`` instead, so an episode's return is exactly ``-J/J*`` and discounted returns (a
+      critic's targets) are O(1), not O(100) (``docs/integrations.md``, the MAPPO diagnosis).
 
     Infos stay in SI units.
 
@@ -225,7 +231,7 @@ class HMRCParallelEnv(ParallelEnv):
     ## Arguments
 
     ``parallel_env(scenario="paper", *, observation="output", agent_obs="common", render_mode=None,
-    max_cycles=None, normalize=False, force_scale=None, optimum_info=None, info="full",
+    max_cycles=None, normalize=False, force_scale=None, reward_unit="step", optimum_info=None, info="full",
     memory_budget_gib=8.0, **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
@@ -262,7 +268,8 @@ class HMRCParallelEnv(ParallelEnv):
         render_mode: str | None = None,
         max_cycles: int | None = None,
         normalize: bool = False,
-        force_scale: float | Sequence[float] | None = None,
+        force_scale: float | Sequence[float] | str | None = None,
+        reward_unit: str = "step",
         optimum_info: bool | None = None,
         info: str = "full",
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
@@ -271,13 +278,13 @@ class HMRCParallelEnv(ParallelEnv):
         check_render_mode(render_mode)
         # the modes this install can serve (none without pygame), for the upstream checkers
         self.metadata = {**type(self).metadata, "render_modes": render_modes()}
-        check_env_options(observation, info, normalize, force_scale, agent_obs)
+        check_env_options(observation, info, normalize, force_scale, agent_obs, reward_unit)
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.max_cycles = p.n_steps
         self.optimum_info = resolve_optimum_info(optimum_info, p)
         self.info = info
         # The learner-friendly units (hmrc_env.scaling); None in SI units.
-        self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
+        self.scaling = Scaling.of(p, observation, force_scale, reward_unit) if normalize else None
         self.scenario = scenario if isinstance(scenario, str) else "custom"
         self.observation = observation
         self.agent_obs = agent_obs

@@ -24,7 +24,9 @@ force cost of random unit-scale actions swamps the task. The normalised view cha
   0.2 m on ``paper``), robot i's forces by ``s_i``;
 * rewards are the exact negative cost in units of ``cost_unit = J*_nominal / n_steps``, the
   optimum's mean cost per step of the nominal episode. On a fixed-system scenario an episode's
-  mean reward per step is then exactly ``-J/J*``.
+  mean reward per step is then exactly ``-J/J*``. ``reward_unit="episode"`` takes ``cost_unit =
+  J*_nominal`` instead (``n_steps`` times smaller rewards): an episode's return is then ``-J/J*``,
+  and discounted returns (a critic's targets) are O(1) instead of O(100).
 """
 
 from __future__ import annotations
@@ -39,12 +41,16 @@ from hmrc_env import model
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 
-__all__ = ["FORCE_SCALES", "FORCE_UNIT", "Scaling", "default_force_scale", "team_split_force_scale"]
+__all__ = ["FORCE_SCALES", "FORCE_UNIT", "REWARD_UNITS", "Scaling", "default_force_scale", "team_split_force_scale"]
 
 FORCE_UNIT = 10.0  # N per action unit of the robot with the smallest force weight R_i
 
 #: Named choices of ``force_scale`` (besides None, one number, or one per robot).
 FORCE_SCALES = ("team_split",)
+
+#: ``reward_unit`` choices: the cost of one reward unit is ``J*/n_steps`` ("step", the default: an
+#: episode's mean reward per step is -J/J*) or ``J*`` ("episode": its return is -J/J*).
+REWARD_UNITS = ("step", "episode")
 
 
 def default_force_scale(params: HMRCParams) -> np.ndarray:
@@ -103,11 +109,18 @@ class Scaling:
     cost_unit: float
 
     @classmethod
-    def of(cls, params: HMRCParams, observation: str, force_scale: float | Sequence[float] | None = None) -> Scaling:
+    def of(
+        cls,
+        params: HMRCParams,
+        observation: str,
+        force_scale: float | Sequence[float] | str | None = None,
+        reward_unit: str = "step",
+    ) -> Scaling:
         """The scaling of ``params`` for observation kind ``"output"`` or ``"state"``.
 
         ``force_scale``: None (per robot, :func:`default_force_scale`), one number of newtons per
-        action unit for every robot, or one per robot."""
+        action unit for every robot, one per robot, or ``"team_split"``. ``reward_unit``: one of
+        :data:`REWARD_UNITS`."""
         s = np.repeat(_robot_scales(params, force_scale), params.dim)
         s.flags.writeable = False
         L = model.layout(params)
@@ -122,7 +135,7 @@ class Scaling:
         obs.flags.writeable = False
         nominal = params if params.randomization is None else params.replace(randomization=None)
         ref = cached_reference(nominal)
-        return cls(s, obs, ref.J_star / params.n_steps)
+        return cls(s, obs, ref.J_star / (params.n_steps if reward_unit == "step" else 1))
 
     def forces(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(force * clip(a, -1, 1), |a| > 1)`` elementwise, for joint actions ``a`` of shape

@@ -50,7 +50,7 @@ class HMRCTorchRLEnv(EnvBase):
       collectors and ``rollout`` do), others go on. Forces beyond the action box are clipped
       (saturation); NaN or inf raise ``ValueError``.
 
-    Keywords: the ``ParallelEnv``'s (``max_cycles``, ``normalize``, ``force_scale``,
+    Keywords: the ``ParallelEnv``'s (``max_cycles``, ``normalize``, ``force_scale``, ``reward_unit``,
     ``optimum_info``, ``observation``, ``agent_obs``, ``memory_budget_gib`` and any ``HMRCParams`` field), checked
     alike, plus ``device``. The infos are the ``ParallelEnv``'s ``info="episode"`` ones, the only
     level (``info="full"`` is refused).
@@ -68,7 +68,8 @@ class HMRCTorchRLEnv(EnvBase):
         agent_obs: str = "common",
         max_cycles: int | None = None,
         normalize: bool = False,
-        force_scale: float | Sequence[float] | None = None,
+        force_scale: float | Sequence[float] | str | None = None,
+        reward_unit: str = "step",
         optimum_info: bool | None = None,
         info: str = "episode",
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
@@ -82,6 +83,7 @@ class HMRCTorchRLEnv(EnvBase):
             max_cycles=max_cycles,
             normalize=normalize,
             force_scale=force_scale,
+            reward_unit=reward_unit,
             optimum_info=optimum_info,
             info=info,
             memory_budget_gib=memory_budget_gib,

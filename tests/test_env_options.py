@@ -341,3 +341,26 @@ def test_agent_obs_reaches_the_batched_views():
         o, _ = ref.reset(seed=2 + b)
         np.testing.assert_array_equal(obs[b], np.concatenate([o[a] for a in ref.possible_agents]))
     assert vec.single_observation_space.shape == (3 * (3 + 3 + 3),)  # N (n_y + N dim + N)
+
+
+def test_reward_unit_episode_makes_the_return_minus_j_over_j_star():
+    step = parallel_env("paper", max_cycles=50, normalize=True)
+    episode = parallel_env("paper", max_cycles=50, normalize=True, reward_unit="episode")
+    assert episode.scaling.cost_unit == pytest.approx(step.scaling.cost_unit * 50, rel=1e-15)
+    step.reset(seed=0)
+    episode.reset(seed=0)
+    rng = np.random.default_rng(0)
+    total = 0.0
+    while episode.agents:
+        act = {a: rng.uniform(-1, 1, 1).astype(np.float32) for a in episode.agents}
+        _, r1, *_ = step.step(act)
+        _, r2, _, _, info = episode.step(act)
+        assert r2["robot_0"] == pytest.approx(r1["robot_0"] / 50, rel=1e-14)
+        total += r2["robot_0"]
+    assert total == pytest.approx(-info["robot_0"]["J_ratio"], rel=1e-12)
+    with pytest.raises(ValueError, match=re.escape("reward_unit='episode' is only meaningful with normalize=True")):
+        parallel_env("paper", reward_unit="episode")
+    with pytest.raises(
+        ValueError, match=re.escape("reward_unit='run' is invalid: expected one of ('step', 'episode')")
+    ):
+        parallel_env("paper", normalize=True, reward_unit="run")

@@ -17,7 +17,7 @@ from hmrc_env.gym_vector import HMRCGymVectorEnv
         ("individual_costs", {}),
         ("spatial", {}),
         ("paper", {"info": "episode"}),
-        ("many_robots", {"agent_obs": "own", "n_robots": 3, "normalize": True}),
+        ("many_robots", {"agent_obs": "own", "n_robots": 3, "normalize": True, "reward_unit": "episode"}),
     ],
 )
 def test_matches_sync_vector_env_through_autoresets(scenario, kwargs):

@@ -59,7 +59,7 @@ NATIVE_CASES = [
     ("noisy", {}),
     ("adaptive_human", {"observation": "state"}),
     ("many_robots", {"n_robots": 5}),
-    ("many_robots", {"n_robots": 3, "agent_obs": "own", "normalize": True}),
+    ("many_robots", {"n_robots": 3, "agent_obs": "own", "normalize": True, "reward_unit": "episode"}),
 ]
 
 
