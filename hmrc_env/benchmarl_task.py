@@ -351,6 +351,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--normalize", action="store_true", help="normalize=True (already in TASK_CONFIG)")
     ap.add_argument("--max-cycles", type=int, default=None, help="episode length in steps")
+    ap.add_argument("--reward-unit", choices=["step", "episode"], default=None, help="the env's reward_unit")
     ap.add_argument("--folder", default=".", help="BenchMARL's save folder (default: the current directory)")
     ap.add_argument("--tensorboard", action="store_true", help="log to TensorBoard too (beside the CSV)")
     args = ap.parse_args(argv)
@@ -376,6 +377,8 @@ def main(argv: list[str] | None = None) -> int:
         task["normalize"] = True
     if args.max_cycles is not None:
         task["max_cycles"] = args.max_cycles
+    if args.reward_unit is not None:
+        task["reward_unit"] = args.reward_unit
     exp = experiment(args.algorithm, args.scenario, seed=args.seed, task=task, **overrides)
     exp.run()
     ratios = evaluate_policy(exp.task, exp.policy, seed=args.seed)
