@@ -9,9 +9,10 @@ TorchRL's ``PettingZooWrapper`` over one ``ParallelEnv`` per episode (BenchMARL 
 
 HMRC's configurations, BenchMARL's defaults with HMRC's overrides (Python, so they ship with the
 package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normalize``,
-``force_scale="team_split"``, ``agent_obs="own"``), :data:`EXPERIMENT_CONFIG` (CSV logging,
-evaluation every 12,000 frames, 300,000 frames) and :data:`ALGORITHM_CONFIGS` for ``mappo``,
-``ippo`` and ``masac``; :func:`experiment` builds a BenchMARL ``Experiment`` from them::
+``force_scale="team_split"``, ``agent_obs="own"``, and ``reward_unit="episode"`` for the critic),
+:data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames) and
+:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac``; :func:`experiment` builds a
+BenchMARL ``Experiment`` from them::
 
     from hmrc_env.benchmarl_task import experiment
 
@@ -71,11 +72,19 @@ __all__ = [
     "main",
 ]
 
-#: HMRC's task options for parameter sharing (any ``parallel_env`` keyword, and ``batched``). With
-#: them one action shared by the robots can be optimal and each robot sees its own view
-#: (``hmrc_env.shared_policy``: BenchMARL's shared policy is capped at 1.1305 J* on ``paper`` with
-#: the default force scales, at 1.0000 with ``team_split``).
-TASK_CONFIG: dict[str, Any] = {"normalize": True, "force_scale": "team_split", "agent_obs": "own", "batched": True}
+#: HMRC's task options (any ``parallel_env`` keyword, and ``batched``). With them one action shared
+#: by the robots can be optimal and each robot sees its own view (``hmrc_env.shared_policy``:
+#: BenchMARL's shared policy is capped at 1.1305 J* on ``paper`` with the default force scales, at
+#: 1.0000 with ``team_split``), and rewards are in units of J* (``reward_unit="episode"``: the
+#: return is -J/J*), so that BenchMARL's critic, which normalises nothing, sees O(1) targets
+#: (docs/integrations.md, the MAPPO diagnosis).
+TASK_CONFIG: dict[str, Any] = {
+    "normalize": True,
+    "force_scale": "team_split",
+    "agent_obs": "own",
+    "reward_unit": "episode",
+    "batched": True,
+}
 
 #: HMRC's overrides of BenchMARL's ``base_experiment.yaml``; every other field keeps its default.
 EXPERIMENT_CONFIG: dict[str, Any] = {

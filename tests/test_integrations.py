@@ -223,7 +223,7 @@ def _csv(folder, name):
 
 def test_benchmarl_logs_the_evaluation_policys_j_ratio_to_csv_and_marl_eval_json(tmp_path):
     """eval/J_ratio_mean at every evaluation, J_ratio in the marl-eval JSON, both equal to J/J* of
-    the evaluation episodes: with normalize on a fixed system, -(episode return) / steps."""
+    the evaluation episodes: with HMRC's task config on a fixed system, -(episode return)."""
     need("benchmarl")
     import json
 
@@ -234,14 +234,14 @@ def test_benchmarl_logs_the_evaluation_policys_j_ratio_to_csv_and_marl_eval_json
     assert [step for step, _ in evals] == [0, 1]  # after each of the 2 iterations
     returns = _csv(tmp_path, "eval_reward_episode_reward_mean")
     for (_, ratio), (_, ret) in zip(evals, returns, strict=True):
-        assert ratio == pytest.approx(-ret / 20, rel=1e-5)  # mean reward per step is -J/J*
+        assert ratio == pytest.approx(-ret, rel=1e-5)  # reward_unit="episode": the return is -J/J*
     (path,) = tmp_path.glob("*/*.json")
     run = json.loads(path.read_text())["hmrc"]["paper"]["mappo"]["seed_0"]
     steps = [run[k] for k in sorted(k for k in run if k.startswith("step_"))]
     assert [len(st["J_ratio"]) for st in steps] == [3, 3]  # one per evaluation episode
     for st, (_, ratio) in zip(steps, evals, strict=True):
         assert np.mean(st["J_ratio"]) == pytest.approx(ratio, rel=1e-6)
-        np.testing.assert_allclose(st["J_ratio"], -np.asarray(st["return"]) / 20, rtol=1e-5)
+        np.testing.assert_allclose(st["J_ratio"], -np.asarray(st["return"]), rtol=1e-5)
     assert run["absolute_metrics"]["J_ratio"] == [pytest.approx(min(r for _, r in evals), rel=1e-6)]
     # collection: J/J* of the training episodes that ended (every 20-step episode ends in a batch)
     collected = _csv(tmp_path, "collection_robot_info_J_ratio")
