@@ -149,9 +149,10 @@ class HMRCParallelEnv(ParallelEnv):
 
     The first ``n_y + N dim`` entries are the common vector's, permuted (so in the same units,
     with ``normalize`` too); the id is SuperSuit's ``agent_indicator_v0`` convention. Each robot
-    then gets its own read-only row of one new array. A linear policy shared by the robots gains
-    nothing from it (its actions stay alike: ``hmrc_env.shared_policy``), but a nonlinear one
-    (an MLP) can compute a different gain for each robot from the id.
+    then gets its own read-only row of one new array. A nonlinear shared policy (an MLP) can
+    compute a different gain for each robot from the id; a linear one cannot, its robots' actions
+    differ only by a signal that does not depend on the state (``hmrc_env.shared_policy`` prices
+    both).
 
     ## Learner-friendly units (``normalize=True``)
 
