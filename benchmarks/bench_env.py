@@ -13,7 +13,7 @@ both see the same load, and the case's ratio to it is printed. Peak
 memory is measured in a separate pass under tracemalloc (which slows code), so it does not
 distort the timings; the process's max RSS is printed at the end.
 
-``--peers`` times HMRC beside the peers that are installed (``pip install hmrc[peers]``): MPE's
+``--peers`` times HMRC beside the peers that are installed (``pip install -e ".[peers]"``): MPE's
 ``simple_spread_v4`` (mpe2, or ``simple_spread_v3`` of ``pettingzoo.mpe``) with as many agents
 as HMRC has robots, ``multiwalker_v10`` (pettingzoo[sisl], 3 walkers, reset when it falls) and
 VMAS ``transport`` on the CPU (4 agents) against ``HMRCVectorEnv``. Every timed run lasts about

@@ -3,7 +3,7 @@
     python benchmarks/bench_wrappers.py              # N = 64 and 256, both info levels
     python benchmarks/bench_wrappers.py --robots 2 64 --repeats 7
 
-Run it in the MARL virtualenv (``hmrc[marl]``; docs/integrations.md). For each N and each
+Run it in the MARL virtualenv (the ``marl`` extra; docs/integrations.md). For each N and each
 ``info`` level (``"full"``, ``"episode"``) it times, in alternating order within each of
 ``--repeats`` rounds (medians):
 

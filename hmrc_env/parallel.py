@@ -14,10 +14,12 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from hmrc_env import model
+from hmrc_env.agent_obs import AGENT_OBS, AgentView
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import Scaling
+from hmrc_env.rendering import check_render_mode, render_modes
+from hmrc_env.scaling import REWARD_UNITS, Scaling
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, Simulator, check_choice, check_seed
 
@@ -50,10 +52,19 @@ def resolve_optimum_info(optimum_info: bool | None, p: HMRCParams) -> bool:
 
 
 def check_env_options(
-    observation: str, info: str, normalize: bool, force_scale: float | Sequence[float] | None
+    observation: str,
+    info: str,
+    normalize: bool,
+    force_scale: float | Sequence[float] | str | None,
+    agent_obs: str = "common",
+    reward_unit: str = "step",
 ) -> None:
     """The checks of the options every Gymnasium and PettingZoo view takes, in one place."""
     check_choice("observation", observation, OBSERVATIONS)
+    check_choice("agent_obs", agent_obs, AGENT_OBS)
+    check_choice("reward_unit", reward_unit, REWARD_UNITS)
+    if reward_unit != "step" and not normalize:
+        raise ValueError(f"reward_unit={reward_unit!r} is only meaningful with normalize=True")
     check_choice("info", info, INFOS)
     if not isinstance(normalize, bool):
         raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
@@ -96,7 +107,7 @@ class HMRCParallelEnv(ParallelEnv):
     |---|---|
     | Agents | ``robot_0 ... robot_{N-1}`` |
     | Action space | ``Box(-force_limit, force_limit, (dim,), float32)`` per robot (``normalize``: ``Box(-1, 1)``) |
-    | Observation space | ``Box(-inf, inf, (n_y + N dim,), float32)`` per robot |
+    | Observation space | ``Box(-inf, inf, (n_y + N dim,), float32)`` per robot (``agent_obs="own"``: ``+ N``) |
     | State space | ``Box(-inf, inf, (n + N dim,), float32)`` |
     | Import | ``from hmrc_env import parallel_env`` |
 
@@ -109,7 +120,8 @@ class HMRCParallelEnv(ParallelEnv):
 
     ## Observation space
 
-    Every robot sees the same vector, in SI units and unscaled (scaling is the learner's job):
+    By default (``agent_obs="common"``) every robot sees the same vector, in SI units (``normalize``:
+    below):
 
     | index | entry | unit |
     |---|---|---|
@@ -125,6 +137,23 @@ class HMRCParallelEnv(ParallelEnv):
     ``observation="state"`` the first block is the full state ``z = [xdot, x, w, w1]``
     (privileged, meant for oracles; no noise).
 
+    ``agent_obs="own"`` gives each robot a view of its own instead, for a policy shared by the
+    robots (parameter sharing), which sees the same input on every robot and so must act alike:
+
+    | index | entry | unit |
+    |---|---|---|
+    | ``0 : n_y`` | ``[xdot, x - x_target, w1]``, as above (``z`` with ``observation="state"``) | m/s, m |
+    | ``n_y : n_y + dim`` | this robot's own force of the previous step | N |
+    | ``n_y + dim : n_y + N dim`` | the other robots' previous forces, in the order ``i+1, ..., N-1, 0, ..., i-1`` | N |
+    | ``n_y + N dim : n_y + N dim + N`` | the robot's one-hot id (``robot_i``: 1 at entry i) | 1 |
+
+    The first ``n_y + N dim`` entries are the common vector's, permuted (so in the same units,
+    with ``normalize`` too); the id is SuperSuit's ``agent_indicator_v0`` convention. Each robot
+    then gets its own read-only row of one new array. A nonlinear shared policy (an MLP) can
+    compute a different gain for each robot from the id; a linear one cannot, its robots' actions
+    differ only by a signal that does not depend on the state (``hmrc_env.shared_policy`` prices
+    both).
+
     ## Learner-friendly units (``normalize=True``)
 
     The same physics in O(1) numbers, for off-the-shelf learners (``hmrc_env.scaling``):
@@ -133,14 +162,19 @@ class HMRCParallelEnv(ParallelEnv):
       ``s_i = 10 N sqrt(R_min / R_i)`` (``env.scaling.force``): every robot's action unit costs
       the same, ``R_i s_i^2 = R_min (10 N)^2`` (``paper``: 3.16 N and 10 N, above the optimum's
       0.78 N and 7.8 N peaks). ``force_scale`` gives one scale [N] for every robot, or one per
-      robot. ``|a| > 1`` is clipped to 1 and reported as ``force_clipped``; ``force_limit`` still
-      applies;
+      robot, or ``"team_split"``: ``s_i = 10 N R_min / R_i``, the team optimum's split of the force
+      (``paper``: 1 N and 10 N, both optimum peaks at 0.78 units), with which one action shared by
+      the robots can be optimal (``hmrc_env.shared_policy``; the default scales cap a shared policy
+      at 1.1305 J* on ``paper``, 1.094 on ``many_robots``). ``|a| > 1`` is clipped to 1 and
+      reported as ``force_clipped``; ``force_limit`` still applies;
     * observations are divided entrywise by ``env.scaling.obs``: velocities by ``x_scale`` per
       second, positions and reference states by ``x_scale = max |x_start - x_target|`` (0.2 m on
       ``paper``), robot i's forces by ``s_i``;
     * rewards are the exact negative cost in units of ``env.scaling.cost_unit = J* / n_steps``
       (the nominal episode's optimum's mean cost per step), so on a fixed-system scenario an
-      episode's mean reward per step is exactly ``-J/J*``.
+      episode's mean reward per step is exactly ``-J/J*``. ``reward_unit="episode"``: in units of
+      ``J*`` instead, so an episode's return is exactly ``-J/J*`` and discounted returns (a
+      critic's targets) are O(1), not O(100) (``docs/integrations.md``, the MAPPO diagnosis).
 
     Infos stay in SI units.
 
@@ -197,8 +231,9 @@ class HMRCParallelEnv(ParallelEnv):
 
     ## Arguments
 
-    ``parallel_env(scenario="paper", *, observation="output", render_mode=None, max_cycles=None,
-    normalize=False, force_scale=None, optimum_info=None, info="full", memory_budget_gib=8.0, **overrides)``:
+    ``parallel_env(scenario="paper", *, observation="output", agent_obs="common", render_mode=None,
+    max_cycles=None, normalize=False, force_scale=None, reward_unit="step", optimum_info=None, info="full",
+    memory_budget_gib=8.0, **overrides)``:
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
     and values of the wrong type (``normalize="yes"``, ``info=None``) raise ``TypeError`` naming
@@ -206,9 +241,12 @@ class HMRCParallelEnv(ParallelEnv):
     horizon must be a whole number of control periods), and so do parameters whose motion would
     leave the float32 range of the observations within the horizon (``hmrc_env.limits``).
     ``max_cycles`` (steps) and ``horizon`` together are an error; ``force_scale`` (N: one number,
-    or one per robot; default per robot, above) needs ``normalize=True``. ``memory_budget_gib``:
+    or one per robot, or ``"team_split"``; default per robot, above) needs ``normalize=True``. ``memory_budget_gib``:
     the estimated memory of the simulator and the observations (from ``n_robots``,
     ``horizon / dt``) above which construction raises ``ValueError`` with the estimate.
+    ``render_mode``: ``"human"`` or ``"rgb_array"``, drawn with pygame (the ``render`` extra); without
+    pygame ``metadata["render_modes"]`` is empty (so Gymnasium's ``check_env`` tests only what can be
+    served) and asking for a render mode raises ``ImportError`` naming the install.
     ``reset(seed=None, options=None)``: ``seed`` is None or a Python or NumPy integer >= 0 (else
     ``TypeError``/``ValueError`` naming ``seed``). The env takes no reset options; any given are
     reported with a warning (PettingZoo's API test passes a dummy one, so they are not an error).
@@ -227,28 +265,30 @@ class HMRCParallelEnv(ParallelEnv):
         scenario: str | HMRCParams = "paper",
         *,
         observation: str = "output",
+        agent_obs: str = "common",
         render_mode: str | None = None,
         max_cycles: int | None = None,
         normalize: bool = False,
-        force_scale: float | Sequence[float] | None = None,
+        force_scale: float | Sequence[float] | str | None = None,
+        reward_unit: str = "step",
         optimum_info: bool | None = None,
         info: str = "full",
         memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
         **overrides: Any,
     ) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode={render_mode!r} is invalid: expected None or one of {self.metadata['render_modes']}"
-            )
-        check_env_options(observation, info, normalize, force_scale)
+        check_render_mode(render_mode)
+        # the modes this install can serve (none without pygame), for the upstream checkers
+        self.metadata = {**type(self).metadata, "render_modes": render_modes()}
+        check_env_options(observation, info, normalize, force_scale, agent_obs, reward_unit)
         self.params = p = env_params(scenario, max_cycles, **overrides)
         self.max_cycles = p.n_steps
         self.optimum_info = resolve_optimum_info(optimum_info, p)
         self.info = info
         # The learner-friendly units (hmrc_env.scaling); None in SI units.
-        self.scaling = Scaling.of(p, observation, force_scale) if normalize else None
+        self.scaling = Scaling.of(p, observation, force_scale, reward_unit) if normalize else None
         self.scenario = scenario if isinstance(scenario, str) else "custom"
         self.observation = observation
+        self.agent_obs = agent_obs
         self.render_mode = render_mode
         # One observation copy per agent, plus the buffer.
         self.simulator = Simulator(
@@ -262,8 +302,11 @@ class HMRCParallelEnv(ParallelEnv):
         self._in_order = getter if p.n_robots > 1 else (lambda actions: (getter(actions),))
         self._team = p.cost == "team"
         d = p.dim
+        # Each robot's own view (agent_obs="own"), or None: the common vector.
+        self._view = AgentView(self.simulator.n_obs, p.n_robots, d) if agent_obs == "own" else None
+        n_obs = self.simulator.n_obs if self._view is None else self._view.n_obs
         self.observation_spaces = {
-            a: gymnasium.spaces.Box(-np.inf, np.inf, (self.simulator.n_obs,), np.float32) for a in self.possible_agents
+            a: gymnasium.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32) for a in self.possible_agents
         }
         bound = 1.0 if normalize else p.force_limit
         self.action_spaces = {a: gymnasium.spaces.Box(-bound, bound, (d,), np.float32) for a in self.possible_agents}
@@ -388,10 +431,15 @@ class HMRCParallelEnv(ParallelEnv):
 
     # ------------------------------------------------------------------------------ helpers
     def _observations(self) -> dict[str, np.ndarray]:
-        """One new read-only observation array, shared by every agent (they all see the same vector)."""
+        """One new read-only observation array, shared by every agent (they all see the same vector);
+        with ``agent_obs="own"`` each agent's own row of one new read-only array."""
         o = self.simulator.observe_one()
         if self.scaling is not None:
             o = o / self.scaling.obs
+        if self._view is not None:
+            own = self._view(o)
+            own.flags.writeable = False
+            return dict(zip(self.possible_agents, own, strict=True))
         o.flags.writeable = False
         return dict.fromkeys(self._all_false, o)  # every agent is live when this is called
 

@@ -1,4 +1,4 @@
-"""Stable-Baselines3 ``VecEnv`` adapters over the vectorised simulator (needs ``hmrc[sb3]``).
+"""Stable-Baselines3 ``VecEnv`` adapters over the vectorised simulator (needs the ``sb3`` extra).
 
 * :class:`JointVecEnv`: B sub-envs, each one whole task; the action is every robot's force
   (centralised control). Reward: the team reward (the sum of the robots' under individual costs).

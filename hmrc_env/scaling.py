@@ -15,13 +15,18 @@ force cost of random unit-scale actions swamps the task. The normalised view cha
   scale first: the scales are above the optimum's peak on every preset (``paper``: 0.25 and 0.78
   action units) except ``noisy``, whose 3 N limit binds anyway, and the larger drawn humans and
   starts of ``randomized_human``. ``force_scale=`` gives one scale [N] for every robot, or one per
-  robot. ``a`` beyond +-1 is clipped to +-1, then the scenario's ``force_limit`` applies as usual;
+  robot, or ``"team_split"``: ``s_i = FORCE_UNIT R_min / R_i``, the ratio in which the team optimum
+  splits the force, for policies shared by the robots (``hmrc_env.shared_policy``: with the default
+  scales the best shared policy is 1.1305 J* on ``paper``, with these exactly J*). ``a`` beyond
+  +-1 is clipped to +-1, then the scenario's ``force_limit`` applies as usual;
 * observations are divided entrywise by :attr:`Scaling.obs`: velocities by ``x_scale / (1 s)``,
   positions and reference states by ``x_scale = max |x_start - x_target|`` (the start distance,
   0.2 m on ``paper``), robot i's forces by ``s_i``;
 * rewards are the exact negative cost in units of ``cost_unit = J*_nominal / n_steps``, the
   optimum's mean cost per step of the nominal episode. On a fixed-system scenario an episode's
-  mean reward per step is then exactly ``-J/J*``.
+  mean reward per step is then exactly ``-J/J*``. ``reward_unit="episode"`` takes ``cost_unit =
+  J*_nominal`` instead (``n_steps`` times smaller rewards): an episode's return is then ``-J/J*``,
+  and discounted returns (a critic's targets) are O(1) instead of O(100).
 """
 
 from __future__ import annotations
@@ -36,9 +41,16 @@ from hmrc_env import model
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 
-__all__ = ["FORCE_UNIT", "Scaling", "default_force_scale"]
+__all__ = ["FORCE_SCALES", "FORCE_UNIT", "REWARD_UNITS", "Scaling", "default_force_scale", "team_split_force_scale"]
 
 FORCE_UNIT = 10.0  # N per action unit of the robot with the smallest force weight R_i
+
+#: Named choices of ``force_scale`` (besides None, one number, or one per robot).
+FORCE_SCALES = ("team_split",)
+
+#: ``reward_unit`` choices: the cost of one reward unit is ``J*/n_steps`` ("step", the default: an
+#: episode's mean reward per step is -J/J*) or ``J*`` ("episode": its return is -J/J*).
+REWARD_UNITS = ("step", "episode")
 
 
 def default_force_scale(params: HMRCParams) -> np.ndarray:
@@ -48,12 +60,23 @@ def default_force_scale(params: HMRCParams) -> np.ndarray:
     return FORCE_UNIT * np.sqrt(R.min() / R)
 
 
+def team_split_force_scale(params: HMRCParams) -> np.ndarray:
+    """``(N,)`` newtons per action unit, ``s_i = FORCE_UNIT R_min / R_i`` (``force_scale="team_split"``):
+    in the ratio in which the team optimum splits the force (``f_i ∝ 1/R_i``, every robot pushing
+    the same object), so one action shared by the robots can be optimal
+    (:mod:`hmrc_env.shared_policy`)."""
+    R = np.asarray(params.R_resolved, float)
+    return FORCE_UNIT * R.min() / R
+
+
 def _robot_scales(params: HMRCParams, force_scale: float | Sequence[float] | None) -> np.ndarray:
     """The ``(N,)`` scales of ``force_scale``: None (the default), one number, or one per robot."""
     N = params.n_robots
     if force_scale is None:
         return default_force_scale(params)
-    expected = f"a positive finite number of newtons, or {N} of them (one per robot)"
+    if isinstance(force_scale, str) and force_scale == "team_split":
+        return team_split_force_scale(params)
+    expected = f"a positive finite number of newtons, or {N} of them (one per robot), or one of {FORCE_SCALES}"
     if isinstance(force_scale, bool | np.bool_):
         raise ValueError(f"force_scale={force_scale!r} is invalid: expected {expected}")
     if isinstance(force_scale, numbers.Real):
@@ -86,11 +109,18 @@ class Scaling:
     cost_unit: float
 
     @classmethod
-    def of(cls, params: HMRCParams, observation: str, force_scale: float | Sequence[float] | None = None) -> Scaling:
+    def of(
+        cls,
+        params: HMRCParams,
+        observation: str,
+        force_scale: float | Sequence[float] | str | None = None,
+        reward_unit: str = "step",
+    ) -> Scaling:
         """The scaling of ``params`` for observation kind ``"output"`` or ``"state"``.
 
         ``force_scale``: None (per robot, :func:`default_force_scale`), one number of newtons per
-        action unit for every robot, or one per robot."""
+        action unit for every robot, one per robot, or ``"team_split"``. ``reward_unit``: one of
+        :data:`REWARD_UNITS`."""
         s = np.repeat(_robot_scales(params, force_scale), params.dim)
         s.flags.writeable = False
         L = model.layout(params)
@@ -105,7 +135,7 @@ class Scaling:
         obs.flags.writeable = False
         nominal = params if params.randomization is None else params.replace(randomization=None)
         ref = cached_reference(nominal)
-        return cls(s, obs, ref.J_star / params.n_steps)
+        return cls(s, obs, ref.J_star / (params.n_steps if reward_unit == "step" else 1))
 
     def forces(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(force * clip(a, -1, 1), |a| > 1)`` elementwise, for joint actions ``a`` of shape
