@@ -281,7 +281,7 @@ for mode in ("rgb_array", "human"):
     try:
         parallel_env("paper", render_mode=mode)
     except ImportError as e:
-        assert str(e).endswith("rendering needs pygame: pip install 'hmrc[render]'"), e
+        assert str(e).endswith('rendering needs pygame: pip install -e ".[render]" (from the checkout)'), e
     else:
         raise AssertionError("no error")
 print("ok")
