@@ -41,7 +41,8 @@ def test_license_and_citation():
     text = (ROOT / "LICENSE").read_text(encoding="utf-8")
     assert text.startswith("MIT License") and "Copyright (c) 2026 The HMRC authors" in text
     pyproject = (ROOT / "pyproject.toml").read_text(encoding="utf-8")  # (tomllib is Python >= 3.11)
-    assert re.search(r'^license = \{ text = "MIT" \}$', pyproject, flags=re.M)
+    assert re.search(r'^license = "MIT"$', pyproject, flags=re.M)  # an SPDX expression
+    assert re.search(r'^license-files = \["LICENSE"\]$', pyproject, flags=re.M)
     version = re.search(r'^version = "([^"]+)"$', pyproject, flags=re.M).group(1)
     cff = yaml.safe_load((ROOT / "CITATION.cff").read_text(encoding="utf-8"))
     assert cff["cff-version"] == "1.2.0" and cff["license"] == "MIT" and cff["version"] == version
