@@ -92,18 +92,21 @@ AgentSpec = str | Agent | Callable[[], Agent]
 LABELS = ("agent", "scenario", "seed", "episode", "total_env_steps")
 
 
+def _sample(values: Iterable[float]) -> tuple[np.ndarray, float]:
+    """The finite values (None and NaN dropped) and their mean (NaN when there are none)."""
+    x = np.asarray([v for v in values if v is not None], dtype=float)
+    x = x[np.isfinite(x)]
+    return x, (float(x.mean()) if x.size else math.nan)
+
+
 def mean_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[float, float, float]:
     """``(mean, low, high)``: the mean of the finite values and its two-sided Student-t interval
     ``mean -/+ t_{(1+confidence)/2, n-1} s / sqrt(n)`` (s the sample standard deviation).
 
     NaNs are dropped; with no finite value all three are NaN, with one the interval is NaN.
     """
-    x = np.asarray([v for v in values if v is not None], dtype=float)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return math.nan, math.nan, math.nan
-    m = float(x.mean())
-    if x.size == 1:
+    x, m = _sample(values)
+    if x.size < 2:
         return m, math.nan, math.nan
     import scipy.stats  # here: its import takes seconds, which a refused command never needs
 
@@ -139,12 +142,8 @@ def bootstrap_ci(values: Iterable[float], confidence: float = 0.95) -> tuple[flo
 
     NaNs are dropped; with no finite value all three are NaN, with one the interval is NaN.
     """
-    x = np.asarray([v for v in values if v is not None], dtype=float)
-    x = x[np.isfinite(x)]
-    if x.size == 0:
-        return math.nan, math.nan, math.nan
-    m = float(x.mean())
-    if x.size == 1:
+    x, m = _sample(values)
+    if x.size < 2:
         return m, math.nan, math.nan
     idx, w = _resamples(x.size)
     means = x[idx].mean(axis=1)
