@@ -96,6 +96,18 @@ def test_individual_costs_each_robot_near_its_nash_cost():
     np.testing.assert_allclose(out["costs"] / nash_costs(env.episode_params), 1.0, atol=5e-3)
 
 
+def test_under_sensor_noise_it_is_not_worse_than_its_frozen_prior():
+    # noisy's human is the paper's: the default prior is the truth, and adapting must not cost.
+    # (Per episode they differ by about 1e-5 either way: the first period's zero force.)
+    J = sum(first_episode("noisy", s)[0]["J"] for s in (0, 1, 2))
+    J_frozen = sum(first_episode("noisy", s, adapt=False)[0]["J"] for s in (0, 1, 2))
+    assert J <= J_frozen * (1 + 1e-4)
+    # From a wrong prior, output-error fits recover most of the gap.
+    wrong, _, _, _ = first_episode("noisy", 0, **PRIOR_X2)
+    frozen_wrong, _, _, _ = first_episode("noisy", 0, adapt=False, **PRIOR_X2)
+    assert wrong["J"] < frozen_wrong["J"]
+
+
 @pytest.mark.slow
 def test_a_human_who_changes_is_tracked():
     out, ref, agent, _ = first_episode("adaptive_human", 0)

@@ -120,6 +120,7 @@ class AdaptiveAgent(Agent):
         self._Q_pos, self._Q_vel = model.cost_blocks(self._template)
         self._lay = model.layout(self._template)
         noise = np.asarray(env.obs_noise_std, float)[: 2 * d]
+        self._noisy = bool(np.any(noise > 0))  # then fit output errors (identify.HumanIdentifier.fit)
         p = self._template
         t = self._t = ThetaLayout(d)
         u1 = float(p.U1[0, 0])
@@ -222,7 +223,15 @@ class AdaptiveAgent(Agent):
     def _refit(self, L: _Learner) -> None:
         c, g = self.config, self._t.gains
         fit = L.ident.fit(
-            L.fit, L.prior, L.sigma, lo=L.lo, tie=self._tie, compare=L.theta, max_iter=c.max_iter, valid=self._valid
+            L.fit,
+            L.prior,
+            L.sigma,
+            lo=L.lo,
+            tie=self._tie,
+            compare=L.theta,
+            output_error=self._noisy,
+            max_iter=c.max_iter,
+            valid=self._valid,
         )
         self.counts["fits"] += 1
         L.last_fit = self._k
@@ -265,7 +274,8 @@ class AdaptiveAgent(Agent):
                     L.K = np.zeros((self.N * d, self._template_n))
         elif c.adapt:
             surprised = L.ident.surprised(L.theta, c.innovation)
-            if surprised or not L.settled or k - L.last_fit >= c.refit_every:
+            unsettled = not L.settled and (k <= c.window or not self._noisy)
+            if surprised or unsettled or k - L.last_fit >= c.refit_every:
                 self._refit(L)
             if surprised and k - L.lo > c.window and L.ident.surprised(L.theta, c.innovation):
                 # No constant human explains the newest transition: the human has changed. Keep

@@ -287,6 +287,29 @@ class HumanIdentifier:
         e = (self.Y[lo + 1 : hi + 1] - out) / np.sqrt(self.V[lo + 1 : hi + 1])
         return float(np.sum(e * e))
 
+    def _output_errors(self, theta: np.ndarray, lo: int) -> np.ndarray:
+        """Scaled output errors ``(B, rows)`` of ``theta (B, P)`` from sample ``lo`` on: the model
+        simulated through the recorded forces against every measurement. From ``lo = 0`` it starts
+        at rest at ``c`` with the reference there (A1), and the first sample is a residual too; from
+        a later ``lo``, at the measured ``y_lo``."""
+        d, t, hi = self.d, self.layout, self.n - 1
+        Phi, Gam = _flows(theta, d, self.dt)
+        B = theta.shape[0]
+        c = theta[:, t.c]
+        if lo == 0:
+            s = np.concatenate([np.zeros((B, d), theta.dtype), c, c], axis=1)
+            first = [(self.Y[0] - s[:, : 2 * d]) / np.sqrt(self.V[0])]
+        else:
+            xd = c * np.exp(theta[:, t.u1, None] * (self.dt * lo))
+            s = np.concatenate([np.broadcast_to(self.Y[lo], (B, 2 * d)), xd], axis=1)
+            first = []
+        out = np.empty((B, hi - lo, 2 * d), dtype=s.dtype)
+        for j, k in enumerate(range(lo, hi)):
+            s = np.einsum("bij,bj->bi", Phi, s) + Gam @ self.F[k]
+            out[:, j] = s[:, : 2 * d]
+        e = (self.Y[lo + 1 : hi + 1] - out) / np.sqrt(self.V[lo + 1 : hi + 1])
+        return np.concatenate([*(f[:, None] for f in first), e], axis=1).reshape(B, -1)
+
     def fit(
         self,
         theta0: np.ndarray,
@@ -296,6 +319,7 @@ class HumanIdentifier:
         lo: int = 0,
         tie: np.ndarray | None = None,
         compare: np.ndarray | None = None,
+        output_error: bool = False,
         max_iter: int = 30,
         tol: float = 1e-12,
         valid: Callable[[np.ndarray], bool] | None = None,
@@ -310,6 +334,10 @@ class HumanIdentifier:
         ``compare`` (a ``theta``): also report its misfit on the same data, for a likelihood-ratio
         test between the two.
 
+        ``output_error``: fit the simulated outputs (:meth:`_output_errors`) instead of the one-step
+        predictions. Under sensor noise one-step fits are biased, since their regressors are
+        measured too (errors in variables); output errors are not.
+
         The weights are those of ``theta0``'s flow, held during the fit. ``valid(theta)`` keeps
         every step inside the region where the model is defined (a step that leaves it is halved).
         Never raises on degenerate data: with no information the estimate stays at the prior, and
@@ -323,11 +351,16 @@ class HumanIdentifier:
         scale = sigma_theta
         rows = 2 * d * (hi - lo)
         W = self._weights(_flows(theta[None], d, self.dt)[0][0, : 2 * d, : 2 * d], lo, hi) if rows else None
+        if output_error and rows:
+            rows += 2 * d if lo == 0 else 0
 
         t = self.layout
 
         def residuals(th: np.ndarray) -> np.ndarray:
-            r = self._residuals(th, lo, W) if rows else np.zeros((th.shape[0], 0), th.dtype)
+            if not rows:
+                r = np.zeros((th.shape[0], 0), th.dtype)
+            else:
+                r = self._output_errors(th, lo) if output_error else self._residuals(th, lo, W)
             if tie is None:
                 return r
             gap = th[:, t.g] - th[:, t.kp] - th[:, t.u1, None] * th[:, t.kd]
