@@ -30,6 +30,11 @@ solved by Gauss-Newton with exact derivatives (complex step: one batched exponen
 column of the Jacobian to machine precision) and step halving. On noise-free data the prediction
 errors of the true parameters are rounding, so the estimate is exact to rounding once the data
 determine ``theta``; the prior only fills the directions the data have not excited yet.
+
+Under sensor noise the regressors ``y_k`` are noisy too, which biases one-step fits (errors in
+variables); ``fit(output_error=True)`` then fits the simulated outputs instead, the model run from
+rest through the recorded forces (:meth:`HumanIdentifier._output_errors`), which is the
+maximum-likelihood fit for white sensor noise.
 """
 
 from __future__ import annotations
