@@ -80,7 +80,7 @@ def record_parallel(scenario: str, options: dict[str, Any], steps: int, seed: in
             if not env.agents:
                 break
             a = {ag: actions(rng, env.action_space(ag).shape, float(env.action_space(ag).high[0])) for ag in env.agents}
-            rec.add(list(env.step(a)) + [env.state()])
+            rec.add([*env.step(a), env.state()])
     return rec
 
 
