@@ -10,9 +10,9 @@ Run it in the MARL virtualenv (the ``marl`` extra; docs/integrations.md). For ea
 * ``env``: ``HMRCParallelEnv.step`` alone, with a fixed joint action;
 * ``TorchRL``: ``PettingZooWrapper(env).step`` (what BenchMARL runs), with a fixed action tensordict;
 * ``RLlib``: the local env runner's ``sample`` of RLlib's default PPO with one shared policy
-  (``hmrc_env.rllib_example.ppo_config``), per env step; it includes the policy's forward pass.
+  (``hmrc_env.integrations.rllib.ppo_config``), per env step; it includes the policy's forward pass.
 
-Then, with TorchRL, µs per env step (frame) of the batched :class:`~hmrc_env.torchrl_env.HMRCTorchRLEnv`
+Then, with TorchRL, µs per env step (frame) of the batched :class:`~hmrc_env.integrations.torchrl.HMRCTorchRLEnv`
 at ``--batch`` sizes B (one ``step`` moves B episodes), beside ``PettingZooWrapper`` at
 ``info="episode"``, in the same alternating rounds.
 
@@ -66,7 +66,7 @@ def torchrl_run(n_robots: int, info: str) -> Callable[[int], None] | None:
 
 def native_run(n_robots: int, num_envs: int) -> Callable[[int], None]:
     """``HMRCTorchRLEnv.step``: one call steps ``num_envs`` episodes."""
-    from hmrc_env.torchrl_env import HMRCTorchRLEnv
+    from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
 
     scenario = {"scenario": "paper"} if n_robots == 2 else {"scenario": "many_robots", "n_robots": n_robots}
     env = HMRCTorchRLEnv(**scenario, num_envs=num_envs, horizon=1e6)
@@ -76,7 +76,7 @@ def native_run(n_robots: int, num_envs: int) -> Callable[[int], None]:
 
 def rllib_run(n_robots: int, info: str) -> Callable[[int], None] | None:
     try:
-        from hmrc_env.rllib_example import ppo_config
+        from hmrc_env.integrations.rllib import ppo_config
     except ImportError:
         return None
     scenario = {"scenario": "paper"} if n_robots == 2 else {"scenario": "many_robots", "n_robots": n_robots}

@@ -85,7 +85,7 @@ def record_parallel(scenario: str, options: dict[str, Any], steps: int, seed: in
 
 
 def record_gym_vector(scenario: str, steps: int, seed: int) -> Record:
-    from hmrc_env.gym_vector import HMRCGymVectorEnv
+    from hmrc_env.integrations.gym_vector import HMRCGymVectorEnv
 
     rec = Record()
     for options in ({}, {"normalize": True, "agent_obs": "own"}):
@@ -116,7 +116,7 @@ def record_sb3(scenario: str, steps: int, seed: int) -> Record:
 def record_torchrl(scenario: str, steps: int, seed: int) -> Record:
     import torch
 
-    from hmrc_env.torchrl_env import HMRCTorchRLEnv
+    from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
 
     rec = Record()
     env = HMRCTorchRLEnv(scenario, 3, max_cycles=steps // 2, normalize=True)

@@ -32,7 +32,7 @@ __all__ = [
 
 def register_envs() -> None:
     """Register ``hmrc/hmrc-v0`` with PettingZoo (aec and parallel) and ``hmrc/HMRC-v0`` with Gymnasium
-    (``make_vec`` builds :class:`~hmrc_env.gym_vector.HMRCGymVectorEnv`).
+    (``make_vec`` builds :class:`~hmrc_env.integrations.gym_vector.HMRCGymVectorEnv`).
 
     Neither registry loads package entry points (Gymnasium 1.x dropped its plugin loader; PettingZoo
     has none), so ``import hmrc_env`` first, or name the module in the id:
@@ -48,7 +48,7 @@ def register_envs() -> None:
         gymnasium.register(
             "hmrc/HMRC-v0",
             entry_point="hmrc_env.gym_env:HMRCJointEnv",
-            vector_entry_point="hmrc_env.gym_vector:HMRCGymVectorEnv",
+            vector_entry_point="hmrc_env.integrations.gym_vector:HMRCGymVectorEnv",
         )
 
 

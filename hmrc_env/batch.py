@@ -1,7 +1,7 @@
 """B episodes of one scenario with the env's options: the core of the batched learner views.
 
-:class:`Episodes` is what :class:`~hmrc_env.gym_vector.HMRCGymVectorEnv` and
-:class:`~hmrc_env.torchrl_env.HMRCTorchRLEnv` share: the :class:`~hmrc_env.sim.Simulator` (seeded
+:class:`Episodes` is what :class:`~hmrc_env.integrations.gym_vector.HMRCGymVectorEnv` and
+:class:`~hmrc_env.integrations.torchrl.HMRCTorchRLEnv` share: the :class:`~hmrc_env.sim.Simulator` (seeded
 by :meth:`~hmrc_env.sim.Simulator.seed`), the check and the units of the actions (``normalize``),
 and each episode's J and J*. Each view adds only its API and its reset rule.
 """

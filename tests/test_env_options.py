@@ -332,7 +332,7 @@ def test_agent_obs_own_is_each_robots_view_of_the_same_episode(scenario, kwargs)
 
 
 def test_agent_obs_reaches_the_batched_views():
-    from hmrc_env.gym_vector import HMRCGymVectorEnv
+    from hmrc_env.integrations.gym_vector import HMRCGymVectorEnv
 
     vec = HMRCGymVectorEnv(2, "many_robots", n_robots=3, max_cycles=3, agent_obs="own", normalize=True)
     obs, _ = vec.reset(seed=2)

@@ -6,7 +6,7 @@ import pytest
 
 import hmrc_env  # noqa: F401  (registers hmrc/HMRC-v0)
 from hmrc_env.gym_env import HMRCJointEnv
-from hmrc_env.gym_vector import HMRCGymVectorEnv
+from hmrc_env.integrations.gym_vector import HMRCGymVectorEnv
 
 
 @pytest.mark.parametrize(

@@ -71,7 +71,7 @@ def test_native_torchrl_env_equals_the_parallel_env_episode_by_episode(scenario,
     import torch
     from torchrl.envs.utils import check_env_specs, step_mdp
 
-    from hmrc_env.torchrl_env import HMRCTorchRLEnv
+    from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
 
     B, T, seed = 3, 7, 11
     native = HMRCTorchRLEnv(scenario, B, max_cycles=T, **kwargs)
@@ -117,7 +117,7 @@ def test_native_torchrl_env_is_reproducible_and_checks_its_input():
     need("torchrl")
     import torch
 
-    from hmrc_env.torchrl_env import HMRCTorchRLEnv
+    from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
 
     def rollout(seed):  # zero forces: only the seeded draws of the human differ
         env = HMRCTorchRLEnv("randomized_human", 4, max_cycles=5, optimum_info=True)
@@ -158,7 +158,7 @@ def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch, b
     from benchmarl.experiment import Experiment, ExperimentConfig
     from benchmarl.models.mlp import MlpConfig
 
-    from hmrc_env.benchmarl_task import HMRCTask, HMRCTaskClass, evaluate_policy
+    from hmrc_env.integrations.benchmarl import HMRCTask, HMRCTaskClass, evaluate_policy
 
     task = HMRCTask.PAPER.get_task({"max_cycles": 20, "normalize": True, "batched": batched})
     cfg = ExperimentConfig.get_from_yaml()
@@ -194,7 +194,7 @@ def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch, b
 
 def _small(tmp_path, **kw):
     """A BenchMARL run of HMRC's configs sized for a test: 2 envs, 20-step episodes, 200 frames."""
-    from hmrc_env.benchmarl_task import TASK_CONFIG, experiment
+    from hmrc_env.integrations.benchmarl import TASK_CONFIG, experiment
 
     return experiment(
         kw.pop("algorithm", "mappo"),
@@ -254,7 +254,7 @@ def test_benchmarl_collection_j_ratio_is_nan_without_an_ended_episode():
     import torch
     from tensordict import TensorDict
 
-    from hmrc_env.benchmarl_task import HMRCTaskClass
+    from hmrc_env.integrations.benchmarl import HMRCTaskClass
 
     def batch(done):
         info = TensorDict({"J": torch.full((3, 2), 5.0), "J_ratio": torch.tensor([[2.0] * 2, [4.0] * 2, [9.0] * 2])})
@@ -273,7 +273,7 @@ def test_benchmarl_collection_j_ratio_is_nan_without_an_ended_episode():
 
 def test_benchmarl_configs_refuse_unknown_fields_and_the_cli_refuses_bad_budgets(capsys):
     need("benchmarl")
-    from hmrc_env.benchmarl_task import algorithm_config, experiment_config, main
+    from hmrc_env.integrations.benchmarl import algorithm_config, experiment_config, main
 
     assert experiment_config().loggers == ["csv"] and experiment_config(max_n_frames=7).max_n_frames == 7
     with pytest.raises(TypeError, match=r"unknown ExperimentConfig field\(s\) \['bogus'\]"):
@@ -301,14 +301,14 @@ def test_the_docs_benchmarl_python_example_runs_without_wandb(tmp_path, monkeypa
                         "evaluation_episodes=2, task={**TASK_CONFIG, 'max_cycles': 20}")  # fmt: skip
     code = code.replace('save_folder="runs"', f"save_folder={str(tmp_path)!r}")
     monkeypatch.chdir(tmp_path)
-    exec(compile("from hmrc_env.benchmarl_task import TASK_CONFIG\n" + code, "integrations.md", "exec"), {})
+    exec(compile("from hmrc_env.integrations.benchmarl import TASK_CONFIG\n" + code, "integrations.md", "exec"), {})
     assert _csv(tmp_path, "eval_J_ratio_mean")
 
 
 def test_benchmarl_lists_every_scenario():
     need("benchmarl")
     from hmrc_env import scenario_names
-    from hmrc_env.benchmarl_task import HMRCTask
+    from hmrc_env.integrations.benchmarl import HMRCTask
 
     assert [t.name.lower() for t in HMRCTask] == scenario_names()
     assert HMRCTask.MANY_ROBOTS.get_task({"max_cycles": 9}).max_steps(None) == 9
@@ -320,7 +320,7 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
     need("ray.rllib")
     from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
-    from hmrc_env.rllib_example import evaluate, make_env, ppo_config
+    from hmrc_env.integrations.rllib import evaluate, make_env, ppo_config
 
     check_multiagent_environments(make_env({"scenario": "paper", "max_cycles": 30}))
     check_multiagent_environments(make_env({"scenario": "spatial", "max_cycles": 30, "normalize": True}))
@@ -339,6 +339,18 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
             assert det == pytest.approx(evaluate(algo, config), rel=1e-4)
         finally:
             algo.stop()
+
+
+def test_the_rllib_example_script_refuses_a_bad_budget_in_one_line():
+    need("ray.rllib")
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).parents[1] / "examples" / "rllib_ppo.py"
+    out = subprocess.run([sys.executable, str(script), "--iterations", "0"], capture_output=True, text=True)
+    assert out.returncode == 2 and "--iterations 0 is invalid" in out.stderr
+    assert "Traceback" not in out.stderr
 
 
 def test_check_env_passes_in_the_marl_install():

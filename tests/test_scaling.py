@@ -7,7 +7,7 @@ import pytest
 from agents.base import EnvConfig
 from agents.optimum import OptimumAgent
 from hmrc_env import parallel_env, scenario_names
-from hmrc_env.gym_vector import HMRCGymVectorEnv
+from hmrc_env.integrations.gym_vector import HMRCGymVectorEnv
 from hmrc_env.scaling import FORCE_UNIT, Scaling, default_force_scale
 
 

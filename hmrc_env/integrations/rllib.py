@@ -2,7 +2,7 @@
 
 RLlib's own ``ParallelPettingZooEnv`` wraps the env; no other glue::
 
-    from hmrc_env.rllib_example import ppo_config
+    from hmrc_env.integrations.rllib import ppo_config
     algo = ppo_config("paper", shared=True, normalize=True).build_algo()
     for _ in range(10):
         result = algo.train()
@@ -14,14 +14,12 @@ the mean action), so every result holds the deterministic policy's J/J* under
 ``result["evaluation"]["env_runners"]["J_ratio"]``, beside the training episodes' under
 ``result["env_runners"]["J_ratio"]`` (a smoothed mean over the episodes that ended).
 
-``python -m hmrc_env.rllib_example --scenario paper --iterations 10 [--independent] [--normalize]``
+``python examples/rllib_ppo.py --scenario paper --iterations 10 [--independent] [--normalize]``
 trains with RLlib's PPO defaults (one local env runner) and prints the deterministic policy's J/J*.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 from typing import Any
 
 import numpy as np
@@ -33,9 +31,8 @@ from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.tune.registry import register_env
 
 from hmrc_env.parallel import HMRCParallelEnv
-from hmrc_env.scenarios import scenario_names
 
-__all__ = ["JRatioCallback", "make_env", "ppo_config"]
+__all__ = ["JRatioCallback", "evaluate", "make_env", "ppo_config"]
 
 ENV_NAME = "hmrc_v0"
 
@@ -107,30 +104,3 @@ def evaluate(algo: Any, config: PPOConfig, seed: int = 0) -> float:
         obs, _, terms, truncs, infos = env.step(actions)
         done = terms["__all__"] or truncs["__all__"]
     return float(np.mean([i["J_ratio"] for i in infos.values()]))
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Train RLlib PPO (defaults) on one HMRC scenario and print the deterministic policy's J/J*."""
-    ap = argparse.ArgumentParser(prog="python -m hmrc_env.rllib_example", description=main.__doc__)
-    ap.add_argument("--scenario", default="paper", choices=scenario_names())
-    ap.add_argument("--iterations", type=int, default=10, help="algo.train() calls (4000 env steps each)")
-    ap.add_argument("--independent", action="store_true", help="one policy per robot (default: shared)")
-    ap.add_argument("--normalize", action="store_true", help="the env's learner-friendly units")
-    ap.add_argument("--seed", type=int, default=0)
-    args = ap.parse_args(argv)
-    if args.iterations < 1:
-        ap.error(f"--iterations {args.iterations} is invalid: expected a positive integer")
-    config = ppo_config(args.scenario, shared=not args.independent, normalize=args.normalize).debugging(seed=args.seed)
-    algo = config.build_algo()
-    for _ in range(args.iterations):
-        result = algo.train()
-    steps = result["num_env_steps_sampled_lifetime"]
-    ratio = evaluate(algo, config, seed=args.seed)
-    algo.stop()
-    kind = "independent" if args.independent else "shared"
-    print(f"rllib ppo ({kind}) on {args.scenario} (normalize={args.normalize}), {steps} env steps: J/J* = {ratio:.4f}")
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -3,7 +3,7 @@
 Every scenario is a member of :class:`HMRCTask`; its config holds any ``parallel_env`` keyword
 (``max_cycles``, ``normalize``, ``agent_obs``, ...) and ``batched``. By default (``batched=True``)
 BenchMARL's ``n_envs_per_worker`` episodes are stepped together by
-:class:`~hmrc_env.torchrl_env.HMRCTorchRLEnv`, as its VMAS tasks are; ``batched=False`` gives
+:class:`~hmrc_env.integrations.torchrl.HMRCTorchRLEnv`, as its VMAS tasks are; ``batched=False`` gives
 TorchRL's ``PettingZooWrapper`` over one ``ParallelEnv`` per episode (BenchMARL then runs them in a
 ``SerialEnv``), which is slower but offers ``info="full"``.
 
@@ -14,7 +14,7 @@ package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normaliz
 :data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac``; :func:`experiment` builds a
 BenchMARL ``Experiment`` from them::
 
-    from hmrc_env.benchmarl_task import experiment
+    from hmrc_env.integrations.benchmarl import experiment
 
     exp = experiment("mappo", "paper", seed=0, max_n_frames=12_000, save_folder="runs")
     exp.run()   # J/J* of the deterministic policy in runs/<name>/<name>/scalars/eval_J_ratio_mean.csv
@@ -30,7 +30,7 @@ What is logged about J/J* (:class:`JRatioCallback` and :meth:`HMRCTaskClass.log_
   episode ends in a 6,000-frame batch of 10 envs at most every other batch). They replace BenchMARL's
   per-step means of the infos, which for ``J`` and ``J_ratio`` average the running cost so far.
 
-``python -m hmrc_env.benchmarl_task --algorithm mappo --scenario paper`` trains with these configs
+``python -m hmrc_env.integrations.benchmarl --algorithm mappo --scenario paper`` trains with these configs
 (12,000 frames by default, a few minutes), logs to CSV (``--tensorboard`` adds TensorBoard) in
 ``--folder`` and prints the deterministic policy's ``J/J*``.
 """
@@ -55,9 +55,9 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite
 from torchrl.envs import EnvBase, PettingZooWrapper
 
+from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
 from hmrc_env.parallel import HMRCParallelEnv, env_params
 from hmrc_env.scenarios import scenario_names
-from hmrc_env.torchrl_env import HMRCTorchRLEnv
 
 __all__ = [
     "ALGORITHM_CONFIGS",
@@ -117,7 +117,7 @@ class _Unbatched:
 
 
 class HMRCTaskClass(PettingZooClass):
-    """How BenchMARL builds an HMRC scenario: :class:`~hmrc_env.torchrl_env.HMRCTorchRLEnv`, or
+    """How BenchMARL builds an HMRC scenario: :class:`~hmrc_env.integrations.torchrl.HMRCTorchRLEnv`, or
     TorchRL's ``PettingZooWrapper`` with ``batched=False``.
 
     Both have the wrapper's keys (observation, state, info, action), so :class:`PettingZooClass`
@@ -347,7 +347,7 @@ def main(argv: list[str] | None = None) -> int:
     """Train one BenchMARL algorithm with HMRC's configs on one HMRC scenario and print ``J/J*``."""
     from benchmarl.algorithms import algorithm_config_registry
 
-    ap = argparse.ArgumentParser(prog="python -m hmrc_env.benchmarl_task", description=main.__doc__)
+    ap = argparse.ArgumentParser(prog="python -m hmrc_env.integrations.benchmarl", description=main.__doc__)
     ap.add_argument("--algorithm", default="mappo", choices=sorted(algorithm_config_registry))
     ap.add_argument("--scenario", default="paper", choices=scenario_names())
     ap.add_argument("--frames", type=int, default=12_000, help="training frames (max_n_frames; default 12,000)")

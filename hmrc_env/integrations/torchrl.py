@@ -4,7 +4,7 @@
 entries at every step; :class:`HMRCTorchRLEnv` steps ``num_envs`` episodes together on the batched
 simulator, with the wrapper's keys, so code written for one runs on the other::
 
-    from hmrc_env.torchrl_env import HMRCTorchRLEnv
+    from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
 
     env = HMRCTorchRLEnv("paper", num_envs=64, normalize=True)
     td = env.rollout(800)                 # batch (64, 800)

@@ -1,0 +1,10 @@
+"""Adapters of HMRC to learning frameworks, each over the public core of :mod:`hmrc_env`.
+
+* :mod:`~hmrc_env.integrations.gym_vector`: a ``gymnasium.vector.VectorEnv`` of the joint view;
+* :mod:`~hmrc_env.integrations.sb3`: Stable-Baselines3 ``VecEnv``s (joint, shared, per robot);
+* :mod:`~hmrc_env.integrations.torchrl`: a native batched TorchRL env;
+* :mod:`~hmrc_env.integrations.benchmarl`: a BenchMARL task, HMRC's algorithm configs and a CLI;
+* :mod:`~hmrc_env.integrations.rllib`: RLlib's env creator, a J/J* callback and a PPO config.
+
+Each needs its framework (an extra of the package); importing this package loads none of them.
+"""
