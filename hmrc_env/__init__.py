@@ -1,13 +1,16 @@
 """HMRC: a benchmark of physical human–multi-robot collaboration with a computable optimum.
 
-``from hmrc_env import parallel_env`` gives the PettingZoo ``ParallelEnv`` (``hmrc_v0``).
+``from hmrc_env import parallel_env`` gives the PettingZoo ``ParallelEnv`` (``hmrc_v0``). The views
+are imported when first used, so ``import hmrc_env.model`` (the pure physics) loads neither
+PettingZoo nor Gymnasium; ``hmrc_env.registration`` registers the env ids with both.
 """
 
+from importlib import import_module
 from importlib.metadata import PackageNotFoundError, version
+from typing import Any
 
-from hmrc_env.hmrc_v0 import env, parallel_env, raw_env
-from hmrc_env.parallel import HMRCParallelEnv
 from hmrc_env.params import HMRCParams, HumanProfile, HumanRandomization
+from hmrc_env.registration import register_envs, register_when_imported
 from hmrc_env.scenarios import SCENARIOS, make_params, scenario_names
 
 try:
@@ -29,27 +32,20 @@ __all__ = [
     "scenario_names",
 ]
 
-
-def register_envs() -> None:
-    """Register ``hmrc/hmrc-v0`` with PettingZoo (aec and parallel) and ``hmrc/HMRC-v0`` with Gymnasium
-    (``make_vec`` builds :class:`~hmrc_env.integrations.gym_vector.HMRCGymVectorEnv`).
-
-    Neither registry loads package entry points (Gymnasium 1.x dropped its plugin loader; PettingZoo
-    has none), so ``import hmrc_env`` first, or name the module in the id:
-    ``gymnasium.make("hmrc_env:hmrc/HMRC-v0")``.
-    """
-    import gymnasium
-    from pettingzoo.env_registry import registration
-
-    if "hmrc/hmrc-v0" not in registration.parallel_registry:
-        registration.register("parallel", "hmrc/hmrc-v0", entry_point="hmrc_env.hmrc_v0:parallel_env")
-        registration.register("aec", "hmrc/hmrc-v0", entry_point="hmrc_env.hmrc_v0:env")
-    if "hmrc/HMRC-v0" not in gymnasium.registry:
-        gymnasium.register(
-            "hmrc/HMRC-v0",
-            entry_point="hmrc_env.gym_env:HMRCJointEnv",
-            vector_entry_point="hmrc_env.integrations.gym_vector:HMRCGymVectorEnv",
-        )
+#: The names imported on first use, and their modules.
+_LAZY = {"env": "hmrc_v0", "parallel_env": "hmrc_v0", "raw_env": "hmrc_v0", "HMRCParallelEnv": "parallel"}
 
 
-register_envs()
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(import_module(f"hmrc_env.{_LAZY[name]}"), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'hmrc_env' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
+
+register_when_imported()
