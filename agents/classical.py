@@ -142,13 +142,13 @@ class Impedance(_ObservationAgent):
         A 9 x 9 log-grid over kp in [10, 1e5] N/m and kd in [0.1, 1e3] N s/m (one batched pass),
         then Nelder-Mead in ``(log10 kp, log10 kd)`` from the best grid point (the cost has a long
         curved valley, which a zooming grid follows poorly). Each candidate is priced exactly by
-        :func:`hmrc_env.optimum.policy_cost`: the sampled system, unconstrained (saturation is
+        :func:`hmrc_env.lq.policy_cost`: the sampled system, unconstrained (saturation is
         ignored). About a second on ``paper``.
         """
         import scipy.optimize
 
         from hmrc_env import make_params, model
-        from hmrc_env.optimum import lq_stages, policy_cost
+        from hmrc_env.lq import lq_stages, policy_cost
 
         p = make_params(scenario, **overrides)
         p = p.replace(randomization=None) if p.randomization is not None else p

@@ -14,8 +14,9 @@ import numpy as np
 
 from agents.base import EnvConfig
 from agents.optimum import OptimumAgent
+from hmrc_env.lq import finite_horizon_nash, stationary_nash
 from hmrc_env.model import SampledSystem
-from hmrc_env.optimum import finite_horizon_nash, nash_costs, stationary_nash
+from hmrc_env.optimum import nash_costs
 from hmrc_env.params import HMRCParams
 
 __all__ = ["NashAgent", "nash_costs"]

@@ -20,8 +20,9 @@ import numpy as np
 
 from agents.base import Agent, EnvConfig, unwrap_parallel
 from hmrc_env import model
-from hmrc_env.model import SampledSystem
-from hmrc_env.optimum import _sym, dlqr, lq_stages, policy_cost, reference_cost, riccati_recursion, zero_force_cost
+from hmrc_env.lq import dlqr, lq_stages, policy_cost, riccati_recursion
+from hmrc_env.model import SampledSystem, symmetric_part
+from hmrc_env.optimum import reference_cost, zero_force_cost
 from hmrc_env.params import HMRCParams
 
 __all__ = ["OptimumAgent", "OutputFeedbackOptimumAgent", "reference_cost", "zero_force_cost"]
@@ -46,7 +47,7 @@ class OptimumAgent(Agent):
     """The exact team optimum with full state: ``u_k = -K_k z_k`` (privileged oracle).
 
     At ``reset`` it reads the episode's true model (``env.episode_params``, ``env.sampled_systems()``)
-    and solves :func:`hmrc_env.optimum.finite_horizon_lqr`; at each step it reads the true state
+    and solves :func:`hmrc_env.lq.finite_horizon_lqr`; at each step it reads the true state
     ``env.simulator.z[0]`` and applies the gain of the current period ``env.step_count``. Its
     episode cost equals ``J*`` to rounding (the actions are float32: the error is second order).
     Gains are cached while the episode parameters stay the same object (every scenario without
@@ -210,7 +211,7 @@ class OutputFeedbackOptimumAgent(OptimumAgent):
         gain = np.linalg.solve(C @ S @ C.T + V, C @ S).T
         self._z_hat = self._z_hat + gain @ (y - C @ self._z_hat)
         IKC = np.eye(L.n) - gain @ C
-        self._S = _sym(IKC @ S @ IKC.T + gain @ V @ gain.T)
+        self._S = symmetric_part(IKC @ S @ IKC.T + gain @ V @ gain.T)
 
     def act(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         o = np.asarray(observations[self._agents[0]], dtype=np.float64)

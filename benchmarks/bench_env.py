@@ -6,17 +6,18 @@
 
 ParallelEnv at N = 2, 64 and 256 (one ``step`` per env step, random forces prepared beforehand),
 and at N = 64 and 256 with ``info="episode"`` (only J, J*, J/J* in the infos);
-the vectorised simulator ``HMRCVectorEnv`` at B = 1, 1024, 16384 and 65536 with N = 2 (env-steps/s =
-B x steps/s). Each case but B = 1 is timed in alternation with its floor, the same step's math in
-bare NumPy (:func:`parallel_floor_runner`, :func:`vector_floor_runner`), round by round so that
-both see the same load, and the case's ratio to it is printed. Peak
+the batched core :class:`~hmrc_env.batch.Episodes` stepped as the SB3 ``VecEnv``s step it, at
+B = 1, 1024, 16384 and 65536 with N = 2 (env-steps/s = B x steps/s). Each case but B = 1 is timed
+in alternation with its floor, the same step's math in bare NumPy (:func:`parallel_floor_runner`,
+:func:`vector_floor_runner`), round by round so that both see the same load, and the case's ratio
+to it is printed. Peak
 memory is measured in a separate pass under tracemalloc (which slows code), so it does not
 distort the timings; the process's max RSS is printed at the end.
 
 ``--peers`` times HMRC beside the peers that are installed (``pip install -e ".[peers]"``): MPE's
 ``simple_spread_v4`` (mpe2, or ``simple_spread_v3`` of ``pettingzoo.mpe``) with as many agents
 as HMRC has robots, ``multiwalker_v10`` (pettingzoo[sisl], 3 walkers, reset when it falls) and
-VMAS ``transport`` on the CPU (4 agents) against ``HMRCVectorEnv``. Every timed run lasts about
+VMAS ``transport`` on the CPU (4 agents) against the batched core. Every timed run lasts about
 ``--seconds`` (its step count is calibrated once), and the members of a row run in alternating
 order within each of ``--repeats`` rounds, so they see the same machine load; medians are printed
 with the HMRC / peer ratios, the date, the machine, the BLAS kernel and the library versions.
@@ -40,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from hmrc_env import parallel_env
-from hmrc_env.vector import HMRCVectorEnv
+from hmrc_env.batch import Episodes
 
 
 def _timer(
@@ -72,9 +73,25 @@ def parallel_runner(n_robots: int, info: str = "full") -> Runner:
 
 
 def vector_runner(num_envs: int) -> Runner:
-    venv = HMRCVectorEnv("paper", num_envs)
+    """The batched core's step as the SB3 ``VecEnv``s take it: checked forces, one step of every
+    env, the observations, same-step reset of the ended episodes and the ``(B, N)`` rewards."""
+    e = Episodes(num_envs, "paper")
+    N = e.params.n_robots
     u = list(np.random.default_rng(0).uniform(-1, 1, (4, num_envs, 2)))
-    return lambda steps: _timer(lambda: venv.reset(seed=0), venv.step, u, steps)
+
+    def reset() -> None:
+        e.seed(0)
+        e.reset()
+
+    def step(actions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        costs, res = e.advance(e.forces(actions))
+        obs = e.observe()
+        if res.truncated.any():
+            e.reset(np.flatnonzero(res.truncated))
+            obs = e.observe()
+        return obs, np.repeat(e.rewards(costs)[:, None], N, axis=1)
+
+    return lambda steps: _timer(reset, step, u, steps)
 
 
 # ----------------------------------------------------------------------------------- floors
@@ -116,8 +133,8 @@ def vector_floor_runner(num_envs: int) -> Runner:
     """The vector step's math in bare NumPy for B = ``num_envs`` envs of ``paper``: clip, one product
     of the (n + n + m)-row table, the state update, the team cost, the ``(B, N)`` rewards and the
     ``(B, n_obs)`` float32 observations; no checks, no auto-reset."""
-    venv = HMRCVectorEnv("paper", num_envs)
-    lay, limit, N = venv.sim.layout, venv.params.force_limit, venv.n_robots
+    e = Episodes(num_envs, "paper")
+    lay, limit, N = e.sim.layout, e.params.force_limit, e.params.n_robots
     n, m = lay.n, lay.n_u
     W = _floor_table(2 * n + m, n, m)
     rows = np.r_[np.arange(2 * lay.dim), np.arange(n - lay.k2, n + m)]  # [xdot, x, w1, forces]
@@ -266,7 +283,7 @@ def compare_peers(repeats: int, seconds: float) -> int:
     ]
     rows[0][2].append(("multiwalker_v10 (3 walkers)", _multiwalker_runner()))
     rows += [
-        (f"HMRCVectorEnv B={b}", b, [("HMRC", vector_runner(b)), ("VMAS transport (CPU)", _vmas_runner(b))])
+        (f"batched core B={b}", b, [("HMRC", vector_runner(b)), ("VMAS transport (CPU)", _vmas_runner(b))])
         for b in (1024, 16384, 65536)
     ]
     print(_machine())
@@ -314,16 +331,16 @@ def main(argv: list[str] | None = None) -> int:
         (f"ParallelEnv N={n} info=episode", parallel_runner(n, "episode"), parallel_floor_runner(n), 1, s)
         for n, s in ((64, args.steps // 4), (256, args.steps // 16))
     ]
-    cases.append(("HMRCVectorEnv B=1 N=2", vector_runner(1), None, 1, args.steps))
+    cases.append(("batched core B=1 N=2", vector_runner(1), None, 1, args.steps))
     cases += [
-        (f"HMRCVectorEnv B={b} N=2", vector_runner(b), vector_floor_runner(b), b, args.vector_steps)
+        (f"batched core B={b} N=2", vector_runner(b), vector_floor_runner(b), b, args.vector_steps)
         for b in (1024, 16384, 65536)
     ]
     for name, runner, floor, per_step, steps in cases:
         if floor is None:
             measure([name], [runner(steps)], per_step, steps, args.repeats)
             continue
-        names = [name, f"  floor ({name.split()[1]})"]
+        names = [name, f"  floor ({next(t for t in name.split() if '=' in t)})"]
         case, base = measure(names, [runner(steps), floor(steps)], per_step, steps, args.repeats)
         print(f"  {name} / floor: {case / base:.3f}")
     print(f"max RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB")

@@ -10,7 +10,7 @@ Times ``reference_cost(params)`` (the sampled system, then the backward recursio
 ``many_robots`` with N robots at each dt (team optimum), and with ``--nash`` of
 ``individual_costs`` (the Nash recursion). Every solver runs once per round, in alternating order,
 so all see the same machine load. ``--baseline REV`` loads ``hmrc_env/optimum.py`` (and
-``hmrc_env/_aggregate.py``) of the git revision REV beside this tree's (same model, same inputs).
+``hmrc_env/aggregate.py``) of the git revision REV beside this tree's (same model, same inputs).
 ``--original PATH`` runs the code of another checkout (its own model too; ``reference_cost`` from
 ``hmrc_env.optimum``, or from ``agents.optimum`` where the original code kept it) in a child process
 per round, timed inside the child around the call alone. CPU time is the process's
@@ -85,11 +85,11 @@ def load_source(rev: str, path: str, name: str) -> ModuleType:
 
 def load_baseline(rev: str) -> ModuleType:
     """``hmrc_env/optimum.py`` at git revision ``rev`` (module ``optimum_<rev>``), with that
-    revision's ``hmrc_env/_aggregate.py`` where it has one (this tree's model otherwise)."""
+    revision's ``hmrc_env/aggregate.py`` where it has one (this tree's model otherwise)."""
     tag = rev.replace("/", "_").replace("-", "_").replace("~", "_").replace("^", "_")
     module = load_source(rev, "hmrc_env/optimum.py", f"optimum_{tag}")
     if hasattr(module, "_aggregate"):
-        module._aggregate = load_source(rev, "hmrc_env/_aggregate.py", f"aggregate_{tag}")
+        module._aggregate = load_source(rev, "hmrc_env/aggregate.py", f"aggregate_{tag}")
     return module
 
 

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from hmrc_env import parallel_env
-from hmrc_env.parallel import INFOS
+from hmrc_env.options import INFOS
 
 
 def _env(n_robots: int, info: str):

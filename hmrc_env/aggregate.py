@@ -21,7 +21,7 @@ structure is solved in the aggregate input ``v`` (``d`` entries instead of ``N d
 Each period then costs O(n^3 + N n^2) (team) or O(N n^3) (game) instead of O((N d)^3). The
 structure is detected in the numbers, never assumed: equal blocks must agree to a few rounding
 errors, and the ``D`` blocks must be positive definite; otherwise the callers use the general
-solve. The solvers and their equations are in :mod:`hmrc_env.optimum`.
+solve. The solvers and their equations are in :mod:`hmrc_env.lq`.
 """
 
 from __future__ import annotations

@@ -43,6 +43,7 @@ __all__ = [
     "sampled_system",
     "sampled_systems",
     "state_matrices",
+    "symmetric_part",
 ]
 
 
@@ -213,7 +214,7 @@ class SampledSystem:
         Qd = G[:n, :n]
         Nd = G[:n, n:] @ self.B
         Rd = self.B.T @ G[n:, n:] @ self.B + self.dt * R
-        return _sym(Qd), _sym(Rd), Nd
+        return symmetric_part(Qd), symmetric_part(Rd), Nd
 
     def robot_cost_matrices(self, p: HMRCParams, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Robot i's ``(Qd, Rd, Nd)`` under ``cost="individual"`` (only its own force is charged)."""
@@ -230,7 +231,8 @@ class SampledSystem:
         return self.cost_matrices(float(np.sum(p.q_pos)), float(np.sum(p.q_vel)))
 
 
-def _sym(M: np.ndarray) -> np.ndarray:
+def symmetric_part(M: np.ndarray) -> np.ndarray:
+    """``(M + M') / 2`` over the last two axes: removes the asymmetry rounding leaves in a symmetric matrix."""
     return 0.5 * (M + np.swapaxes(M, -1, -2))
 
 
@@ -311,7 +313,7 @@ def flow_and_grams(
             W[1] = pick(W12 + _T(E) @ P1, W12)
             W[2] = pick(2.0 * W22 + _T(Gam) @ P1 + _T(W12) @ Gam, W22)
         X, Gam = pick(2.0 * X + X @ X, X), pick(2.0 * Gam + X @ Gam, Gam)
-    return I + X, Gam, [(_sym(W11), W12, _sym(W22)) for W11, W12, W22 in Ws], norm_dt
+    return I + X, Gam, [(symmetric_part(W11), W12, symmetric_part(W22)) for W11, W12, W22 in Ws], norm_dt
 
 
 def check_gram(G: np.ndarray, what: str, norm_dt: np.ndarray) -> None:

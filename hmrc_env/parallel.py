@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import operator
 import warnings
-from collections.abc import Sequence
 from typing import Any
 
 import gymnasium
@@ -14,16 +13,13 @@ from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
 from hmrc_env import model
-from hmrc_env.agent_obs import AGENT_OBS, AgentView
-from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.optimum import cached_reference
+from hmrc_env.options import EnvOptions
 from hmrc_env.params import HMRCParams
 from hmrc_env.rendering import check_render_mode, render_modes
-from hmrc_env.scaling import REWARD_UNITS, Scaling
-from hmrc_env.scenarios import make_params
-from hmrc_env.sim import OBSERVATIONS, Simulator, check_choice, check_seed
+from hmrc_env.sim import Simulator, check_seed
 
-__all__ = ["HMRCParallelEnv", "env_params"]
+__all__ = ["HMRCParallelEnv"]
 
 _DTYPE = operator.attrgetter("dtype")
 _NDIM = operator.attrgetter("ndim")
@@ -32,59 +28,6 @@ _REAL = frozenset(map(np.dtype, np.typecodes["AllInteger"] + np.typecodes["Float
 #: Every agent's info keys, in order (J_star and J_ratio only with optimum_info).
 _INFO_KEYS = ("human_force", "x_d", "x_d1", "cost_position", "cost_velocity", "cost_force", "cost")
 _INFO_KEYS += ("force_clipped", "force", "J")
-
-
-#: The ``info`` levels: every quantity of the step, or only the episode's figures (J, J*, J/J*).
-INFOS = ("full", "episode")
-
-#: The default ``optimum_info`` is off for episodes longer than this (J* costs O(steps) to solve).
-OPTIMUM_INFO_MAX_STEPS = 100_000
-
-
-def resolve_optimum_info(optimum_info: bool | None, p: HMRCParams) -> bool:
-    """``optimum_info`` as given, or by default on unless every episode draws a new system or the
-    episode is longer than :data:`OPTIMUM_INFO_MAX_STEPS`."""
-    if optimum_info is None:
-        return p.randomization is None and p.n_steps <= OPTIMUM_INFO_MAX_STEPS
-    if not isinstance(optimum_info, bool):
-        raise TypeError(f"optimum_info={optimum_info!r} is invalid: expected None, True or False")
-    return optimum_info
-
-
-def check_env_options(
-    observation: str,
-    info: str,
-    normalize: bool,
-    force_scale: float | Sequence[float] | str | None,
-    agent_obs: str = "common",
-    reward_unit: str = "step",
-) -> None:
-    """The checks of the options every Gymnasium and PettingZoo view takes, in one place."""
-    check_choice("observation", observation, OBSERVATIONS)
-    check_choice("agent_obs", agent_obs, AGENT_OBS)
-    check_choice("reward_unit", reward_unit, REWARD_UNITS)
-    if reward_unit != "step" and not normalize:
-        raise ValueError(f"reward_unit={reward_unit!r} is only meaningful with normalize=True")
-    check_choice("info", info, INFOS)
-    if not isinstance(normalize, bool):
-        raise TypeError(f"normalize={normalize!r} is invalid: expected True or False")
-    if force_scale is not None and not normalize:
-        raise ValueError(f"force_scale={force_scale!r} is only meaningful with normalize=True")
-
-
-def env_params(scenario: str | HMRCParams, max_cycles: int | None = None, **overrides: Any) -> HMRCParams:
-    """``make_params(scenario, **overrides)``, with ``max_cycles`` (steps) setting ``horizon = max_cycles dt``."""
-    if max_cycles is None:
-        return make_params(scenario, **overrides)
-    if isinstance(max_cycles, bool) or not isinstance(max_cycles, int | np.integer) or max_cycles < 1:
-        raise ValueError(f"max_cycles={max_cycles!r} is invalid: expected an integer >= 1 (steps per episode)")
-    if "horizon" in overrides:
-        raise ValueError(
-            f"max_cycles={max_cycles!r} and horizon={overrides['horizon']!r} both given: "
-            "expected one of them (max_cycles is the horizon in steps)"
-        )
-    p = make_params(scenario, **overrides)
-    return p.replace(horizon=int(max_cycles) * p.dt)
 
 
 class HMRCParallelEnv(ParallelEnv):
@@ -225,7 +168,7 @@ class HMRCParallelEnv(ParallelEnv):
     ``info="episode"`` keeps only ``J`` (and, with ``optimum_info``, ``J_star`` and ``J_ratio``),
     the keys of ``HMRCGymVectorEnv``'s infos; everything else about the env is unchanged (the same
     observations and rewards, bit for bit). It is meant for training with many robots, where the
-    per-agent infos are most of the cost: at N = 256 a step takes 2.5 times fewer instructions, and
+    per-agent infos are most of the cost: at N = 256 a step is 2.5 times cheaper, and
     TorchRL's ``PettingZooWrapper``, which turns every info entry of every agent into a tensor at
     each step, runs 1.7 (N = 64) to 2.1 (N = 256) times as fast.
 
@@ -260,39 +203,25 @@ class HMRCParallelEnv(ParallelEnv):
 
     metadata = {"name": "hmrc_v0", "render_modes": ["human", "rgb_array"], "render_fps": 30, "is_parallelizable": True}
 
-    def __init__(
-        self,
-        scenario: str | HMRCParams = "paper",
-        *,
-        observation: str = "output",
-        agent_obs: str = "common",
-        render_mode: str | None = None,
-        max_cycles: int | None = None,
-        normalize: bool = False,
-        force_scale: float | Sequence[float] | str | None = None,
-        reward_unit: str = "step",
-        optimum_info: bool | None = None,
-        info: str = "full",
-        memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
-        **overrides: Any,
-    ) -> None:
+    def __init__(self, scenario: str | HMRCParams = "paper", *, render_mode: str | None = None, **kwargs: Any) -> None:
         check_render_mode(render_mode)
         # the modes this install can serve (none without pygame), for the upstream checkers
         self.metadata = {**type(self).metadata, "render_modes": render_modes()}
-        check_env_options(observation, info, normalize, force_scale, agent_obs, reward_unit)
-        self.params = p = env_params(scenario, max_cycles, **overrides)
+        options, overrides = EnvOptions.split(kwargs)
+        setup = options.resolve(scenario, **overrides)
+        self.params = p = setup.params
         self.max_cycles = p.n_steps
-        self.optimum_info = resolve_optimum_info(optimum_info, p)
-        self.info = info
+        self.optimum_info = setup.optimum_info
+        self.info = options.info
         # The learner-friendly units (hmrc_env.scaling); None in SI units.
-        self.scaling = Scaling.of(p, observation, force_scale, reward_unit) if normalize else None
+        self.scaling = setup.scaling
         self.scenario = scenario if isinstance(scenario, str) else "custom"
-        self.observation = observation
-        self.agent_obs = agent_obs
+        self.observation = observation = options.observation
+        self.agent_obs = options.agent_obs
         self.render_mode = render_mode
         # One observation copy per agent, plus the buffer.
         self.simulator = Simulator(
-            p, 1, observation, obs_copies=p.n_robots + 1, info_rows=True, memory_budget_gib=memory_budget_gib
+            p, 1, observation, obs_copies=p.n_robots + 1, info_rows=True, memory_budget_gib=options.memory_budget_gib
         )
         self.possible_agents = [f"robot_{i}" for i in range(p.n_robots)]
         self.agents: list[str] = []
@@ -303,12 +232,12 @@ class HMRCParallelEnv(ParallelEnv):
         self._team = p.cost == "team"
         d = p.dim
         # Each robot's own view (agent_obs="own"), or None: the common vector.
-        self._view = AgentView(self.simulator.n_obs, p.n_robots, d) if agent_obs == "own" else None
+        self._view = setup.agent_view(self.simulator.n_obs)
         n_obs = self.simulator.n_obs if self._view is None else self._view.n_obs
         self.observation_spaces = {
             a: gymnasium.spaces.Box(-np.inf, np.inf, (n_obs,), np.float32) for a in self.possible_agents
         }
-        bound = 1.0 if normalize else p.force_limit
+        bound = setup.bound
         self.action_spaces = {a: gymnasium.spaces.Box(-bound, bound, (d,), np.float32) for a in self.possible_agents}
         L = self.simulator.layout
         self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (L.n + L.n_u,), np.float32)
@@ -466,7 +395,7 @@ class HMRCParallelEnv(ParallelEnv):
             return {a: episode.copy() for a in self.agents}
         sim, N, d = self.simulator, self.params.n_robots, self.params.dim
         l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)
-        forces = sim._uc1.astype(np.float32).reshape(N, d)
+        forces = sim.u_prev[0].astype(np.float32).reshape(N, d)
         base = self._info_template.copy()  # force_clipped is False in it
         base["cost_position"], base["cost_velocity"] = c_pos, c_vel
         team = not isinstance(cost, list)
@@ -474,9 +403,8 @@ class HMRCParallelEnv(ParallelEnv):
             base["cost"] = cost
         base.update(episode)  # J in its place (last of the template), then J_star and J_ratio
         infos = self._all_false.copy()  # presized, in agent order: each store below replaces a value
-        # Every column has N entries. Not strict, and the agents first: zip then stops without asking
-        # the arrays' iterators for a row past the end, whose IndexError (formatted, then discarded)
-        # costs as much as 5 rows. One store a statement: a tuple assignment would build a tuple.
+        # Every column has N entries; the agents come first so that zip stops at them (strict would
+        # ask each array's iterator for one row more).
         for a, h, x, x1, cf, f in zip(self.agents, l1, xd, xd1, c_force, forces, strict=False):
             info = base.copy()
             info["human_force"] = h

@@ -9,7 +9,7 @@ reach depends on what tells the robots apart:
   stack of ``diag(s_i)``. Whatever ``pi`` is (an MLP, any function of the whole state even), the
   episode is then an LQ problem in the shared input ``a``: stages ``(Ad, Bd S, Qd, S' Rd S, Nd S)``.
   Its finite-horizon optimum (:func:`shared_optimum`, the backward Riccati recursion of
-  :func:`hmrc_env.optimum.riccati_recursion`) is the best any shared policy can reach, given even
+  :func:`hmrc_env.lq.riccati_recursion`) is the best any shared policy can reach, given even
   the full state: a lower bound for every learner with parameter sharing and the common vector.
   The team optimum splits force as ``f_i ∝ 1/R_i`` (every robot pushes the same object), so the
   bound is 1 exactly when ``s_i ∝ 1/R_i`` (``force_scale="team_split"``), and above 1 otherwise.
@@ -38,7 +38,8 @@ import scipy.optimize
 
 from hmrc_env import model
 from hmrc_env.agent_obs import AgentView
-from hmrc_env.optimum import cached_reference, dlqr, lq_stages, policy_cost, riccati_recursion
+from hmrc_env.lq import dlqr, lq_stages, policy_cost, riccati_recursion
+from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 from hmrc_env.scaling import Scaling
 

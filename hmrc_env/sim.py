@@ -68,11 +68,6 @@ class StepResult:
         return np.repeat(self.team_cost[:, None], self.n_robots, axis=1)
 
 
-#: The clip ufunc behind ``np.clip`` (one pass, min(max(x, lo), hi)) without np.clip's wrapper, which
-#: costs more than the clip itself at B = 1; np.clip where NumPy does not expose it.
-_clip = getattr(getattr(np, "_core", None) and np._core.umath, "clip", np.clip)
-
-
 def _sum0(a: np.ndarray) -> np.ndarray:
     return np.add.reduce(a, axis=0)  # the ufunc itself: no wrapper overhead on the hot path
 
@@ -145,7 +140,7 @@ class Tables:
             if self.mode == "full":
                 M = np.swapaxes(T, 1, 2) @ G @ T
                 M[:, n:, n:] += np.kron(np.diag(p.dt * p.R_resolved), np.eye(p.dim))
-                blocks.append(psd_factor(model._sym(M), f"{what} (||A||_1 dt = {norm_dt.max():.3g})"))
+                blocks.append(psd_factor(model.symmetric_part(M), f"{what} (||A||_1 dt = {norm_dt.max():.3g})"))
             else:
                 blocks.append(psd_factor(G, f"{what} (||A||_1 dt = {norm_dt.max():.3g})") @ T)
         return np.concatenate([np.concatenate(blocks[:2], 2), *blocks[2:]], 1)
@@ -452,7 +447,7 @@ class Simulator:
         """
         p, n, XT, ucT = self.params, self._n, self.XT, self._ucT
         uT = u.T
-        _clip(uT, -p.force_limit, p.force_limit, out=ucT)  # saturation, in one pass
+        np.clip(uT, -p.force_limit, p.force_limit, out=ucT)  # saturation
         flags = None
         if clipped:
             flags = ucT != uT
@@ -505,7 +500,9 @@ class Simulator:
         its arithmetic at this size): the outputs are bit-identical to :meth:`step`'s."""
         p, n, R, k = self.params, self._n, self._cost_end, self.k
         uc = self._uc1
-        _clip(u, -p.force_limit, p.force_limit, out=uc)
+        # Saturation as np.clip computes it (max, then min); np.clip's Python wrapper would cost more
+        # than the arithmetic on these few entries.
+        np.minimum(np.maximum(u, -p.force_limit, out=uc), p.force_limit, out=uc)
         flags = uc != u
         if p.dim > 1:
             flags = flags.reshape(p.n_robots, p.dim).any(axis=1)
@@ -530,7 +527,7 @@ class Simulator:
         if not math.isfinite(c_pos + c_vel + total):
             self._diverged(np.array([total]))
         self._z1[:] = y[:n]
-        k[0] += 1  # an item update: about a tenth of the instructions of the array's in-place add
+        k[0] += 1
         if self._noisy and k[0] - self._chunk0[0] >= self._noise.shape[1]:
             self._draw_noise(self._all)
         if self._info_folded:

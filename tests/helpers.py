@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import signal
 
+import numpy as np
+
+from hmrc_env.batch import Episodes
+
 
 def sigint_default() -> None:
     """``preexec_fn`` for a child that must get Ctrl-C: a shell without job control (CI running in the
@@ -56,3 +60,20 @@ def wait_for(condition, proc, what: str, timeout: float = 300.0) -> None:
             state = f"exited with {ended}" if ended is not None else f"was still running after {timeout} s"
             pytest.fail(f"hmrc train {state}, before {what}:\n{err or ''}")
         time.sleep(0.1)
+
+
+def batch_start(e: Episodes, seed) -> np.ndarray:
+    e.seed(seed)
+    e.reset()
+    return e.observe()
+
+
+def batch_step(e: Episodes, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One step with same-step reset: ``(obs, rewards (B, N), truncated, final_obs)``."""
+    _, res = e.advance(e.forces(u))
+    final = e.observe()
+    obs = final
+    if res.truncated.any():
+        e.reset(np.flatnonzero(res.truncated))
+        obs = e.observe()
+    return obs, e.rewards(res.costs), res.truncated, final

@@ -11,7 +11,8 @@ from agents.adaptive.control import exogenous_dlqr
 from agents.adaptive.identify import HumanIdentifier, HumanModel, physical, theta_of
 from agents.base import EnvConfig
 from hmrc_env import model, parallel_env
-from hmrc_env.optimum import dlqr, nash_costs, reference
+from hmrc_env.lq import dlqr
+from hmrc_env.optimum import nash_costs, reference
 from hmrc_env.scenarios import make_params
 from train.evaluate import run_episode
 

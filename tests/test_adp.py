@@ -243,8 +243,8 @@ def test_reproduce_writes_consistent_metrics_and_the_four_figures(tmp_path):
 # ----------------------------------------------------------------------- lqr, the optimum implied_gain is compared with
 def test_continuous_lqr_solves_the_care_and_matches_the_fast_sampled_gain():
     from hmrc_env import make_params
+    from hmrc_env.lq import dlqr, lq_stages, lqr
     from hmrc_env.model import continuous_system, sampled_systems
-    from hmrc_env.optimum import dlqr, lq_stages, lqr
 
     cs = continuous_system(make_params("paper"))
     K, P = lqr(cs.A, cs.B, cs.Q_z, cs.R)

@@ -9,7 +9,8 @@ from agents import make_agent
 from agents.base import EnvConfig
 from agents.classical import Impedance, LoadSharing, ZeroForce
 from hmrc_env import make_params, model, parallel_env
-from hmrc_env.optimum import lq_stages, policy_cost, reference_cost, zero_force_cost
+from hmrc_env.lq import lq_stages, policy_cost
+from hmrc_env.optimum import reference_cost, zero_force_cost
 from train.evaluate import run_episode
 
 

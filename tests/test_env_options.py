@@ -9,12 +9,12 @@ from pettingzoo.test import max_cycles_test, parallel_api_test
 
 from hmrc_env import hmrc_v0, parallel_env, scenario_names
 from hmrc_env.agent_obs import AGENT_OBS
+from hmrc_env.batch import Episodes
 from hmrc_env.gym_env import HMRCJointEnv
 from hmrc_env.model import initial_state
 from hmrc_env.optimum import reference
-from hmrc_env.parallel import INFOS
+from hmrc_env.options import INFOS
 from hmrc_env.sim import OBSERVATIONS
-from hmrc_env.vector import HMRCVectorEnv
 
 
 def _zero(env):
@@ -110,9 +110,9 @@ def test_every_view_checks_the_options_alike(make):
 
 def test_the_batched_simulator_checks_the_observation_alike():
     with pytest.raises(TypeError, match=re.escape(f"observation=3 is invalid: expected one of {OBSERVATIONS}")):
-        HMRCVectorEnv("paper", 2, observation=3)
+        Episodes(2, "paper", observation=3)
     with pytest.raises(ValueError, match=re.escape(f"observation='pixels' is invalid: expected one of {OBSERVATIONS}")):
-        HMRCVectorEnv("paper", 2, observation="pixels")
+        Episodes(2, "paper", observation="pixels")
 
 
 def test_info_level_reaches_every_view():

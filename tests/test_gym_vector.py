@@ -69,7 +69,7 @@ def test_bad_arguments():
     v.reset(seed=0)
     with pytest.raises(ValueError, match=r"shape \(2, 3\)"):
         v.step(np.zeros((2, 3)))
-    with pytest.raises(ValueError, match="action 1 of env 0 is not finite"):
+    with pytest.raises(ValueError, match=r"action 1 \(robot_1\) of env 0 is not finite"):
         v.step(np.array([[0.0, np.nan], [0.0, 0.0]]))
     with pytest.raises(ValueError, match="one per env"):
         v.reset(seed=[1, 2, 3])

@@ -141,7 +141,7 @@ def test_native_torchrl_env_is_reproducible_and_checks_its_input():
         env.step(env.rand_action())
     td = env.reset()
     td["robot", "action"] = torch.full((2, 2, 1), float("nan"))
-    with pytest.raises(ValueError, match="action 0 of env 0 is not finite: nan"):
+    with pytest.raises(ValueError, match=r"action 0 \(robot_0\) of env 0 is not finite: nan"):
         env.step(td)
     with pytest.raises(TypeError, match=r"unknown parameter\(s\) \['bogus'\]"):
         HMRCTorchRLEnv("paper", 2, bogus=1)
@@ -343,12 +343,19 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
 
 def test_the_rllib_example_script_refuses_a_bad_budget_in_one_line():
     need("ray.rllib")
+    import os
     import subprocess
     import sys
     from pathlib import Path
 
-    script = Path(__file__).parents[1] / "examples" / "rllib_ppo.py"
-    out = subprocess.run([sys.executable, str(script), "--iterations", "0"], capture_output=True, text=True)
+    root = Path(__file__).parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root)}  # this checkout's hmrc_env, whatever is installed
+    out = subprocess.run(
+        [sys.executable, str(root / "examples" / "rllib_ppo.py"), "--iterations", "0"],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert out.returncode == 2 and "--iterations 0 is invalid" in out.stderr
     assert "Traceback" not in out.stderr
 

@@ -7,19 +7,18 @@ import pytest
 
 from agents.nash import NashAgent
 from hmrc_env import make_params, model, parallel_env
-from hmrc_env.optimum import (
+from hmrc_env.lq import (
     best_response,
     coupled_riccati_residual,
     finite_horizon_lqr,
     finite_horizon_nash,
     game_stages,
     lq_stages,
-    nash_costs,
     policy_cost,
-    reference_cost,
     spectral_radius,
     stationary_nash,
 )
+from hmrc_env.optimum import nash_costs, reference_cost
 from train.evaluate import run_episode
 
 GAMES = {
@@ -143,17 +142,17 @@ AGGREGATE_GAMES = {
 def test_the_aggregate_nash_recursion_equals_the_general_one(game: str, monkeypatch) -> None:
     """The Nash recursion in the robots' aggregate input gives the stacked solve's gains and values
     to 1e-12 relative (team games exercise the branch where every robot pays every force)."""
-    from hmrc_env import _aggregate
+    from hmrc_env import aggregate
 
     scenario, overrides = AGGREGATE_GAMES[game]
     overrides = dict(overrides)
     p = make_params(scenario, **{k: v for k, v in overrides.items() if k != "n_steps_override"})
     steps = overrides.get("n_steps_override", p.n_steps)
     systems = model.sampled_systems(p)
-    gs = _aggregate.game_structure(game_stages(systems, p)[0])
+    gs = aggregate.game_structure(game_stages(systems, p)[0])
     assert gs is not None and (gs.D is None) == (p.cost == "individual")  # the fast path is taken
     K, P = finite_horizon_nash(systems, steps, p)
-    monkeypatch.setattr(_aggregate, "game_structure", lambda stage: None)
+    monkeypatch.setattr(aggregate, "game_structure", lambda stage: None)
     K_gen, P_gen = finite_horizon_nash(systems, steps, p)
     assert np.linalg.norm(K - K_gen) < 1e-12 * np.linalg.norm(K_gen)
     for i in range(p.n_robots):
@@ -164,7 +163,7 @@ def test_the_aggregate_nash_recursion_with_a_full_own_force_weight(monkeypatch) 
     """Where a robot's weight on its own force is not diagonal (HMRC's never is), the aggregate
     recursion takes its matrix products instead of row scalings and still gives the stacked
     solve's gains and values, and the gains are still best responses."""
-    from hmrc_env import _aggregate, optimum
+    from hmrc_env import aggregate, lq
 
     p = make_params("spatial", cost="individual", n_robots=3, q_pos=(1000.0, 700.0, 500.0), q_vel=(1.0, 1.5, 2.0))
     systems = model.sampled_systems(p)
@@ -174,14 +173,14 @@ def test_the_aggregate_nash_recursion_with_a_full_own_force_weight(monkeypatch) 
         own = slice(i * d, (i + 1) * d)
         Rs[i, own, own] += 0.3 * Rs[i, 0, 0] * (np.ones((d, d)) - np.eye(d)) / d
     stages = [(A, B, Qs, Rs, Ns, owner)]
-    gs = _aggregate.game_structure(stages[0])
+    gs = aggregate.game_structure(stages[0])
     assert gs is not None and gs.E.shape == (p.n_robots, d, d) and gs.D is None  # the full-E path is taken
-    monkeypatch.setattr(optimum, "game_stages", lambda systems, params: stages)
+    monkeypatch.setattr(lq, "game_stages", lambda systems, params: stages)
     steps = 200
     K, P = finite_horizon_nash(systems, steps, p)
     for i in range(p.n_robots):
         assert rel_err(best_response(stages, K, i, d), K[:, i * d : (i + 1) * d]) < 1e-8
-    monkeypatch.setattr(_aggregate, "game_structure", lambda stage: None)
+    monkeypatch.setattr(aggregate, "game_structure", lambda stage: None)
     K_gen, P_gen = finite_horizon_nash(systems, steps, p)
     assert np.linalg.norm(K - K_gen) < 1e-12 * np.linalg.norm(K_gen)
     for i in range(p.n_robots):

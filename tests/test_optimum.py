@@ -14,18 +14,17 @@ import pytest
 from agents.base import EnvConfig
 from agents.optimum import OptimumAgent, OutputFeedbackOptimumAgent
 from hmrc_env import make_params, model, parallel_env
-from hmrc_env.optimum import (
+from hmrc_env.lq import (
     ModelError,
     dare_residual,
     dlqr,
     finite_horizon_lqr,
     lq_stages,
     policy_cost,
-    reference_cost,
     riccati_recursion,
     spectral_radius,
-    zero_force_cost,
 )
+from hmrc_env.optimum import reference_cost, zero_force_cost
 from train.evaluate import run_episode
 
 CASES = {
@@ -294,16 +293,16 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 def test_the_aggregate_input_recursion_equals_the_general_one(case: str, monkeypatch) -> None:
     """The recursion in the robots' aggregate input (the model's stages have that structure) gives
     the gains, values and J* of the general m x m recursion, to 1e-12 relative."""
-    from hmrc_env import _aggregate
+    from hmrc_env import aggregate
 
     scenario, overrides, steps = AGGREGATE_CASES[case]
     p = make_params(scenario, **overrides)
     stages = lq_stages(model.sampled_systems(p), p)
     steps = steps or p.n_steps
-    reduced = _aggregate.aggregate_stage(stages[0])
+    reduced = aggregate.aggregate_stage(stages[0])
     assert reduced is not None and reduced[0][1].shape == (stages[0][0].shape[0], p.dim)  # the fast path is taken
     K, P = riccati_recursion(stages, steps)
-    monkeypatch.setattr(_aggregate, "aggregate_stage", lambda stage: None)
+    monkeypatch.setattr(aggregate, "aggregate_stage", lambda stage: None)
     K_gen, P_gen = riccati_recursion(stages, steps)
     z0 = model.initial_state(p)
     assert _rel(K, K_gen) < 1e-12 and _rel(P, P_gen) < 1e-12
@@ -314,22 +313,22 @@ def test_the_aggregate_input_recursion_equals_the_general_one(case: str, monkeyp
 
 
 def test_stages_without_the_aggregate_structure_take_the_general_path() -> None:
-    from hmrc_env import _aggregate
+    from hmrc_env import aggregate
 
     p = make_params("many_robots", n_robots=4)
     A, B, Q, R, N = lq_stages(model.sampled_systems(p), p)[0]
-    assert _aggregate.aggregate_stage((A, B, Q, R, N)) is not None
+    assert aggregate.aggregate_stage((A, B, Q, R, N)) is not None
     B2 = B.copy()
     B2[0, 2] *= 1 + 1e-12  # robot 2 pushes slightly differently
     R2 = R.copy()
     R2[0, 3] = R2[3, 0] = R[0, 3] * (1 + 1e-9)  # the forces meet the cost other than through their sum
     R3 = R - np.diag(np.diag(R)) + np.diag(np.r_[np.diag(R)[:3], R[0, 1] * 0.5])  # D_4 < 0
     for stage in [(A, B2, Q, R, N), (A, B, Q, R2, N), (A, B, Q, R3, N), (A, B[:, :1], Q, R[:1, :1], N[:, :1])]:
-        assert _aggregate.aggregate_stage(stage) is None
+        assert aggregate.aggregate_stage(stage) is None
     # Each robot entering alike is found whatever the width of its block (spatial: 3 columns).
     ps = make_params("spatial", n_robots=4)
     stage = lq_stages(model.sampled_systems(ps), ps)[0]
-    (_, b, _, R_v, _), L = _aggregate.aggregate_stage(stage)
+    (_, b, _, R_v, _), L = aggregate.aggregate_stage(stage)
     assert b.shape == (stage[0].shape[0], 3) and R_v.shape == (3, 3) and L.shape == (12, 3)
     assert np.allclose(L.reshape(4, 3, 3).sum(axis=0), np.eye(3), rtol=0, atol=1e-14)  # the split sums to v
 

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hmrc_env import HMRCParams, make_params, scenario_names
+from hmrc_env.lq import ModelError
 from hmrc_env.model import initial_state
 
 
@@ -217,5 +218,5 @@ def test_the_team_optimum_never_exceeds_zero_force(R, q_pos):
     assert ref.J_star <= ref.J_zero
     if raw > ref.J_zero:
         assert ref.J_star == ref.J_zero and math.isnan(optimum.score(ref.J_zero, ref))
-    with pytest.raises(optimum.ModelError, match="exceeds J_zero"):
+    with pytest.raises(ModelError, match="exceeds J_zero"):
         optimum._at_most_zero_force(1.01, 1.0)

@@ -16,14 +16,16 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
+from helpers import batch_start as start  # noqa: E402
+from helpers import batch_step as step  # noqa: E402
 from hp_oracle import hp_zero_force_cost  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from hmrc_env import parallel_env, scenario_names  # noqa: E402
+from hmrc_env.batch import Episodes  # noqa: E402
 from hmrc_env.model import continuous_system  # noqa: E402
 from hmrc_env.params import FIELD_NAMES  # noqa: E402
-from hmrc_env.vector import HMRCVectorEnv  # noqa: E402
 
 LARGE = os.environ.get("HMRC_HYPOTHESIS") == "large"
 # CI: a fixed set of examples (derandomized), so a run is reproducible; the large profile explores.
@@ -172,10 +174,10 @@ def test_random_action_dicts_are_accepted_or_rejected_as_documented(actions):
     st.sampled_from([0.005, 0.01, 0.05]),
     st.integers(0, 2**32),
 )
-def test_vector_env_agrees_with_the_parallel_env(scenario, m, Kp, dt, seed):
+def test_batched_core_agrees_with_the_parallel_env(scenario, m, Kp, dt, seed):
     B, horizon = 2, 8 * dt
     try:
-        venv = HMRCVectorEnv(scenario, B, m=m, Kp=Kp, dt=dt, horizon=horizon)
+        venv = Episodes(B, scenario, m=m, Kp=Kp, dt=dt, horizon=horizon)
     except ValueError as e:  # e.g. too stiff for exact costs: then the ParallelEnv refuses it too
         assert NAMED.search(str(e)), f"error names no field: {e!r}"
         with pytest.raises(ValueError):
@@ -183,15 +185,15 @@ def test_vector_env_agrees_with_the_parallel_env(scenario, m, Kp, dt, seed):
         hypothesis.event("refused by both")
         return
     envs = [parallel_env(scenario, m=m, Kp=Kp, dt=dt, horizon=horizon) for _ in range(B)]
-    N, d = venv.n_robots, venv.dim
-    obs_v = venv.reset(seed=seed)
+    N, d = venv.params.n_robots, venv.params.dim
+    obs_v = start(venv, seed)
     obs_p = [e.reset(seed=seed + b)[0] for b, e in enumerate(envs)]
     rng = np.random.default_rng(seed)
     for _ in range(8):
         for b in range(B):
             np.testing.assert_allclose(obs_v[b], obs_p[b]["robot_0"], rtol=1e-6, atol=1e-9)
         u = rng.uniform(-5, 5, (B, N, d))
-        obs_v, rew_v, _, _, _ = venv.step(u)
+        obs_v, rew_v, _, _ = step(venv, u)
         for b, e in enumerate(envs):
             obs_p[b], rew, _, _, _ = e.step({f"robot_{i}": u[b, i] for i in range(N)})
             np.testing.assert_allclose(rew_v[b], [rew[f"robot_{i}"] for i in range(N)], rtol=1e-8, atol=1e-300)

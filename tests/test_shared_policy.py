@@ -5,8 +5,9 @@ import numpy as np
 import pytest
 
 from hmrc_env import parallel_env
+from hmrc_env.lq import lq_stages, policy_cost, riccati_recursion
 from hmrc_env.model import initial_state, sampled_systems
-from hmrc_env.optimum import cached_reference, lq_stages, policy_cost, riccati_recursion
+from hmrc_env.optimum import cached_reference
 from hmrc_env.scaling import default_force_scale, team_split_force_scale
 from hmrc_env.scenarios import make_params
 from hmrc_env.shared_policy import best_linear_policy, linear_policy_cost, shared_input, shared_optimum

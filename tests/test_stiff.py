@@ -10,8 +10,8 @@ import scipy.integrate
 import scipy.linalg
 
 from hmrc_env import make_params, parallel_env
+from hmrc_env.batch import Episodes
 from hmrc_env.model import continuous_system, discretize, initial_state, sampled_system
-from hmrc_env.vector import HMRCVectorEnv
 
 
 def zero_force_return(env):
@@ -137,7 +137,7 @@ def test_divergent_configurations_are_refused_at_construction(overrides, match):
     with pytest.raises(ValueError, match=match):
         parallel_env("paper", **overrides)
     with pytest.raises(ValueError, match=match):
-        HMRCVectorEnv("paper", 2, **overrides)
+        Episodes(2, "paper", **overrides)
 
 
 def test_unstable_human_object_loop_is_refused_naming_kp():
@@ -171,7 +171,7 @@ def test_a_nonfinite_state_during_a_step_names_the_step():
     ("make", "match"),
     [
         (lambda b: parallel_env("paper", n_robots=10**6, memory_budget_gib=b), r"n_robots=1000000.*GiB"),
-        (lambda b: HMRCVectorEnv("paper", 2**31, memory_budget_gib=b), r"num_envs=2147483648.*GiB"),
+        (lambda b: Episodes(2**31, "paper", memory_budget_gib=b), r"num_envs=2147483648.*GiB"),
         (lambda b: gymnasium.make_vec("hmrc/HMRC-v0", 2**31, memory_budget_gib=b), r"num_envs=2147483648.*GiB"),
         (lambda b: parallel_env("adaptive_human", horizon=1e7, memory_budget_gib=b), r"horizon/dt=1000000000.*GiB"),
     ],
@@ -185,8 +185,8 @@ def test_sizes_beyond_the_memory_budget_are_refused_with_the_estimate(make, matc
 
 def test_the_memory_budget_option_raises_the_limit():
     with pytest.raises(ValueError, match="memory_budget_gib"):
-        HMRCVectorEnv("paper", 4096, memory_budget_gib=1e-4)
-    assert HMRCVectorEnv("paper", 4096, memory_budget_gib=1.0).num_envs == 4096
+        Episodes(4096, "paper", memory_budget_gib=1e-4)
+    assert Episodes(4096, "paper", memory_budget_gib=1.0).num_envs == 4096
 
 
 def test_long_horizons_allocate_nothing_per_step():

@@ -58,6 +58,7 @@ import numpy as np
 
 from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
 from hmrc_env import parallel_env, scenario_names
+from hmrc_env.batch import Episodes
 from hmrc_env.limits import check_optimum_memory
 from hmrc_env.optimum import Reference, cached_reference, reference, score
 from hmrc_env.params import HMRCParams
@@ -295,7 +296,7 @@ def run_batch(
     observation: str = "output",
 ) -> dict[str, float]:
     """Score ``n_episodes`` episodes of ``policy(raw_obs (B, n_obs), episode_start (B,)) -> forces
-    (B, N dim)``, run together in one :class:`~hmrc_env.vector.HMRCVectorEnv` reset with ``seed``.
+    (B, N dim)``, run together in one :class:`~hmrc_env.batch.Episodes` seeded with ``seed``.
 
     The batched form of :func:`run_episode`, for a policy that acts on a batch (an SB3 model through
     :class:`agents.sb3_common.Controller`: ``hmrc train``'s evaluation): one NumPy step for all B
@@ -307,21 +308,17 @@ def run_batch(
 
     Returns the means over episodes of ``J``, ``J_ratio``, ``score``, ``J_star`` and ``J_zero``.
     """
-    from hmrc_env.vector import HMRCVectorEnv
-
-    venv = HMRCVectorEnv(scenario, n_episodes, observation=observation)
-    obs = venv.reset(seed)
-    refs = refs if refs is not None else [reference(p) for p in venv.sim.episode_params]
-    team = venv.params.cost == "team"
-    J = np.zeros(n_episodes)
+    episodes = Episodes(n_episodes, scenario, observation=observation, optimum_info=False)
+    episodes.seed(seed)
+    episodes.reset()
+    refs = refs if refs is not None else [reference(p) for p in episodes.sim.episode_params]
     start = np.ones(n_episodes, bool)
     if hasattr(policy, "reset"):
         policy.reset()
-    for _ in range(venv.params.n_steps):
-        u = policy(obs, start)
-        obs, rewards, _, _, _ = venv.step(u)
-        J -= rewards[:, 0] if team else rewards.sum(axis=1)
+    for _ in range(episodes.params.n_steps):
+        episodes.advance(episodes.forces(policy(episodes.observe(), start)))
         start[:] = False
+    J = episodes.J
     return {
         "J": float(J.mean()),
         "J_ratio": float(np.mean([r.ratio(j) for j, r in zip(J, refs, strict=True)])),

@@ -223,7 +223,7 @@ def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
     """The optimum's value ``z0' P0 z0`` written in the basis (20): ``W2* = [P_aa or 2 P_ab]``."""
     try:
         from hmrc_env import model
-        from hmrc_env.optimum import finite_horizon_lqr
+        from hmrc_env.lq import finite_horizon_lqr
 
         p = parallel_env(scenario).params
         P0 = finite_horizon_lqr(model.sampled_systems(p), p.n_steps, p)[1][0]
@@ -239,8 +239,8 @@ def _optimum_W2(scenario: str, n: int) -> np.ndarray | None:
 def _gain_error(agent: ADPAgent, p: Any) -> float:
     """``||K_hat - K*|| / ||K*||``: the gain the final weights imply against the continuous-time
     optimum of the true model (docs/design.md ("Scores"))."""
+    from hmrc_env.lq import lqr
     from hmrc_env.model import continuous_system
-    from hmrc_env.optimum import lqr
 
     cs = continuous_system(p)
     K_star, _ = lqr(cs.A, cs.B, cs.Q_z, cs.R)

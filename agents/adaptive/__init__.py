@@ -6,7 +6,7 @@ exponentially converging reference that starts at the object; a rigid object of 
 * :mod:`agents.adaptive.identify` fits ``m, Kp, Kd`` and the reference's rate (and start) to the
   measured one-step transitions of the exact sampled model, a MAP fit by Gauss-Newton;
 * :mod:`agents.adaptive.control` gives the stationary team LQR gain of the estimate (the Nash gain
-  under individual costs comes from :func:`hmrc_env.optimum.stationary_nash`);
+  under individual costs comes from :func:`hmrc_env.lq.stationary_nash`);
 * :class:`AdaptiveAgent` schedules the fits, guards every update and plays ``u = -K zhat``.
 
 Registered as ``adaptive`` (one estimator, the joint force) and ``adaptive_decentralised`` (one per

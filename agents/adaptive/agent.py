@@ -14,7 +14,7 @@ from agents.adaptive.control import exogenous_dlqr
 from agents.adaptive.identify import HumanIdentifier, HumanModel, ThetaLayout, physical, theta_of
 from agents.base import Agent, EnvConfig
 from hmrc_env import model
-from hmrc_env.optimum import spectral_radius, stationary_nash
+from hmrc_env.lq import spectral_radius, stationary_nash
 from hmrc_env.params import HMRCParams
 
 __all__ = ["AdaptiveAgent"]
@@ -48,7 +48,7 @@ class AdaptiveAgent(Agent):
     asks for it, and plays ``u = -K(theta) zhat`` with ``zhat = [xdot, x, c e^{u1 k dt}, w1]``
     (the hidden reference from the estimate) and ``K`` the stationary team optimum of the estimated
     sampled model (:func:`agents.adaptive.control.exogenous_dlqr`), or its feedback Nash equilibrium
-    under ``cost="individual"`` (:func:`hmrc_env.optimum.stationary_nash`). It reads only
+    under ``cost="individual"`` (:func:`hmrc_env.lq.stationary_nash`). It reads only
     :class:`~agents.base.EnvConfig` and its observations; it needs no training and no probing.
 
     An update is rejected, and the previous estimate and gain kept, when the estimate is outside

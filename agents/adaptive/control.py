@@ -9,18 +9,18 @@ linear (Stein) equation for the coupling block of the value matrix::
     P12 - Acl' P12 A22 = Q12 - K1' N2' + Acl' P11 A12,                  Acl = A11 - B1 K1
     K2 = S^-1 (B1' P11 A12 + B1' P12 A22 + N2')
 
-``P11`` comes from :func:`hmrc_env.optimum.dlqr` (Hewer's iteration, verified by its Riccati
+``P11`` comes from :func:`hmrc_env.lq.dlqr` (Hewer's iteration, verified by its Riccati
 residual and closed-loop stability), warm-started from the previous gain. This costs a few
 ``2 dim``-sized Lyapunov solves instead of ones of the full state, and it never meets the
 uncontrollable modes that mislead generic DARE solvers. The full gain is the stationary optimum
-``K = [K1, K2]`` of :func:`hmrc_env.optimum.dlqr` (the tests compare the two).
+``K = [K1, K2]`` of :func:`hmrc_env.lq.dlqr` (the tests compare the two).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from hmrc_env.optimum import dlqr, spectral_radius
+from hmrc_env.lq import dlqr, spectral_radius
 
 __all__ = ["exogenous_dlqr"]
 

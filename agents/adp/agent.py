@@ -344,7 +344,7 @@ class ADPAgent(Agent):
         Linearising (12) at ``xi = 0`` gives ``B_hat = dGhat/du``; the critic is ``z' P_hat z`` with
         ``P_hat = sum_q W2_q T_q``, so (14) with ``Gamma_z = 2 P_hat z`` is ``K_hat = R^-1 B_hat' P_hat``.
         In decentralised mode robot i's rows come from its own copy. Compare with the continuous-time
-        optimum ``hmrc_env.optimum.lqr`` with ``||K_hat - K*|| / ||K*||`` (docs/design.md ("Scores")).
+        optimum ``hmrc_env.lq.lqr`` with ``||K_hat - K*|| / ||K*||`` (docs/design.md ("Scores")).
         """
         w = self.weights
         n, d = self.n, self.dim

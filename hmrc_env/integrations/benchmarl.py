@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
-import inspect
 import json
 import math
 import sys
@@ -56,7 +55,8 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase, PettingZooWrapper
 
 from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
-from hmrc_env.parallel import HMRCParallelEnv, env_params
+from hmrc_env.options import EnvOptions, env_params
+from hmrc_env.parallel import HMRCParallelEnv
 from hmrc_env.scenarios import scenario_names
 
 __all__ = [
@@ -102,12 +102,8 @@ EXPERIMENT_CONFIG: dict[str, Any] = {
 #: experiment configs.
 ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {"mappo": {}, "ippo": {}, "masac": {}}
 
+
 # Config keys that are not HMRCParams fields: the env's keyword-only arguments, and the task's own.
-_ENV_OPTIONS = frozenset(
-    name for name, q in inspect.signature(HMRCParallelEnv).parameters.items() if q.kind is q.KEYWORD_ONLY
-) | {"batched"}
-
-
 class _Unbatched:
     """What :class:`PettingZooClass`'s spec methods read of an env, without its batch dimensions."""
 
@@ -171,9 +167,9 @@ class HMRCTaskClass(PettingZooClass):
         return False
 
     def max_steps(self, env: EnvBase) -> int:
-        config = dict(self.config)
-        overrides = {k: v for k, v in config.items() if k not in _ENV_OPTIONS}
-        return env_params(self.name.lower(), config.get("max_cycles"), **overrides).n_steps
+        config = {k: v for k, v in self.config.items() if k not in ("render_mode", "batched")}
+        options, overrides = EnvOptions.split(config)
+        return env_params(self.name.lower(), options.max_cycles, **overrides).n_steps
 
     @staticmethod
     def log_info(batch: TensorDictBase) -> dict[str, float]:

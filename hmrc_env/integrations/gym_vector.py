@@ -18,7 +18,6 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from hmrc_env.batch import Episodes
-from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.params import HMRCParams
 
 __all__ = ["HMRCGymVectorEnv"]
@@ -49,36 +48,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(
-        self,
-        num_envs: int = 1,
-        scenario: str | HMRCParams = "paper",
-        *,
-        observation: str = "output",
-        agent_obs: str = "common",
-        max_cycles: int | None = None,
-        normalize: bool = False,
-        force_scale: float | Sequence[float] | str | None = None,
-        reward_unit: str = "step",
-        optimum_info: bool | None = None,
-        info: str = "episode",
-        memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
-        **overrides: Any,
-    ) -> None:
-        self._episodes = e = Episodes(
-            num_envs,
-            scenario,
-            observation=observation,
-            agent_obs=agent_obs,
-            max_cycles=max_cycles,
-            normalize=normalize,
-            force_scale=force_scale,
-            reward_unit=reward_unit,
-            optimum_info=optimum_info,
-            info=info,
-            memory_budget_gib=memory_budget_gib,
-            **overrides,
-        )
+    def __init__(self, num_envs: int = 1, scenario: str | HMRCParams = "paper", **kwargs: Any) -> None:
+        self._episodes = e = Episodes(num_envs, scenario, **kwargs)
         self.params, self.sim, self.num_envs = e.params, e.sim, num_envs
         self.optimum_info, self.scaling = e.optimum_info, e.scaling
         bound, p = e.bound, e.params
@@ -94,8 +65,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
         if options:
             raise ValueError(f"options={options!r} is invalid: HMRC takes no reset options")
-        self.sim.seed(seed)
-        self._episodes.reset(np.arange(self.num_envs))
+        self._episodes.seed(seed)
+        self._episodes.reset()
         self._done[:] = False
         self._started = True
         return self._observe(), self._infos()
@@ -105,8 +76,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
             raise RuntimeError("step() called before reset()")
         u = self._episodes.forces(actions)
         restart = np.flatnonzero(self._done)
-        costs, res = self._episodes.step(u)
-        rewards = -costs if self.scaling is None else -costs / self.scaling.cost_unit
+        costs, res = self._episodes.advance(u)
+        rewards = self._episodes.rewards(costs)
         truncated = res.truncated.copy()
         if restart.size:  # next-step autoreset: these envs start over and their action is ignored
             self._episodes.reset(restart)
@@ -120,10 +91,8 @@ class HMRCGymVectorEnv(gymnasium.vector.VectorEnv):
         return e.observe() if e.view is None else e.observe_agents().reshape(self.num_envs, -1)
 
     def _infos(self) -> dict[str, np.ndarray]:
-        every = np.ones(self.num_envs, dtype=bool)
-        e = self._episodes
-        out = {"J": e.J.copy(), "_J": every}
-        if self.optimum_info:
-            out |= {"J_star": e.J_star.copy(), "_J_star": every, "J_ratio": e.J / e.J_star}
-            out["_J_ratio"] = every.copy()
+        """The core's infos, each with its ``_``-prefixed mask (every env has them)."""
+        out: dict[str, np.ndarray] = {}
+        for k, v in self._episodes.infos().items():
+            out[k], out[f"_{k}"] = v, np.ones(self.num_envs, dtype=bool)
         return out

@@ -13,7 +13,6 @@ simulator, with the wrapper's keys, so code written for one runs on the other::
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -23,7 +22,6 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from hmrc_env.batch import Episodes
-from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.params import HMRCParams
 
 __all__ = ["HMRCTorchRLEnv"]
@@ -64,31 +62,9 @@ class HMRCTorchRLEnv(EnvBase):
         num_envs: int = 1,
         *,
         device: torch.device | str = "cpu",
-        observation: str = "output",
-        agent_obs: str = "common",
-        max_cycles: int | None = None,
-        normalize: bool = False,
-        force_scale: float | Sequence[float] | str | None = None,
-        reward_unit: str = "step",
-        optimum_info: bool | None = None,
-        info: str = "episode",
-        memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB,
-        **overrides: Any,
+        **kwargs: Any,
     ) -> None:
-        self._episodes = e = Episodes(
-            num_envs,
-            scenario,
-            observation=observation,
-            agent_obs=agent_obs,
-            max_cycles=max_cycles,
-            normalize=normalize,
-            force_scale=force_scale,
-            reward_unit=reward_unit,
-            optimum_info=optimum_info,
-            info=info,
-            memory_budget_gib=memory_budget_gib,
-            **overrides,
-        )
+        self._episodes = e = Episodes(num_envs, scenario, **kwargs)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.params = p = e.params
         self.scenario = scenario if isinstance(scenario, str) else "custom"
@@ -123,7 +99,7 @@ class HMRCTorchRLEnv(EnvBase):
 
     # ------------------------------------------------------------------------------ EnvBase
     def _set_seed(self, seed: int | None) -> None:
-        self._episodes.sim.seed(seed)  # env b from seed + b; unseeded envs draw fresh entropy at reset
+        self._episodes.seed(seed)  # env b from seed + b; unseeded envs draw fresh entropy at reset
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
         if kwargs:
@@ -144,13 +120,12 @@ class HMRCTorchRLEnv(EnvBase):
         e, B = self._episodes, self.batch_size[0]
         if not self._started:
             raise RuntimeError("step() called before reset()")
-        ended = np.flatnonzero(e.sim.k >= self.params.n_steps)
+        ended = np.flatnonzero(e.ended)
         if ended.size:
             raise RuntimeError(f"env(s) {ended.tolist()} ended: reset them first (TorchRL's '_reset' key)")
         a = tensordict.get((GROUP, "action")).detach().cpu().numpy().reshape(B, e.n_joint)
-        _, res = e.step(e.forces(a))
-        costs = res.costs  # (B, N): each robot's, or the team's for every robot
-        return self._out(-costs if e.scaling is None else -costs / e.scaling.cost_unit, res.truncated)
+        _, res = e.advance(e.forces(a))
+        return self._out(e.rewards(res.costs), res.truncated)  # costs (B, N): each robot's (or the team's)
 
     def _out(self, rewards: np.ndarray | None, truncated: np.ndarray) -> TensorDictBase:
         """The tensordict of every env's current observation, state, infos and done flags (and
@@ -163,9 +138,7 @@ class HMRCTorchRLEnv(EnvBase):
 
         obs = torch.as_tensor(e.observe_agents(), device=dev)
         state = torch.as_tensor(e.sim.state(), device=dev)
-        info = {"J": per_robot(e.J)}
-        if e.optimum_info:
-            info["J_star"], info["J_ratio"] = per_robot(e.J_star), per_robot(e.J / e.J_star)
+        info = {k: per_robot(v) for k, v in e.infos().items()}
         trunc = torch.as_tensor(truncated, device=dev)[:, None]
         group = {
             "observation": obs,
