@@ -1,7 +1,8 @@
 """The one small protocol every HMRC agent implements, so one evaluator runs them all.
 
-An episode calls the protocol in this order (``train.evaluate.run_episode`` is the project's one
-implementation of the loop; write your own only to drive an agent from another framework)::
+An episode calls the protocol in this order (``hmrc_env.rollout.rollout`` is the project's one
+implementation of the loop, ``train.evaluate.run_episode`` runs an agent through it; write your own
+only to drive an agent from another framework)::
 
     obs, infos = env.reset(seed=seed)
     agent.reset(seed, EnvConfig.from_env(env), env=env if agent.privileged else None)
@@ -25,6 +26,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
+
+from hmrc_env.rollout import Transition
 
 if TYPE_CHECKING:
     import gymnasium
@@ -102,19 +105,6 @@ class EnvConfig:
             observation_space=base.observation_space(a0),
             action_space=base.action_space(a0),
         )
-
-
-@dataclass(frozen=True)
-class Transition:
-    """One parallel step, as the env returned it (dicts keyed by agent id)."""
-
-    observations: dict[str, np.ndarray]
-    actions: dict[str, np.ndarray]
-    rewards: dict[str, float]
-    next_observations: dict[str, np.ndarray]
-    terminations: dict[str, bool]
-    truncations: dict[str, bool]
-    infos: dict[str, dict[str, Any]]
 
 
 class Agent:

@@ -21,14 +21,10 @@ def episode_cost(agent, scenario: str = "paper", seed: int = 0, observation: str
     from agents import EnvConfig
     from hmrc_env import parallel_env
 
+    from hmrc_env.rollout import rollout
+
     env = parallel_env(scenario, observation=observation)
-    obs, _ = env.reset(seed=seed)
-    agent.reset(seed, EnvConfig.from_env(env))
-    J = 0.0
-    while env.agents:
-        obs, rewards, _, _, _ = env.step(agent.act(obs))
-        J -= rewards["robot_0"]
-    return J
+    return rollout(env, agent.act, seed, start=lambda: agent.reset(seed, EnvConfig.from_env(env)))["J"]
 
 
 def start_train(out, name: str, hp: list[str], *argv: str, capture: bool = True):

@@ -48,7 +48,6 @@ import itertools
 import json
 import math
 import sys
-import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,12 +55,13 @@ from typing import Any
 
 import numpy as np
 
-from agents import AGENTS, Agent, EnvConfig, Transition, make_agent
+from agents import AGENTS, Agent, EnvConfig, make_agent
 from hmrc_env import parallel_env, scenario_names
 from hmrc_env.batch import Episodes
 from hmrc_env.limits import check_optimum_memory
 from hmrc_env.optimum import Reference, cached_reference, reference, score
 from hmrc_env.params import HMRCParams
+from hmrc_env.rollout import rollout
 from train.common import (
     add_env_overrides,
     atomic_write,
@@ -221,63 +221,13 @@ def run_episode(
     env: Any, agent: Agent, seed: int | None = None, *, config: EnvConfig | None = None, record: bool = False
 ) -> dict[str, Any]:
     """Run one episode of ``env`` (an ``HMRCParallelEnv``) with ``agent``, the protocol of
-    :mod:`agents.base`: ``env.reset(seed=seed)``, ``agent.reset(seed, config, env if privileged)``,
-    then act / step / observe to the horizon. The one episode loop of the project: the evaluator,
-    ``hmrc reproduce`` and the benchmark scripts all run episodes through it.
-
-    Returns ``J`` (the episode's cost: the team cost, or under individual costs the sum of the
-    robots'), ``costs`` (each robot's summed cost, minus its return, ``(N,)``), ``peak`` (largest
-    applied ``|f_i|``, ``(N,)``), ``clipped`` (saturated robot-steps), ``steps``, ``wall`` [s] and,
-    with ``record``, ``trajectory``: the arrays of :class:`EvalResult` plus ``z`` ``(T+1, n)``, the
-    model state (privileged; for figures).
-    """
+    :mod:`agents.base`: :func:`hmrc_env.rollout.rollout` with ``agent.reset(seed, config, env if
+    privileged)`` after the env's reset. The evaluator, ``hmrc reproduce`` and the benchmark
+    scripts all run episodes through it; it returns what ``rollout`` returns."""
     config = EnvConfig.from_env(env) if config is None else config
-    p = env.params
-    N, d = p.n_robots, p.dim
-    sim = env.simulator
-    t0 = time.perf_counter()
-    obs, infos = env.reset(seed=seed)
-    agent.reset(seed, config, env if agent.privileged else None)
-    costs = np.zeros(N)
-    peak = np.zeros(N)
-    clipped = 0
-    steps = 0
-    traj: dict[str, list[Any]] = {"x": [], "x_d": [], "x_d1": [], "human_force": [], "forces": [], "cost": [0.0]}
-    traj["z"] = []
-
-    def snap(info: dict[str, Any]) -> None:
-        traj["x"].append(sim.z[0, sim.layout.pos] + p.x_target)
-        traj["x_d"].append(np.asarray(info["x_d"], dtype=float))
-        traj["x_d1"].append(np.asarray(info["x_d1"], dtype=float))
-        traj["human_force"].append(np.asarray(info["human_force"], dtype=float))
-        traj["z"].append(np.array(sim.z[0, : sim.layout.n], dtype=float))
-
-    if record:
-        snap(infos[env.possible_agents[0]])
-    while env.agents:
-        actions = agent.act(obs)
-        next_obs, rewards, terms, truncs, infos = env.step(actions)
-        agent.observe(Transition(obs, actions, rewards, next_obs, terms, truncs, infos))
-        obs = next_obs
-        step_cost = np.array([-rewards[a] for a in env.possible_agents])
-        costs += step_cost
-        f = np.stack([infos[a]["force"] for a in env.possible_agents]).astype(float)
-        peak = np.maximum(peak, np.linalg.norm(f, axis=1))
-        clipped += sum(bool(infos[a]["force_clipped"]) for a in env.possible_agents)
-        steps += 1
-        if record:
-            snap(infos[env.possible_agents[0]])
-            traj["forces"].append(f.reshape(N, d))
-            traj["cost"].append(traj["cost"][-1] + (step_cost[0] if p.cost == "team" else step_cost.sum()))
-    wall = time.perf_counter() - t0
-    J = float(costs[0] if p.cost == "team" else costs.sum())
-    out = {"J": J, "costs": costs, "peak": peak, "clipped": clipped, "steps": steps, "wall": wall}
-    if record:
-        arrays = {k: np.asarray(v, dtype=float) for k, v in traj.items()}
-        arrays["running_cost"] = arrays.pop("cost")
-        arrays["t"] = np.arange(steps + 1) * p.dt
-        out["trajectory"] = arrays
-    return out
+    return rollout(
+        env, agent, seed, start=lambda: agent.reset(seed, config, env if agent.privileged else None), record=record
+    )
 
 
 def episode_reference(env: Any) -> Reference:

@@ -450,6 +450,13 @@ class ADPQAgent(Agent):
             return self._K[0].copy()
         return np.vstack([self._K[i, self._own[i]] for i in range(self.M)])
 
+    def policy_arrays(self) -> dict[str, list]:
+        """Copy 0's learned policy as lists: the gains ``K`` and ``K0``, the Q-function ``H`` and the
+        fitted gain ``K_fit`` (what :func:`agents.adp_q.online.learn_paper_prior` saves)."""
+        if self._K is None:
+            raise RuntimeError("policy_arrays() before the first episode: the agent has learned nothing")
+        return {k: getattr(self, f"_{k}")[0].tolist() for k in ("K", "K0", "H", "K_fit")}
+
     def diagnostics(self) -> dict[str, Any]:
         """JSON-friendly: scalars (``episodes``, ``improvements``, ``accepted``, ``rejected``,
         ``nonfinite_forces``, ``gain_norm``, ``last_residual``, ``last_radius``, ``last_excitation``,

@@ -23,6 +23,7 @@ poorly for the closed-loop check to catch every bad update.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 from pathlib import Path
@@ -34,6 +35,7 @@ from agents.adp_q import qfit
 from agents.adp_q.agent import ADPQAgent
 from agents.adp_q.config import ADPQConfig
 from agents.base import EnvConfig, Transition
+from hmrc_env.rollout import rollout
 
 __all__ = ["PRIOR_FILE", "ADPQOnline", "learn_paper_prior"]
 
@@ -51,15 +53,9 @@ def learn_paper_prior(seed: int = 10_000, path: str | Path | None = PRIOR_FILE) 
     agent = ADPQAgent()
     s: int | None = seed
     while agent.active:
-        obs, _ = env.reset(seed=s)
-        agent.reset(s, config)
+        rollout(env, agent, s, start=functools.partial(agent.reset, s, config))
         s = None
-        while env.agents:
-            act = agent.act(obs)
-            nxt, rew, term, trunc, info = env.step(act)
-            agent.observe(Transition(obs, act, rew, nxt, term, trunc, info))
-            obs = nxt
-    prior = {k: getattr(agent, f"_{k}")[0].tolist() for k in ("K", "K0", "H", "K_fit")}
+    prior: dict[str, Any] = agent.policy_arrays()
     prior["meta"] = {"scenario": "paper", "seed": seed, "episodes": agent.diagnostics()["episodes"]}
     if path is not None:
         Path(path).write_text(json.dumps(prior) + "\n")

@@ -31,6 +31,7 @@ from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 from ray.tune.registry import register_env
 
 from hmrc_env.parallel import HMRCParallelEnv
+from hmrc_env.rollout import rollout
 
 __all__ = ["JRatioCallback", "evaluate", "make_env", "ppo_config"]
 
@@ -84,23 +85,23 @@ def ppo_config(
 
 
 def evaluate(algo: Any, config: PPOConfig, seed: int = 0) -> float:
-    """``J/J*`` of one episode of the deterministic (mean-action) policies of ``algo``."""
+    """``J/J*`` of one episode of the deterministic (mean-action) policies of ``algo``, run by
+    :func:`hmrc_env.rollout.rollout` on the env of ``config.env_config``."""
     import torch
 
-    env = make_env(config.env_config)
-    obs, _ = env.reset(seed=seed)
+    env = HMRCParallelEnv(**dict(config.env_config))
     mapping = config.policy_mapping_fn
-    infos: dict[str, Any] = {}
-    done = False
-    while not done:
+
+    def act(obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         actions = {}
         for aid, o in obs.items():
             m = algo.get_module(mapping(aid, None))
             out = m.forward_inference({"obs": torch.as_tensor(np.array(o)[None])})  # obs are read-only
             dist = m.get_inference_action_dist_cls().from_logits(out["action_dist_inputs"])
             a = dist.to_deterministic().sample()[0].numpy()
-            space = env.action_space[aid]
+            space = env.action_space(aid)
             actions[aid] = np.clip(space.low + (a + 1.0) * (space.high - space.low) / 2.0, space.low, space.high)
-        obs, _, terms, truncs, infos = env.step(actions)
-        done = terms["__all__"] or truncs["__all__"]
+        return actions
+
+    infos = rollout(env, act, seed)["infos"]
     return float(np.mean([i["J_ratio"] for i in infos.values()]))
