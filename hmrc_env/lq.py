@@ -24,6 +24,9 @@ The aggregate-input fast path (every robot pushing the same object) lives in
 ``u = -K z``), but the solvers return ``(K, P)``. A problem the solvers cannot pose (a singular
 input weight, a non-finite gain) raises :class:`ModelError`, a ``ValueError`` that says the model,
 not a policy, is at fault. The scoring API over these solvers is :mod:`hmrc_env.optimum`.
+
+The module is about 520 lines: the team and the game solvers share the stage form, the run
+splitting and the checks, so they stay in one file.
 """
 
 from __future__ import annotations

@@ -3,6 +3,9 @@
 This is the only stepping code in the project. The PettingZoo env runs it with B = 1, the
 vectorised simulator and the SB3 ``VecEnv`` adapters with any B; the matrices all come from
 :mod:`hmrc_env.model`.
+
+The module is about 560 lines on purpose: the batched step and its single-env fast path
+(:meth:`Simulator.step_one`) sit side by side, so that their being the same operations stays visible.
 """
 
 from __future__ import annotations

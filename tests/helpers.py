@@ -20,7 +20,6 @@ def episode_cost(agent, scenario: str = "paper", seed: int = 0, observation: str
     """The cost J of one episode of ``agent`` on ``scenario`` (the negated sum of robot_0's team rewards)."""
     from agents import EnvConfig
     from hmrc_env import parallel_env
-
     from hmrc_env.rollout import rollout
 
     env = parallel_env(scenario, observation=observation)

@@ -38,6 +38,9 @@ registry name or as a factory is built afresh for each run; an :class:`~agents.b
 is reused for every run and episode (learners keep their weights). The summary aggregates every
 episode row: mean and a 95% bootstrap percentile interval (:func:`bootstrap_ci`), which stays
 within the values' range (a score is at most 1).
+
+The module is about 720 lines, more than it should be: it runs, scores, tabulates and has the
+``hmrc evaluate`` command line; splitting it (statistics, tables, CLI) is left to do.
 """
 
 from __future__ import annotations

@@ -1,4 +1,8 @@
-"""The model-free Q-function ADP agent (:mod:`agents.adp_q`): protocol, data and policy iteration."""
+"""The model-free Q-function ADP agent (:mod:`agents.adp_q`): protocol, data and policy iteration.
+
+The module is about 520 lines: the protocol, the data buffers and the policy iteration share the
+agent's state, and splitting them would pass that state across modules.
+"""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""Stiff parameters: the discretisation stays exact (the return equals the dt-free Lyapunov value),
-or the configuration is refused naming its fields; the issue's probes, each as a test."""
+"""The numerical limits (hmrc_env.limits): stiff parameters keep an exact discretisation (the return
+equals the dt-free Lyapunov value) or are refused naming their fields; motion beyond float32 and
+sizes beyond the memory budget are refused at construction."""
 
 import warnings
 

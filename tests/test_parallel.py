@@ -29,6 +29,7 @@ def test_aec_api():
 
 
 def test_render():
+    pytest.importorskip("pygame")  # the render extra; without it, test_check_env_and_render_test_pass_without_pygame
     render_test(lambda render_mode=None: hmrc_v0.env("paper", horizon=0.2, render_mode=render_mode))
     e = parallel_env("spatial", render_mode="rgb_array", horizon=0.2)
     e.reset(seed=0)

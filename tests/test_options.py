@@ -1,4 +1,4 @@
-"""The env's library-facing options: reset infos, max_cycles, per-agent infos, J/J* and normalize."""
+"""The env options (hmrc_env.options) in every view: reset infos, max_cycles, per-agent infos, J/J*, normalize."""
 
 import re
 
