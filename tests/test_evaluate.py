@@ -14,7 +14,9 @@ from agents.base import Agent, EnvConfig, Transition
 from hmrc_env import make_params
 from hmrc_env.optimum import reference_cost
 from train.common import parse_value
-from train.evaluate import bootstrap_ci, evaluate, format_table, main, mean_ci
+from train.evaluate import evaluate, format_table
+from train.evaluate_cli import main
+from train.stats import bootstrap_ci, mean_ci
 
 SHORT = {"dt": 0.05, "horizon": 2.0}  # 40 steps: the evaluator's logic, cheaply
 

@@ -14,7 +14,7 @@ import importlib
 import sys
 
 COMMANDS = {
-    "evaluate": ("train.evaluate", "score agents against the exact optimum"),
+    "evaluate": ("train.evaluate_cli", "score agents against the exact optimum"),
     "train": ("train.sb3_train", "train a Stable-Baselines3 baseline"),
     "reproduce": ("train.reproduce", "rerun the paper's ADP simulation and write Figs 3-6"),
     "benchmark": ("train.benchmark", "every agent on every scenario: the results table"),

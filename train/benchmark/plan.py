@@ -151,7 +151,7 @@ def _names(items: str | Iterable[str] | None) -> list[str]:
 
 
 #: Source every cell's numbers depend on: the env, the protocol, the optimum (J*, J_zero), the evaluator.
-CODE_COMMON = ("hmrc_env", "agents.base", "agents.optimum", "agents.nash", "train.evaluate")
+CODE_COMMON = ("hmrc_env", "agents.base", "agents.optimum", "agents.nash", "train.evaluate", "train.stats")
 CODE_SB3 = ("agents.sb3_agent", "agents.sb3_common", "train.sb3_config", "train.sb3_trainer", "train.sb3_train")
 
 

@@ -28,7 +28,7 @@ __all__ = ["git_state", "render_overview", "render_tables", "summarise", "write_
 def summarise(cells: Sequence[Cell], results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
     """One dict per (scenario, entry), in plan order: the numbers of the tables (see the module
     docstring). ``results`` maps cell keys to results; missing cells are counted, not guessed."""
-    from train.evaluate import bootstrap_ci
+    from train.stats import bootstrap_ci
 
     groups: dict[tuple[str, str], list[Cell]] = {}
     for c in cells:
