@@ -9,6 +9,7 @@ round-trip through save/load, and the two readings agree where they must.
 from __future__ import annotations
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -17,21 +18,20 @@ from agents import make_agent
 from agents.adp import ADPAgent
 from agents.base import EnvConfig, Transition
 from hmrc_env import parallel_env
+from hmrc_env.rollout import rollout
 
 
 def run_episode(env, agent, seed, record=None):
     """Drive one episode through the agents/base.py protocol; return J and the actions."""
-    obs, _ = env.reset(seed=seed)
-    agent.reset(seed, EnvConfig.from_env(env))
-    J, forces = 0.0, []
-    while env.agents:
-        act = agent.act(obs)
-        forces.append(np.concatenate([act[a] for a in env.possible_agents]))
-        nxt, rew, term, trunc, info = env.step(act)
-        agent.observe(Transition(obs, act, rew, nxt, term, trunc, info))
-        J -= rew[env.possible_agents[0]]
-        obs = nxt
-    return J, np.array(forces)
+    forces = []
+
+    def observe(t: Transition) -> None:
+        forces.append(np.concatenate([t.actions[a] for a in env.possible_agents]))
+        agent.observe(t)
+
+    policy = SimpleNamespace(act=agent.act, observe=observe)
+    ep = rollout(env, policy, seed, start=lambda: agent.reset(seed, EnvConfig.from_env(env)))
+    return ep["costs"][0], np.array(forces)
 
 
 # ----------------------------------------------------------------------------------------------- construction

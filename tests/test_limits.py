@@ -3,6 +3,7 @@ equals the dt-free Lyapunov value) or are refused naming their fields; motion be
 sizes beyond the memory budget are refused at construction."""
 
 import warnings
+from types import SimpleNamespace
 
 import gymnasium
 import numpy as np
@@ -13,15 +14,17 @@ import scipy.linalg
 from hmrc_env import make_params, parallel_env
 from hmrc_env.batch import Episodes
 from hmrc_env.model import continuous_system, discretize, initial_state, sampled_system
+from hmrc_env.rollout import rollout
 
 
 def zero_force_return(env):
     """Summed cost of a zero-force episode and every reward seen."""
-    env.reset(seed=0)
     rewards = []
-    while env.agents:
-        rew = env.step({a: np.zeros(env.params.dim, np.float32) for a in env.agents})[1]
-        rewards.append(rew["robot_0"])
+    policy = SimpleNamespace(
+        act=lambda obs: {a: np.zeros(env.params.dim, np.float32) for a in obs},
+        observe=lambda t: rewards.append(t.rewards["robot_0"]),
+    )
+    rollout(env, policy, seed=0)
     return -float(np.sum(rewards)), np.array(rewards)
 
 
