@@ -56,11 +56,14 @@ def rollout(
 
     Returns ``J`` (minus the return: the team's, or under individual costs the sum of the
     robots'; the cost in SI units unless ``normalize``), ``costs`` (each robot's summed cost,
-    minus its return, ``(N,)``), ``peak`` (largest applied ``|f_i|`` [N], ``(N,)``), ``clipped``
-    (saturated robot-steps), ``steps``, ``wall`` [s], ``infos`` (the last step's) and, with
-    ``record``, ``trajectory``: ``x``, ``x_d``, ``x_d1``, ``human_force``, ``forces``,
+    minus its return, ``(N,)``), ``peak`` (largest applied ``|f_i|`` [N], ``(N,)``) and ``clipped``
+    (saturated robot-steps), both from the infos of ``info="full"`` (zero with ``info="episode"``),
+    ``steps``, ``wall`` [s], ``infos`` (the last step's) and, with ``record`` (``info="full"``
+    only), ``trajectory``: ``x``, ``x_d``, ``x_d1``, ``human_force``, ``forces``,
     ``running_cost``, ``t`` and ``z`` ``(T+1, n)``, the model state (privileged; for figures).
     """
+    if record and env.info != "full":
+        raise ValueError(f"record=True needs the env's per-step infos: info={env.info!r}, expected 'full'")
     act = policy.act if hasattr(policy, "act") else policy
     observe = getattr(policy, "observe", None)
     p = env.params
