@@ -33,31 +33,33 @@ def test_the_env_ids_register_in_either_import_order():
         assert out.stdout.split() == ["HMRCJointEnv", "HMRCParallelEnv"], (first, out.stderr)
 
 
+def _own_privates(tree: ast.Module) -> set[str]:
+    """The private names the module itself defines: its functions, classes, methods and the
+    attributes its code assigns (``self._x = ...``): reading those anywhere in the module is allowed."""
+    own = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+            own.add(node.name)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
+            own.add(node.attr)
+    return {n for n in own if re.match(r"_[^_]", n)}
+
+
 def _private_reads(path: Path) -> list[str]:
-    """``module._name`` reads and ``from module import _name`` imports of private names in ``path``
-    (a module's own classes reading each other's privates are within the module: allowed)."""
+    """Reads of private names the module does not define: ``obj._name`` (not ``self._name``: a
+    subclass may use its bases' protected members) and ``from m import _name``."""
     tree = ast.parse(path.read_text())
-    own_classes = {n.name for n in ast.walk(tree) if isinstance(n, ast.ClassDef)}
+    own = _own_privates(tree)
     found = []
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
             found += [f"from {node.module} import {a.name}" for a in node.names if re.match(r"_[^_]", a.name)]
-        elif isinstance(node, ast.Attribute) and re.match(r"_[^_]", node.attr):
+        elif isinstance(node, ast.Attribute) and re.match(r"_[^_]", node.attr) and node.attr not in own:
             owner = ast.unparse(node.value)
-            if owner in ("self", "cls") or f"{owner}.{node.attr}" in FOREIGN:
-                continue
-            found.append(f"{owner}.{node.attr}")
-    # a private name read off a local of one of the module's own classes (e.g. sim._shared in sim.py)
-    return [f for f in found if not _is_own(f, own_classes, path)]
-
-
-def _is_own(read: str, own_classes: set[str], path: Path) -> bool:
-    if read.startswith("from "):
-        return False
-    owner = read.split(".")[0]
-    text = path.read_text()
-    # the owner is annotated as, or built from, a class of this module
-    return any(re.search(rf"\b{owner}\s*[:=]\s*{c}\b", text) for c in own_classes) or owner in ("task", "sim")
+            # a class's own (or its bases') members, the protected interface of a subclass
+            if owner not in ("self", "cls", "super()") and f"{owner}.{node.attr}" not in FOREIGN:
+                found.append(f"{owner}.{node.attr}")
+    return found
 
 
 @pytest.mark.parametrize("path", LIBRARY, ids=lambda p: str(p.relative_to(ROOT)))
