@@ -2,10 +2,12 @@
 
 ``SB3Agent(path=...)`` takes a run directory (it loads ``final/``, else ``best/``, else the newest
 checkpoint), a model directory (one holding ``meta.json``) or a ``model_0.zip`` inside one. The
-model's whole observation pipeline is replayed: the fixed feature map, the frame stack
-(``VecFrameStack`` semantics) and the frozen ``VecNormalize`` statistics, then ``[-1, 1]`` actions
-are mapped back to newtons. Every mode loads: centralised (one model, joint force), shared (one
-model per robot row, one-hot id appended) and independent (one model per robot).
+model's whole observation pipeline is replayed: the env's learner units (``normalize=True``,
+rebuilt from the scaling options in ``meta.json`` and checked against the unit arrays recorded
+there), the frame stack (``VecFrameStack`` semantics) and the frozen ``VecNormalize`` statistics,
+then ``[-1, 1]`` actions are mapped back to newtons. Every mode loads: centralised (one model,
+joint force), shared (one model per robot, on its ``agent_obs="own"`` view) and independent (one
+model per robot).
 
 Loading is safe by default: nothing in the directory is unpickled (an SB3 zip's ``data`` holds
 cloudpickle entries and ``vecnormalize_*.pkl`` is a pickle; either can run code). The policy is
@@ -62,6 +64,31 @@ def _plain(name: Any, field: str) -> str:
 _PLAIN = re.compile(r"[A-Za-z0-9._-]+")
 
 
+def _scaling(d: Path, meta: dict[str, Any]) -> Any:
+    """The env's learner units the model in ``d`` was trained in: ``Scaling.of`` its scenario, env
+    overrides, observation and the scaling options of ``meta.json``, checked against the unit
+    arrays recorded there (a model never acts in units other than its own)."""
+    from hmrc_env.scaling import Scaling
+    from hmrc_env.scenarios import make_params
+
+    if "scaling" not in meta:
+        old = [k for k in ("action_scale", "featurizer") if k in meta]
+        raise ValueError(
+            f"{d}: saved with the SB3 stack's former units ({', '.join(old) or 'no scaling entry'} in meta.json), "
+            "which hmrc no longer has: retrain it (hmrc train now learns in the env's normalize=True units)"
+        )
+    sc = meta["scaling"]
+    params = make_params(meta["scenario"], **meta["env"])
+    scaling = Scaling.of(params, meta.get("observation", "output"), sc["force_scale"], sc["reward_unit"])
+    for name in ("force", "obs"):
+        if np.asarray(sc[name], float).tolist() != np.asarray(getattr(scaling, name), float).tolist():
+            raise ValueError(
+                f"{d}: meta.json scaling.{name}={sc[name]} differs from the env's units now "
+                f"({np.asarray(getattr(scaling, name)).tolist()}): the model was trained in other units"
+            )
+    return scaling
+
+
 class SB3Agent(Agent):
     """Acts with a model trained by ``hmrc train`` (any algorithm, any mode). Not an online learner:
     ``observe`` does nothing; ``save`` copies the model directory."""
@@ -101,8 +128,8 @@ class SB3Agent(Agent):
             ALGOS,
             LAYOUTS,
             Controller,
-            Featurizer,
             ObsNorm,
+            TrackingError,
             load_frozen_vecnorm,
             load_policy,
             verify_manifest,
@@ -124,7 +151,12 @@ class SB3Agent(Agent):
                 f"{d}: this model can only be loaded by unpickling it (saved before hmrc stored its policy as "
                 "JSON + tensors); pass allow_pickle=True (--agent-arg allow_pickle=True) only if you trust it"
             )
-        feat = Featurizer.from_dict(meta["featurizer"])
+        scaling = _scaling(d, meta)
+        feature = None
+        if meta["error_feature"]:
+            from hmrc_env.scenarios import make_params
+
+            feature = TrackingError(make_params(meta["scenario"], **meta["env"]), meta.get("observation", "output"))
         ctrls = []
         for i, name in enumerate(meta["models"]):
             zip_path = d / _plain(name, f"models[{i}]")
@@ -149,10 +181,11 @@ class SB3Agent(Agent):
             ctrls.append(
                 Controller(
                     model,
-                    feat,
+                    scaling,
                     layout=LAYOUTS[meta["mode"]],
                     n_robots=int(meta["n_robots"]),
-                    action_scale=float(meta["action_scale"]),
+                    robot=i if meta["mode"] == "independent" else None,
+                    error_feature=feature,
                     frame_stack=int(meta["frame_stack"]),
                     vecnorm=vn,
                     deterministic=self.deterministic,

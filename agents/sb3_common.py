@@ -1,10 +1,9 @@
 """The learner side of the Stable-Baselines3 integration, shared by training (``train.sb3_train``)
-and acting (:mod:`agents.sb3_agent`); needs the ``sb3`` extra. The env keeps speaking newtons and SI
-units; the VecEnvs themselves are :mod:`hmrc_env.sb3_vec`.
+and acting (:mod:`agents.sb3_agent`); needs the ``sb3`` extra. The learner works in the env's own
+learner units (``normalize=True``, :mod:`hmrc_env.scaling`); the VecEnvs are
+:mod:`hmrc_env.integrations.sb3`.
 
 * :data:`ALGOS`: the algorithm map, ``"ppo" -> stable_baselines3.PPO`` and so on;
-* the wrappers :class:`ScaleAction`, :class:`ScaleReward`, :class:`Featurize` and the fixed
-  observation map :class:`Featurizer` (:func:`make_featurizer`);
 * :class:`Controller`, which replays a trained model's pipeline outside SB3's loop, and the frozen
   ``VecNormalize`` helpers :func:`frozen_vecnorm`, :func:`save_obs_norm` / :class:`ObsNorm` (JSON-free
   ``.npz`` statistics) and :func:`load_frozen_vecnorm` (a pickle: opt-in only);
@@ -16,19 +15,20 @@ units; the VecEnvs themselves are :mod:`hmrc_env.sb3_vec`.
 
 The training stack, innermost first::
 
-    JointVecEnv | SharedVecEnv | RobotVecEnv     (hmrc_env.sb3_vec: forces [N], SI observations)
-    -> ScaleAction      policy acts in [-1, 1]; times ``action_scale`` newtons
-    -> ScaleReward      fixed reward multiplier (rewards are ~ -1e-4 per step)
-    -> Featurize        fixed observation scale and the tracking-error feature ``x - V2 w1``
+    JointVecEnv | SharedVecEnv | RobotVecEnv     (hmrc_env.integrations.sb3, normalize=True: actions
+                                                  in [-1, 1] force units, observations / Scaling.obs,
+                                                  rewards in units of J*/n_steps)
+    -> AppendTrackingError   optional feature x - V2 w1 (in the env's position unit)
     -> VecFrameStack    optional observation history (y hides the human's reference)
     -> VecNormalize     optional running obs / reward normalisation (saved with the model)
 
 VecFrameStack sits *inside* VecNormalize so that off-policy replay buffers, which store
 ``VecNormalize.get_original_obs()``, see stacked observations of the right shape.
 
-:class:`Controller` replays the same pipeline outside SB3's loop (for a batch of raw observations):
-the evaluation callback, the frozen co-players of independent learning and ``agents.sb3_agent``
-all act through it, so a trained model is scored exactly as it was trained.
+:class:`Controller` replays the same pipeline outside SB3's loop (for a batch of raw SI
+observations, with the env's :class:`~hmrc_env.scaling.Scaling`): the evaluation callback, the
+frozen co-players of independent learning and ``agents.sb3_agent`` all act through it, so a
+trained model is scored exactly as it was trained.
 """
 
 from __future__ import annotations
@@ -39,7 +39,6 @@ import json
 import pickle
 import re
 import zipfile
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -51,8 +50,10 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
 from stable_baselines3.common.vec_env.stacked_observations import StackedObservations
 
+from hmrc_env import model
+from hmrc_env.agent_obs import AgentView
 from hmrc_env.params import HMRCParams
-from hmrc_env.vector import HMRCVectorEnv
+from hmrc_env.scaling import Scaling
 
 __all__ = [
     "ALGOS",
@@ -60,17 +61,14 @@ __all__ = [
     "LAYOUTS",
     "MANIFEST",
     "OFF_POLICY",
+    "AppendTrackingError",
     "Controller",
-    "Featurize",
-    "Featurizer",
     "ObsNorm",
-    "ScaleAction",
-    "ScaleReward",
+    "TrackingError",
     "build_policy_kwargs",
     "frozen_vecnorm",
     "load_frozen_vecnorm",
     "load_policy",
-    "make_featurizer",
     "save_obs_norm",
     "verify_manifest",
     "write_manifest",
@@ -88,216 +86,107 @@ MANIFEST = "manifest.json"
 LAYOUTS = {"centralised": "joint", "shared": "shared", "independent": "robot"}
 
 
-# ---------------------------------------------------------------------------------------------- actions / rewards
-class ScaleAction(VecEnvWrapper):
-    """The policy acts in ``Box(-1, 1)``; the env receives ``clip(a, -1, 1) * action_scale`` newtons."""
+# ---------------------------------------------------------------------------------------------- features
+class TrackingError:
+    """Append the tracking error ``x - V2 w1`` (the position error the robots pay for) to each row of
+    the env's observations, computed from them: in the env's position unit, since ``normalize=True``
+    divides x and w1 by the same ``x_scale`` (no scale of its own). ``V2`` is the robots' own
+    reference map (public in ``EnvConfig``). Rows are the common vector or a robot's own view: both
+    start with y (or z), so the slices are the same."""
 
-    def __init__(self, venv: VecEnv, action_scale: float) -> None:
-        if not action_scale > 0:
-            raise ValueError(f"action_scale={action_scale!r} is invalid: expected newtons > 0")
-        self.action_scale = float(action_scale)
-        shape = venv.action_space.shape
-        super().__init__(venv, action_space=gymnasium.spaces.Box(-1.0, 1.0, shape, np.float32))
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self.venv.step_async(np.clip(actions, -1.0, 1.0) * self.action_scale)
-
-    def step_wait(self):
-        return self.venv.step_wait()
-
-    def reset(self):
-        return self.venv.reset()
-
-
-class ScaleReward(VecEnvWrapper):
-    """Multiply rewards by a fixed ``scale`` (episode infos keep the unscaled return)."""
-
-    def __init__(self, venv: VecEnv, scale: float) -> None:
-        self.scale = float(scale)
-        super().__init__(venv)
-
-    def step_wait(self):
-        obs, rewards, dones, infos = self.venv.step_wait()
-        return obs, (rewards * self.scale).astype(np.float32), dones, infos
-
-    def reset(self):
-        return self.venv.reset()
-
-
-# ---------------------------------------------------------------------------------------------- observations
-@dataclass(frozen=True)
-class Featurizer:
-    """A fixed, JSON-serialisable observation map: ``[raw / scale, (x - V2 w1) / error_scale]``.
-
-    ``raw`` is the env's observation (``[y, forces]``), optionally followed by ``n_ids`` one-hot id
-    entries (parameter sharing) that pass through unscaled. The error block (the position error the
-    robots pay for) is appended when ``error_scale`` is not empty.
-    """
-
-    scale: tuple[float, ...]  # one per raw entry
-    pos: tuple[int, int]  # slice of x in raw
-    w1: tuple[int, int]  # slice of w1 in raw
-    V2: tuple[tuple[float, ...], ...]  # dim x k2
-    error_scale: tuple[float, ...]  # one per dim, or () for no error feature
-    n_ids: int = 0
-
-    @property
-    def n_raw(self) -> int:
-        return len(self.scale)
-
-    @property
-    def n_features(self) -> int:
-        return self.n_raw + len(self.error_scale) + self.n_ids
+    def __init__(self, params: HMRCParams, observation: str = "output") -> None:
+        L = model.layout(params)
+        w1 = L.w1 if observation == "state" else slice(2 * L.dim, L.n_y)
+        self.pos, self.w1 = L.pos, w1
+        self.V2T = np.asarray(params.V2, dtype=np.float32).T.copy()
+        self.n = L.dim
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        obs = np.asarray(obs, dtype=np.float64)
-        n = self.n_raw
-        parts = [obs[:, :n] / np.asarray(self.scale)]
-        if self.error_scale:
-            e = obs[:, slice(*self.pos)] - obs[:, slice(*self.w1)] @ np.asarray(self.V2).T
-            parts.append(e / np.asarray(self.error_scale))
-        if self.n_ids:
-            parts.append(obs[:, n : n + self.n_ids])
-        return np.concatenate(parts, axis=1).astype(np.float32)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Featurizer:
-        return cls(
-            scale=tuple(d["scale"]),
-            pos=tuple(d["pos"]),
-            w1=tuple(d["w1"]),
-            V2=tuple(tuple(r) for r in d["V2"]),
-            error_scale=tuple(d["error_scale"]),
-            n_ids=int(d.get("n_ids", 0)),
-        )
-
-    def with_ids(self, n_ids: int) -> Featurizer:
-        return Featurizer(self.scale, self.pos, self.w1, self.V2, self.error_scale, n_ids)
+        obs = np.asarray(obs, dtype=np.float32)
+        e = obs[..., self.pos] - obs[..., self.w1] @ self.V2T
+        return np.concatenate([obs, e], axis=-1)
 
 
-def make_featurizer(
-    params: HMRCParams,
-    action_scale: float,
-    *,
-    obs_scale: str = "rollout",
-    error_feature: bool = True,
-    observation: str = "output",
-    seed: int = 12345,
-) -> Featurizer:
-    """Build the observation map of a scenario.
+class AppendTrackingError(VecEnvWrapper):
+    """:class:`TrackingError` on every observation (and ``terminal_observation``)."""
 
-    ``obs_scale="rollout"`` divides each entry of y by its RMS over a zero-force rollout (8 episodes
-    from ``seed``; learner-side: it only runs the env) and each force by ``action_scale``;
-    ``"none"`` leaves them in SI units. ``error_feature`` appends ``x - V2 w1`` (V2 is the robots'
-    own reference map, public in ``EnvConfig``), scaled by its rollout RMS.
-    """
-    if obs_scale not in ("rollout", "none"):
-        raise ValueError(f"obs_scale={obs_scale!r} is invalid: expected 'rollout' or 'none'")
-    d, k1, k2, N = params.dim, params.k1, params.k2, params.n_robots
-    w1_start = 2 * d if observation == "output" else 2 * d + k1
-    pos, w1 = (d, 2 * d), (w1_start, w1_start + k2)
-    V2 = np.asarray(params.V2, dtype=float)
-    venv = HMRCVectorEnv(params, 8, observation=observation)
-    obs = [venv.reset(seed)]
-    zero = np.zeros((8, N * d))
-    for _ in range(params.n_steps - 1):
-        obs.append(venv.step(zero)[0])
-    o = np.concatenate(obs).astype(np.float64)
-    n_y = o.shape[1] - N * d
-
-    def rms(a: np.ndarray) -> np.ndarray:
-        r = np.sqrt(np.mean(a**2, axis=0))
-        return np.where(r > 1e-9, r, 1.0)
-
-    scale = np.ones(o.shape[1])
-    if obs_scale == "rollout":
-        scale[:n_y] = rms(o[:, :n_y])
-        scale[n_y:] = action_scale
-    err = rms(o[:, slice(*pos)] - o[:, slice(*w1)] @ V2.T) if error_feature else np.zeros(0)
-    return Featurizer(
-        scale=tuple(float(s) for s in scale),
-        pos=pos,
-        w1=w1,
-        V2=tuple(tuple(float(v) for v in r) for r in V2),
-        error_scale=tuple(float(s) for s in err),
-    )
-
-
-class Featurize(VecEnvWrapper):
-    """Apply a :class:`Featurizer` to every observation (and to ``terminal_observation``)."""
-
-    def __init__(self, venv: VecEnv, featurizer: Featurizer) -> None:
-        self.featurizer = featurizer
-        space = gymnasium.spaces.Box(-np.inf, np.inf, (featurizer.n_features,), np.float32)
-        super().__init__(venv, observation_space=space)
+    def __init__(self, venv: VecEnv, feature: TrackingError) -> None:
+        self.feature = feature
+        n = venv.observation_space.shape[0] + feature.n
+        super().__init__(venv, observation_space=gymnasium.spaces.Box(-np.inf, np.inf, (n,), np.float32))
 
     def reset(self):
-        return self.featurizer(self.venv.reset())
+        return self.feature(self.venv.reset())
 
     def step_wait(self):
         obs, rewards, dones, infos = self.venv.step_wait()
         for info in infos:
             if "terminal_observation" in info:
-                info["terminal_observation"] = self.featurizer(info["terminal_observation"][None])[0]
-        return self.featurizer(obs), rewards, dones, infos
+                info["terminal_observation"] = self.feature(info["terminal_observation"])
+        return self.feature(obs), rewards, dones, infos
 
 
 # ---------------------------------------------------------------------------------------------- acting
 class Controller:
-    """Batched acting through a trained model's pipeline: raw observations ``(B, n_obs)`` -> forces.
+    """Batched acting through a trained model's pipeline: raw SI observations ``(B, n_obs)`` ->
+    forces [N].
 
-    ``layout`` is ``"joint"`` (one model, forces ``(B, N dim)``), ``"shared"`` (one model applied to
-    each robot with its one-hot id appended, forces ``(B, N dim)``) or ``"robot"`` (one robot's
-    model, forces ``(B, dim)``). ``vecnorm`` is a frozen copy of the training ``VecNormalize`` (or
-    None); frame stacking follows ``VecFrameStack`` exactly (zeros before the first frame).
+    ``scaling`` is the env's :class:`~hmrc_env.scaling.Scaling` the model was trained in:
+    observations are divided by ``scaling.obs`` and actions, clipped to ``[-1, 1]``, multiplied
+    by ``scaling.force``, as ``normalize=True`` does. ``layout`` is ``"joint"`` (one model, forces
+    ``(B, N dim)``), ``"shared"`` (one model applied to each robot's ``agent_obs="own"`` view,
+    forces ``(B, N dim)``) or ``"robot"`` (robot ``robot``'s model, forces ``(B, dim)``).
+    ``error_feature``: the :class:`TrackingError` the model was trained with, or None.
+    ``vecnorm`` is a frozen copy of the training ``VecNormalize`` (or None); frame stacking follows
+    ``VecFrameStack`` exactly (zeros before the first frame).
     """
 
     def __init__(
         self,
         model: BaseAlgorithm,
-        featurizer: Featurizer,
+        scaling: Scaling,
         *,
         layout: str,
         n_robots: int,
-        action_scale: float,
+        robot: int | None = None,
+        error_feature: TrackingError | None = None,
         frame_stack: int = 1,
         vecnorm: VecNormalize | None = None,
         deterministic: bool = True,
     ) -> None:
         if layout not in ("joint", "shared", "robot"):
             raise ValueError(f"layout={layout!r} is invalid: expected 'joint', 'shared' or 'robot'")
-        self.model, self.layout, self.n_robots = model, layout, n_robots
-        self.featurizer = featurizer.with_ids(n_robots) if layout == "shared" else featurizer
-        self.action_scale, self.frame_stack = float(action_scale), int(frame_stack)
+        dim = len(scaling.force) // n_robots
+        if layout == "robot" and not (isinstance(robot, int) and 0 <= robot < n_robots):
+            raise ValueError(f"robot={robot!r} is invalid: layout 'robot' needs 0 <= robot < n_robots={n_robots}")
+        self.model, self.layout, self.n_robots, self.robot = model, layout, n_robots, robot
+        self.scaling, self.frame_stack = scaling, int(frame_stack)
+        self.force = scaling.force if layout != "robot" else scaling.force[robot * dim : (robot + 1) * dim]
+        self.view = AgentView(len(scaling.obs), n_robots, dim) if layout == "shared" else None
+        self.error_feature = error_feature
         self.vecnorm = vecnorm
         self.deterministic = deterministic
         self._stack: StackedObservations | None = None
-        self._space = gymnasium.spaces.Box(-np.inf, np.inf, (self.featurizer.n_features,), np.float32)
 
     def reset(self) -> None:
         """Forget the observation history (call at the start of every episode batch)."""
         self._stack = None
-
-    def _rows(self, obs: np.ndarray) -> np.ndarray:
-        if self.layout != "shared":
-            return obs
-        B, N = obs.shape[0], self.n_robots
-        ids = np.broadcast_to(np.eye(N, dtype=obs.dtype), (B, N, N))
-        return np.concatenate([np.repeat(obs[:, None, :], N, axis=1), ids], axis=2).reshape(B * N, -1)
 
     def features(self, obs: np.ndarray, episode_start: np.ndarray | None = None) -> np.ndarray:
         """What the model sees for raw observations ``obs`` ``(B, n_obs)`` (rows ``(B N, .)`` when
         shared); ``episode_start`` ``(B,)`` marks rows whose episode just began (history cleared)."""
         obs = np.asarray(obs, dtype=np.float32)
         B = obs.shape[0]
-        feats = self.featurizer(self._rows(obs))
+        feats = obs / self.scaling.obs  # the env's normalize=True observation
+        if self.view is not None:
+            feats = self.view(feats).reshape(B * self.n_robots, -1)
+        if self.error_feature is not None:
+            feats = self.error_feature(feats)
         if self.frame_stack > 1:
             rows = feats.shape[0]
             if self._stack is None or self._stack.stacked_obs.shape[0] != rows:
-                self._stack = StackedObservations(rows, self.frame_stack, self._space)
+                space = gymnasium.spaces.Box(-np.inf, np.inf, (feats.shape[1],), np.float32)
+                self._stack = StackedObservations(rows, self.frame_stack, space)
                 feats = self._stack.reset(feats)
             else:
                 starts = np.zeros(B, bool) if episode_start is None else np.asarray(episode_start, bool).reshape(B)
@@ -314,8 +203,7 @@ class Controller:
         """Forces [N] ``(B, N dim)`` (``(B, dim)`` for layout ``"robot"``) for raw observations."""
         B = np.shape(obs)[0]
         act = _predict(self.model, self.features(obs, episode_start), self.deterministic)
-        forces = np.clip(act, -1.0, 1.0).astype(np.float64) * self.action_scale
-        return forces.reshape(B, -1)
+        return self.force * np.clip(act.reshape(B, -1).astype(np.float64), -1.0, 1.0)
 
 
 def _predict(model: BaseAlgorithm | BasePolicy, obs: np.ndarray, deterministic: bool) -> np.ndarray:
@@ -392,12 +280,14 @@ class ObsNorm:
 
 
 def save_obs_norm(vn: VecNormalize, path: str | Path) -> None:
-    """The observation statistics of ``vn`` as an ``.npz`` (plain arrays; :class:`ObsNorm` reads it)."""
+    """The observation statistics of ``vn`` as an ``.npz`` (plain arrays; :class:`ObsNorm` reads it).
+    Without ``norm_obs`` (only rewards normalised) ``vn`` has no statistics: empty arrays, unused."""
+    rms = vn.obs_rms if vn.norm_obs else None
     with open(path, "wb") as f:
         np.savez(
             f,
-            mean=vn.obs_rms.mean,
-            var=vn.obs_rms.var,
+            mean=rms.mean if rms is not None else np.zeros(0),
+            var=rms.var if rms is not None else np.ones(0),
             epsilon=vn.epsilon,
             clip_obs=vn.clip_obs,
             norm_obs=vn.norm_obs,

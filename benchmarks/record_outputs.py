@@ -98,7 +98,7 @@ def record_gym_vector(scenario: str, steps: int, seed: int) -> Record:
 
 
 def record_sb3(scenario: str, steps: int, seed: int) -> Record:
-    from hmrc_env.sb3_vec import JointVecEnv
+    from hmrc_env.integrations.sb3 import JointVecEnv
 
     rec = Record()
     env = JointVecEnv(scenario, 3, horizon=make_params(scenario).dt * (steps // 2))

@@ -1,4 +1,4 @@
-"""Stable-Baselines3 baselines (issue #5): every mode trains, saves, resumes and acts as an agent."""
+"""Stable-Baselines3 baselines: every mode trains, saves, resumes and acts as an agent, in the env's units."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ pytest.importorskip("stable_baselines3")
 from helpers import episode_cost
 
 from agents import EnvConfig, make_agent
+from agents.sb3_common import write_manifest
 from hmrc_env import parallel_env
 from train import sb3_train
 from train.cli import main as hmrc
@@ -102,9 +103,10 @@ def test_mode_trains_saves_and_acts_as_agent(algo: str, mode: str, extra: list[s
 
 
 def test_controller_replays_training_pipeline(tmp_path: Path) -> None:
-    """What the Controller feeds the model equals what the training VecEnv stack emits (frame stack
-    with resets at the horizon, VecNormalize, fixed scale and error feature)."""
-    from hmrc_env.sb3_vec import JointVecEnv
+    """What the Controller feeds the model for raw SI observations equals what the training VecEnv
+    stack emits (the env's normalize=True units, the tracking error, frame stack with resets at the
+    horizon, VecNormalize), and its forces are the env's for the same actions."""
+    from hmrc_env.integrations.sb3 import JointVecEnv
 
     run = {
         "algo": "ppo",
@@ -117,13 +119,15 @@ def test_controller_replays_training_pipeline(tmp_path: Path) -> None:
     }
     tr = sb3_train.Trainer(run, tmp_path)
     stack = tr.envs[0]
-    raw = JointVecEnv("paper", 8, horizon=0.5)
+    raw = JointVecEnv("paper", 8, horizon=0.5)  # SI units
+    force = tr.scaling.force
+    assert force.tolist() == pytest.approx([10 * 0.1**0.5, 10.0])  # the env's per-robot scales on paper
     rng = np.random.default_rng(0)
     o_stack, o_raw = stack.reset(), raw.reset()
     for _ in range(120):  # past two horizons: the stack clears at episode starts
-        a = rng.uniform(-1, 1, (8, 2)).astype(np.float32)
+        a = rng.uniform(-1.5, 1.5, (8, 2)).astype(np.float32)
         o_stack, _, done, _ = stack.step(a)
-        o_raw, _, done_raw, _ = raw.step(a * tr.cfg["action_scale"])
+        o_raw, _, done_raw, _ = raw.step(force * np.clip(a, -1, 1))
         assert (done == done_raw).all()
     ctrl = tr.controllers()[0]  # frozen copy of the statistics the stack has now
     stack.training = False
@@ -131,13 +135,36 @@ def test_controller_replays_training_pipeline(tmp_path: Path) -> None:
     # Replay an episode from its start through both.
     o_stack, o_raw = stack.reset(), raw.reset()
     f = ctrl.features(o_raw, np.ones(8, bool))
+    assert f.shape == (8, 3 * (5 + 1))  # three frames of [y, forces, x - w1]
     np.testing.assert_allclose(f, o_stack, rtol=1e-5, atol=1e-5)
     for _ in range(60):
         a = rng.uniform(-1, 1, (8, 2)).astype(np.float32)
         o_stack, _, done, _ = stack.step(a)
-        o_raw, *_ = raw.step(a * tr.cfg["action_scale"])
+        o_raw, *_ = raw.step(force * a)
         f = ctrl.features(o_raw, done)
         np.testing.assert_allclose(f, o_stack, rtol=1e-5, atol=1e-5)
+    u = ctrl(o_raw, np.zeros(8, bool))  # newtons, within the env's scales
+    assert u.shape == (8, 2) and (np.abs(u) <= force + 1e-12).all()
+
+
+@pytest.mark.parametrize("key", ["action_scale", "reward_scale", "obs_scale"])
+def test_removed_units_keys_fail_in_one_line(key: str, tmp_path: Path, capsys) -> None:
+    """Configs of the former learner units (--hp, a config file, a run's config.yaml on --resume)
+    name the key and what replaced it; nothing is created."""
+    assert main(["--algo", "ppo", "--hp", f"{key}=10", "--out", str(tmp_path / "o"), "--timesteps", "10"]) == 2
+    err = capsys.readouterr().err
+    assert f"{key!r} was removed" in err and "force_scale" in err and "Traceback" not in err
+    (tmp_path / "c.yaml").write_text(f"common:\n  {key}: 10\n")
+    assert main(["--algo", "ppo", "--config", str(tmp_path / "c.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert f"{key!r} was removed" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+    (tmp_path / "old").mkdir()
+    learner = sb3_train.load_config("ppo") | {key: 10}
+    import yaml
+
+    (tmp_path / "old" / "config.yaml").write_text(yaml.safe_dump({"algo": "ppo", "learner": learner}))
+    assert main(["--resume", str(tmp_path / "old"), "--allow-pickle"]) == 2
+    assert f"{key!r} was removed" in capsys.readouterr().err
 
 
 def test_privileged_state_observation(tmp_path: Path) -> None:
@@ -155,6 +182,19 @@ def test_agent_rejects_mismatched_env(tmp_path: Path) -> None:
     env.reset(seed=0)
     with pytest.raises(ValueError, match="n_robots"):
         agent.reset(0, EnvConfig.from_env(env))
+    # A model's units are rebuilt from meta.json and checked against the arrays recorded there;
+    # a model saved with the former learner units (no scaling entry) is refused in one line.
+    final = run / "final"
+    meta = json.loads((final / "meta.json").read_text())
+    assert meta["scaling"]["force_scale"] is None and meta["scaling"]["reward_unit"] == "step"
+    for bad, match in [
+        ({**meta, "scaling": {**meta["scaling"], "force": [10.0, 10.0]}}, r"scaling\.force=\[10\.0, 10\.0\] differs"),
+        ({k: v for k, v in meta.items() if k != "scaling"} | {"action_scale": 10.0}, r"former units \(action_scale"),
+    ]:
+        (final / "meta.json").write_text(json.dumps(bad))
+        write_manifest(final)
+        with pytest.raises(ValueError, match=match):
+            make_agent("sb3", path=final)
 
 
 @pytest.mark.slow
@@ -232,7 +272,7 @@ def test_eval_csv_times_and_old_columns_on_resume(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_learning_improves_on_paper(tmp_path: Path) -> None:
     """The documented best configuration (SAC, centralised, defaults of sb3_config.yaml), on a CI budget
-    of 16k env steps (~13 s of CPU), must clearly beat its initial policy (measured: 2.31 -> 1.33)."""
+    of 16k env steps (~11 s of CPU), must clearly beat its initial policy (measured: 2.24 -> 1.31)."""
     run = train("sac", "centralised", "paper", 16_000, seed=0, out=tmp_path, hp=["eval_freq=4000"])
     rows = _rows(run)
     first, last = float(rows[0]["J_ratio"]), float(rows[-1]["J_ratio"])

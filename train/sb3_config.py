@@ -19,6 +19,8 @@ from typing import Any
 
 import yaml
 
+from hmrc_env.scaling import FORCE_SCALES, REWARD_UNITS
+
 __all__ = [
     "ALGOS",
     "COMMON_KEYS",
@@ -26,7 +28,9 @@ __all__ = [
     "MODES",
     "MODE_ALIASES",
     "OFF_POLICY",
+    "REMOVED_KEYS",
     "check_hyperparams",
+    "check_learner_keys",
     "hyperparams",
     "load_config",
     "policy_kwargs",
@@ -41,13 +45,12 @@ MODE_ALIASES = {"centralized": "centralised", "joint": "centralised"}
 DEFAULT_CONFIG = Path(__file__).with_name("sb3_config.yaml")
 COMMON_KEYS = (
     "n_envs",
-    "action_scale",
-    "obs_scale",
+    "force_scale",
+    "reward_unit",
     "error_feature",
     "frame_stack",
     "norm_obs",
     "norm_reward",
-    "reward_scale",
     "eval_freq",
     "eval_episodes",
     "eval_seed",
@@ -59,6 +62,25 @@ COMMON_KEYS = (
     "torch_threads",
     "action_noise_std",
 )
+
+#: Keys of earlier versions, now refused with one line: the learner's own units gave way to the
+#: env's (``normalize=True``, whose options are ``force_scale`` and ``reward_unit``).
+REMOVED_KEYS = ("action_scale", "obs_scale", "reward_scale")
+
+
+def check_learner_keys(cfg: dict[str, Any], where: str = "config") -> None:
+    """Raise ``ValueError`` naming the first key of ``cfg`` that was removed (:data:`REMOVED_KEYS`)
+    or is unknown; ``where`` says whose keys they are (a config file, ``--hp``, a run's config.yaml)."""
+    for key in cfg:
+        if key in REMOVED_KEYS:
+            raise ValueError(
+                f"{where} key {key!r} was removed: hmrc train now learns in the env's units (normalize=True, "
+                "per-robot force scales, rewards in units of J*/n_steps); their options are force_scale and "
+                "reward_unit"
+            )
+    unknown = set(cfg) - set(COMMON_KEYS) - {"hyperparams", "policy_kwargs"}
+    if unknown:
+        raise ValueError(f"{where} keys {sorted(unknown)} are unknown: valid keys are {list(COMMON_KEYS)}")
 
 
 def load_config(
@@ -72,6 +94,9 @@ def load_config(
     raw = yaml.safe_load(Path(config_path or DEFAULT_CONFIG).read_text())
     cfg: dict[str, Any] = dict(raw.get("common", {}))
     section = dict(raw.get(algo, {}) or {})
+    name = f"config {Path(config_path or DEFAULT_CONFIG).name}"
+    check_learner_keys(cfg, name)
+    check_learner_keys({k: v for k, v in section.items() if k not in ("hyperparams", "policy_kwargs")}, name)
     cfg["hyperparams"] = dict(section.pop("hyperparams", {}) or {})
     cfg["policy_kwargs"] = dict(section.pop("policy_kwargs", {}) or {})
     cfg.update(section)
@@ -85,14 +110,14 @@ def load_config(
             cfg[head][sub] = val
         elif key in COMMON_KEYS:
             cfg[key] = val
+        elif key in REMOVED_KEYS:
+            check_learner_keys({key: val}, "--hp")
         else:
             raise ValueError(
                 f"--hp key {key!r} is unknown: valid keys are {list(COMMON_KEYS)}, hyperparams.NAME, policy_kwargs.NAME"
             )
     cfg = _coerce(cfg)
-    unknown = set(cfg) - set(COMMON_KEYS) - {"hyperparams", "policy_kwargs"}
-    if unknown:
-        raise ValueError(f"config keys {sorted(unknown)} are unknown: valid keys are {list(COMMON_KEYS)}")
+    check_learner_keys(cfg)
     for key in COMMON_KEYS:
         if key in cfg:
             _check_common(key, cfg[key])
@@ -105,13 +130,12 @@ def load_config(
 # key -> (kind, lowest value, whether the lowest is allowed); kinds: int, real, bool, or a tuple of choices
 _COMMON_TYPES: dict[str, tuple[Any, float | None, bool]] = {
     "n_envs": ("int", 1, True),
-    "action_scale": ("real", 0.0, False),
-    "obs_scale": (("rollout", "none"), None, True),
+    "force_scale": ("force_scale", None, True),
+    "reward_unit": (REWARD_UNITS, None, True),
     "error_feature": ("bool", None, True),
     "frame_stack": ("int", 1, True),
     "norm_obs": ("bool", None, True),
     "norm_reward": ("bool", None, True),
-    "reward_scale": ("real", 0.0, False),
     "eval_freq": ("int", 1, True),
     "eval_episodes": ("int", 1, True),
     "eval_seed": ("int", 0, True),
@@ -135,6 +159,19 @@ def _is_real(v: Any) -> bool:
 
 def _check_common(key: str, value: Any) -> None:
     kind, low, inclusive = _COMMON_TYPES[key]
+    if kind == "force_scale":  # the form here; the count (one per robot) is checked by the env
+        one = lambda v: _is_real(v) and v > 0  # noqa: E731
+        if not (
+            value is None
+            or value in FORCE_SCALES
+            or one(value)
+            or (isinstance(value, list) and value and all(map(one, value)))
+        ):
+            raise ValueError(
+                f"force_scale={value!r} is invalid: expected null (the env's per-robot default), newtons per "
+                f"action unit > 0 (one for every robot, or a list of one per robot), or one of {list(FORCE_SCALES)}"
+            )
+        return
     if isinstance(kind, tuple):
         if value not in kind:
             raise ValueError(f"{key}={value!r} is invalid: expected one of {list(kind)}")

@@ -2,6 +2,8 @@
 #
 # `common` applies to every algorithm; an algorithm's section may override any `common` key and adds
 # `hyperparams` (passed to the SB3 constructor) and `policy_kwargs` (activation_fn by name).
+# The learner works in the env's learner units (normalize=True; hmrc_env/scaling.py): actions in
+# [-1, 1] force units, observations divided by the env's scales, rewards in units of J*/n_steps.
 # Any key can be overridden from the CLI: `--hp frame_stack=4 --hp hyperparams.learning_rate=1e-3`
 # (`--set` is for env overrides, HMRCParams fields, as in `hmrc evaluate`).
 # Budgets (`timesteps`, `eval_freq`, `checkpoint_freq`) count simulator steps of the whole task
@@ -11,13 +13,12 @@
 
 common:
   n_envs: 16               # simulated envs collecting in parallel (one batched numpy simulator)
-  action_scale: 10.0       # newtons per unit of normalised action ([-1, 1] -> +-action_scale N)
-  obs_scale: rollout       # "rollout": divide y by its RMS over a zero-force rollout, forces by action_scale; "none"
-  error_feature: true      # append the tracking error x - V2 w1 (scaled) to the observation
+  force_scale: null        # the env's normalize=True force units: null = per robot, 10 N sqrt(R_min / R_i); N; [N, ...]; team_split
+  reward_unit: step        # the env's reward unit: "step" (J*/n_steps: mean reward per step -J/J*) or "episode" (J*)
+  error_feature: true      # append the tracking error x - V2 w1 (in the env's position unit) to the observation
   frame_stack: 1           # observation history (VecFrameStack); y hides the human's reference
   norm_obs: false          # VecNormalize running observation normalisation (saved with the model)
   norm_reward: false       # VecNormalize return-based reward normalisation
-  reward_scale: 100.0      # fixed reward multiplier before VecNormalize (rewards are ~ -1e-4 per step)
   eval_freq: 20000         # env steps between evaluations against J*
   eval_episodes: 8         # episodes per evaluation (vectorised; all identical on `paper`)
   eval_seed: 100000        # evaluation episodes are drawn from this seed (fixed across runs)
@@ -31,6 +32,7 @@ common:
 
 ppo:
   n_envs: 16               # 16 x 64 = 1024 steps per update: ~100 updates in 100k steps (64 x 128 gave 12)
+  norm_reward: true        # returns of ~1 per step would swamp the value loss (and max_grad_norm): 1.27 vs 1.66 J*
   hyperparams:
     n_steps: 64
     batch_size: 1024         # the whole rollout, 3 epochs: J/J* 1.088 at 100k in 41 CPU s, against

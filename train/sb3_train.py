@@ -2,11 +2,11 @@
 
 Modes:
 
-* ``centralised``: one policy picks the joint action (``hmrc_env.sb3_vec.JointVecEnv``).
-* ``shared``: one policy acts for each robot, its one-hot id in the observation (``SharedVecEnv``).
+* ``centralised``: one policy picks the joint action (``hmrc_env.integrations.sb3.JointVecEnv``).
+* ``shared``: one policy acts for each robot, on its own view with its one-hot id (``SharedVecEnv``).
 * ``independent``: one model per robot, trained in **alternating best-response rounds**: in each of
   ``rounds`` rounds, robot 0, then robot 1, ... learns for ``timesteps / (rounds N)`` env steps in
-  its own single-agent view (``hmrc_env.sb3_vec.RobotVecEnv``) while the other robots act through
+  its own single-agent view (``hmrc_env.integrations.sb3.RobotVecEnv``) while the other robots act through
   frozen snapshots of their current models (deterministic actions, their own observation pipeline).
 
 Example::
@@ -15,6 +15,9 @@ Example::
     hmrc train --algo td3 --mode independent --hp rounds=4 --hp hyperparams.learning_rate=3e-4
     hmrc train --algo ppo --set n_robots=4 --set horizon=4.0             # env overrides, as in evaluate
     hmrc train --resume runs/paper_sac_shared_s0 --allow-pickle --timesteps 300000   # continue to 300k
+
+Every mode learns in the env's learner units (``normalize=True``, :mod:`hmrc_env.scaling`), with
+the config's ``force_scale`` and ``reward_unit``.
 
 Two kinds of override: ``--hp KEY=VALUE`` sets a learner key of ``train/sb3_config.yaml``
 (:func:`train.sb3_config.load_config`; YAML values, as in the file), ``--set KEY=VALUE`` an
@@ -51,7 +54,8 @@ written). Loading a model as an agent unpickles nothing (:mod:`agents.sb3_agent`
 
 The pieces: :mod:`train.sb3_config` (the learner configuration), :mod:`train.sb3_trainer` (the
 :class:`~train.sb3_trainer.Trainer` and its callbacks), :mod:`agents.sb3_common` (algorithms,
-wrappers, the controller) and :mod:`hmrc_env.sb3_vec` (the VecEnvs); this module is the entry point.
+the controller, safe loading) and :mod:`hmrc_env.integrations.sb3` (the VecEnvs); this module is the
+entry point.
 """
 
 from __future__ import annotations
@@ -67,6 +71,7 @@ from typing import TYPE_CHECKING, Any
 
 import yaml
 
+from hmrc_env.scaling import Scaling
 from hmrc_env.scenarios import make_params, scenario_names
 from train.common import (
     add_env_overrides,
@@ -79,7 +84,15 @@ from train.common import (
     remove_dir,
     versions,
 )
-from train.sb3_config import ALGOS, DEFAULT_CONFIG, MODE_ALIASES, MODES, check_hyperparams, load_config
+from train.sb3_config import (
+    ALGOS,
+    DEFAULT_CONFIG,
+    MODE_ALIASES,
+    MODES,
+    check_hyperparams,
+    check_learner_keys,
+    load_config,
+)
 
 if TYPE_CHECKING:
     from train.sb3_trainer import Trainer
@@ -230,14 +243,14 @@ def _planned_steps(trainer: Any, total: int) -> int | None:
 
 def check_sizes(params: Any, cfg: dict[str, Any], observation: str = "output") -> None:
     """Refuse, before anything is built, sizes the run could not hold within the memory budget: the
-    simulator of each batch it runs (``n_envs`` training envs, ``eval_episodes`` evaluation envs, 8
-    for the observation scales) and the exact optimum J* its evaluations solve. ``ValueError`` names
-    the sizes and the estimate (:mod:`hmrc_env.limits`); nothing here allocates what grows with them."""
+    simulator of each batch it runs (``n_envs`` training envs, ``eval_episodes`` evaluation envs) and
+    the exact optimum J* its evaluations solve. ``ValueError`` names the sizes and the estimate
+    (:mod:`hmrc_env.limits`); nothing here allocates what grows with them."""
     from hmrc_env.limits import check_optimum_memory
     from hmrc_env.sim import Simulator
 
     check_optimum_memory(params)
-    for batch in sorted({int(cfg["n_envs"]), int(cfg["eval_episodes"]), 8}, reverse=True):
+    for batch in sorted({int(cfg["n_envs"]), int(cfg["eval_episodes"])}, reverse=True):
         Simulator(params, batch, observation, cost_terms=False)
 
 
@@ -256,6 +269,7 @@ def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, *
                 "which can run any code: add --allow-pickle (allow_pickle=True) if this run directory is yours"
             )
         run = yaml.safe_load((run_dir / "config.yaml").read_text())
+        check_learner_keys(run.get("learner") or {}, f"{run_dir / 'config.yaml'}: learner")
         if timesteps is not None:
             if int(timesteps) < 1:
                 raise ValueError(f"timesteps={timesteps!r} is invalid: expected an integer >= 1")
@@ -282,6 +296,7 @@ def _prepare(algo, mode, scenario, timesteps, seed, out, resume, allow_pickle, *
         raise ValueError(f"observation={new['observation']!r} is invalid: expected 'output' or 'state'")
     params = make_params(scenario, **dict(new["env"] or {}))  # validate overrides before creating anything
     check_sizes(params, learner, new["observation"])
+    Scaling.of(params, new["observation"], learner["force_scale"], learner["reward_unit"])  # force_scale's count
     check_hyperparams(algo, learner["hyperparams"])  # (imports SB3) names and types of hyperparams.NAME
     run = {
         "algo": algo,
@@ -361,7 +376,7 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="learner override of the config (YAML value): a common key (n_envs, action_scale, frame_stack, "
+        help="learner override of the config (YAML value): a common key (n_envs, force_scale, frame_stack, "
         "eval_freq, rounds, ...) or hyperparams.NAME / policy_kwargs.NAME (e.g. --hp hyperparams.gamma=0.995); "
         "repeatable",
     )

@@ -1,6 +1,10 @@
 """One ``hmrc train`` run: :class:`Trainer` builds a mode's env stacks and models, trains them,
 evaluates against J* and checkpoints; the callbacks (module-level classes) schedule evaluation,
 checkpoints and the progress bar in simulator steps. Needs the ``sb3`` extra.
+
+Its ~700 lines are one job, a run's life: most of them make checkpoints and resumes survive
+signals, kill -9, damaged files and a full disk (atomic saves, manifests, history rewrites), which
+only make sense together with the state they save.
 """
 
 from __future__ import annotations
@@ -24,13 +28,15 @@ from agents.sb3_common import (
     CHECKPOINT_NAME,
     LAYOUTS,
     OFF_POLICY,
+    AppendTrackingError,
     Controller,
+    TrackingError,
     frozen_vecnorm,
-    make_featurizer,
     save_obs_norm,
     verify_manifest,
     write_manifest,
 )
+from hmrc_env.batch import Episodes
 from hmrc_env.optimum import reference
 from hmrc_env.scenarios import make_params
 from train.common import atomic_dir, atomic_write, deferred_signals, remove_dir, remove_stale_temps
@@ -81,15 +87,12 @@ class Trainer:
         torch.set_num_threads(int(self.cfg["torch_threads"]))
         torch.use_deterministic_algorithms(True, warn_only=True)
 
-        self.featurizer = make_featurizer(
-            self.params,
-            float(self.cfg["action_scale"]),
-            obs_scale=self.cfg["obs_scale"],
-            error_feature=bool(self.cfg["error_feature"]),
-            observation=run.get("observation", "output"),
-        )
+        obs_kind = run.get("observation", "output")
+        self.error_feature = TrackingError(self.params, obs_kind) if self.cfg["error_feature"] else None
         n_models = self.N if self.mode == "independent" else 1
         self.envs = [self._make_env(i) for i in range(n_models)]
+        #: The env's learner units every model acts in (the Controllers convert with them).
+        self.scaling = self._base(0).scaling
         #: Checkpoint name -> whether it verified (True), is damaged (False) or predates manifests (None).
         self._verified: dict[str, bool | None] = {}
         #: What the resume chose and why, one line (None for a new run); printed by hmrc train.
@@ -114,23 +117,24 @@ class Trainer:
     def _make_env(self, index: int, seed_offset: int = 0):
         from stable_baselines3.common.vec_env import VecFrameStack, VecNormalize
 
-        from agents.sb3_common import Featurize, ScaleAction, ScaleReward
-        from hmrc_env.sb3_vec import JointVecEnv, RobotVecEnv, SharedVecEnv
+        from hmrc_env.integrations.sb3 import JointVecEnv, RobotVecEnv, SharedVecEnv
 
         cfg, n = self.cfg, int(self.cfg["n_envs"])
-        kw = {"observation": self.run.get("observation", "output"), **self.run["env"]}
+        kw = {
+            "observation": self.run.get("observation", "output"),
+            "normalize": True,
+            "force_scale": cfg["force_scale"],
+            "reward_unit": cfg["reward_unit"],
+            **self.run["env"],
+        }
         if self.mode == "centralised":
             env = JointVecEnv(self.run["scenario"], n, **kw)
-            feat = self.featurizer
         elif self.mode == "shared":
             env = SharedVecEnv(self.run["scenario"], n, **kw)
-            feat = self.featurizer.with_ids(self.N)
         else:
             env = RobotVecEnv(self.run["scenario"], n, index, **kw)
-            feat = self.featurizer
-        env = ScaleAction(env, float(cfg["action_scale"]))
-        env = ScaleReward(env, float(cfg["reward_scale"]))
-        env = Featurize(env, feat)
+        if self.error_feature is not None:
+            env = AppendTrackingError(env, self.error_feature)
         if int(cfg["frame_stack"]) > 1:
             env = VecFrameStack(env, int(cfg["frame_stack"]))
         if cfg["norm_obs"] or cfg["norm_reward"]:
@@ -194,10 +198,11 @@ class Trainer:
         return [
             Controller(
                 m,
-                self.featurizer,
+                self.scaling,
                 layout=LAYOUTS[self.mode],
                 n_robots=self.N,
-                action_scale=float(self.cfg["action_scale"]),
+                robot=i if self.mode == "independent" else None,
+                error_feature=self.error_feature,
                 frame_stack=int(self.cfg["frame_stack"]),
                 vecnorm=frozen_vecnorm(self.envs[i]),
             )
@@ -228,12 +233,12 @@ class Trainer:
     def evaluate(self) -> dict[str, float]:
         t0 = time.perf_counter()
         train_wall = self.wall_time() - self.eval_wall_time
-        if self._eval_refs is None:
-            from hmrc_env.vector import HMRCVectorEnv
-
-            v = HMRCVectorEnv(self.run["scenario"], int(self.cfg["eval_episodes"]), **self.run["env"])
-            v.reset(int(self.cfg["eval_seed"]))
-            self._eval_refs = [reference(p) for p in v.sim.episode_params]
+        if self._eval_refs is None:  # the evaluation episodes' optima, solved once per run
+            n = int(self.cfg["eval_episodes"])
+            e = Episodes(n, self.params, optimum_info=False)
+            e.seed(int(self.cfg["eval_seed"]))
+            e.reset()  # the draws run_batch's episodes make from the same seed
+            self._eval_refs = [reference(p) for p in e.sim.episode_params]
         pol = self.policy()
         n, seed = int(self.cfg["eval_episodes"]), int(self.cfg["eval_seed"])
         res = run_batch(pol, self.params, n, seed, self._eval_refs, self.run.get("observation", "output"))
@@ -376,10 +381,16 @@ class Trainer:
             "observation": self.run.get("observation", "output"),
             "n_robots": self.N,
             "dim": self.dim,
-            "n_obs": self.featurizer.n_raw,
-            "action_scale": float(self.cfg["action_scale"]),
+            "n_obs": len(self.scaling.obs),
+            # The env's learner units, rebuilt on loading (agents.sb3_agent) and checked against these arrays.
+            "scaling": {
+                "force_scale": self.cfg["force_scale"],
+                "reward_unit": self.cfg["reward_unit"],
+                "force": self.scaling.force.tolist(),
+                "obs": self.scaling.obs.astype(float).tolist(),
+            },
+            "error_feature": self.error_feature is not None,
             "frame_stack": int(self.cfg["frame_stack"]),
-            "featurizer": self.featurizer.to_dict(),
             "env_steps": self.env_steps,
             "sb3_timesteps": [int(m.num_timesteps) for m in self.models],
             "wall_time": round(self.wall_time(), 3),
