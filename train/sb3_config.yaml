@@ -32,7 +32,7 @@ common:
 
 ppo:
   n_envs: 16               # 16 x 64 = 1024 steps per update: ~100 updates in 100k steps (64 x 128 gave 12)
-  norm_reward: true        # returns of ~1 per step would swamp the value loss (and max_grad_norm): 1.27 vs 1.66 J*
+  norm_reward: true        # rewards of ~1 per step give returns of ~100 that swamp the value loss: 1.27 vs 1.57 J*
   hyperparams:
     n_steps: 64
     batch_size: 1024         # the whole rollout, 3 epochs: J/J* 1.088 at 100k in 41 CPU s, against
