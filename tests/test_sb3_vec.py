@@ -8,6 +8,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from hmrc_env import parallel_env
 from hmrc_env.integrations.sb3 import JointVecEnv, RobotVecEnv, SharedVecEnv
 from hmrc_env.optimum import reference
 from hmrc_env.scenarios import make_params
@@ -138,3 +139,46 @@ def test_shared_view_is_the_envs_own_view() -> None:
     assert rew.shape == (6,) and len(set(rew[:3].tolist())) == 3  # individual rewards per robot
     with pytest.raises(ValueError, match="agent_obs='common'"):
         SharedVecEnv("paper", 2, agent_obs="common")
+
+
+def test_joint_vec_env_contract():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from hmrc_env.integrations.sb3 import JointVecEnv
+
+    env = JointVecEnv("paper", num_envs=4, horizon=0.05)
+    env.seed(3)
+    obs = env.reset()
+    assert obs.shape == (4, 5) and obs.dtype == np.float32
+    for _k in range(5):
+        obs, _rew, done, infos = env.step(np.full((4, 2), 1.0, np.float32))
+    assert done.all() and all(i["TimeLimit.truncated"] and "terminal_observation" in i for i in infos)
+    assert infos[0]["episode"]["l"] == 5 and infos[0]["episode"]["r"] < 0
+    np.testing.assert_array_equal(obs[:, 1], np.float32(0.2))  # auto-reset to the start
+    assert sb3.common.vec_env.VecMonitor(env).reset().shape == (4, 5)
+
+
+def test_shared_vec_env_has_one_robot_per_sub_env_with_its_id():
+    pytest.importorskip("stable_baselines3")
+    from hmrc_env.integrations.sb3 import SharedVecEnv
+
+    env = SharedVecEnv("individual_costs", num_envs=2, n_robots=3)
+    obs = env.reset()
+    assert env.num_envs == 6 and obs.shape == (6, 3 + 3 + 3)  # y, three forces, one-hot id
+    np.testing.assert_array_equal(obs[:3, -3:], np.eye(3))
+    act = np.arange(6, dtype=np.float32).reshape(6, 1)
+    obs, rew, _done, _ = env.step(act)
+    np.testing.assert_allclose(obs[0, 3:6], [0, 1, 2])  # the forces of env 0's three robots
+    np.testing.assert_allclose(obs[3, 3:6], [3, 4, 5])
+    assert rew.shape == (6,) and len(set(rew[:3].tolist())) == 3  # individual rewards per robot
+
+
+def test_sb3_vec_envs_seed_simulated_env_b_with_seed_plus_b():
+    pytest.importorskip("stable_baselines3")
+    from hmrc_env.integrations.sb3 import JointVecEnv, SharedVecEnv
+
+    starts = [parallel_env("randomized_human").reset(seed=5 + b)[0]["robot_0"][1] for b in range(3)]
+    for cls in (JointVecEnv, SharedVecEnv):
+        env = cls("randomized_human", num_envs=3)
+        env.seed(5)
+        x0 = env.reset()[:, 1]
+        np.testing.assert_array_equal(x0[:: len(x0) // 3], starts)
