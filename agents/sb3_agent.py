@@ -79,7 +79,9 @@ def _scaling(d: Path, meta: dict[str, Any]) -> Any:
         )
     sc = meta["scaling"]
     params = make_params(meta["scenario"], **meta["env"])
-    scaling = Scaling.of(params, meta.get("observation", "output"), sc["force_scale"], sc["reward_unit"])
+    scaling = Scaling.of(
+        params, meta.get("observation", "output"), sc["force_scale"], sc["reward_unit"], sc.get("obs_unit", "start")
+    )
     for name in ("force", "obs"):
         if np.asarray(sc[name], float).tolist() != np.asarray(getattr(scaling, name), float).tolist():
             raise ValueError(
@@ -156,7 +158,8 @@ class SB3Agent(Agent):
         if meta["error_feature"]:
             from hmrc_env.scenarios import make_params
 
-            feature = TrackingError(make_params(meta["scenario"], **meta["env"]), meta.get("observation", "output"))
+            params = make_params(meta["scenario"], **meta["env"])
+            feature = TrackingError(params, meta.get("observation", "output"), scaling)
         ctrls = []
         for i, name in enumerate(meta["models"]):
             zip_path = d / _plain(name, f"models[{i}]")

@@ -89,16 +89,19 @@ LAYOUTS = {"centralised": "joint", "shared": "shared", "independent": "robot"}
 # ---------------------------------------------------------------------------------------------- features
 class TrackingError:
     """Append the tracking error ``x - V2 w1`` (the position error the robots pay for) to each row of
-    the env's observations, computed from them: in the env's position unit, since ``normalize=True``
-    divides x and w1 by the same ``x_scale`` (no scale of its own). ``V2`` is the robots' own
-    reference map (public in ``EnvConfig``). Rows are the common vector or a robot's own view: both
-    start with y (or z), so the slices are the same."""
+    the env's observations (``normalize=True``, in the units of ``scaling``), computed from them and
+    expressed in the observation's unit of x. ``V2`` is the robots' own reference map (public in
+    ``EnvConfig``). Rows are the common vector or a robot's own view: both start with y (or z), so
+    the slices are the same."""
 
-    def __init__(self, params: HMRCParams, observation: str = "output") -> None:
+    def __init__(self, params: HMRCParams, observation: str, scaling: Scaling) -> None:
         L = model.layout(params)
         w1 = L.w1 if observation == "state" else slice(2 * L.dim, L.n_y)
         self.pos, self.w1 = L.pos, w1
-        self.V2T = np.asarray(params.V2, dtype=np.float32).T.copy()
+        # e / s_x = x_n - w1_n diag(s_w1) V2' diag(1 / s_x), with x = s_x x_n and w1 = s_w1 w1_n
+        s = np.asarray(scaling.obs, dtype=np.float64)
+        M = (s[w1][:, None] * np.asarray(params.V2, dtype=np.float64).T) / s[L.pos][None, :]
+        self.V2T = M.astype(np.float32)
         self.n = L.dim
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ import numpy as np
 from hmrc_env.agent_obs import AGENT_OBS, AgentView
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import REWARD_UNITS, Scaling
+from hmrc_env.scaling import OBS_UNITS, REWARD_UNITS, Scaling
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, check_choice
 
@@ -56,8 +56,8 @@ class EnvOptions:
     * ``agent_obs``: ``"common"`` (every robot sees the same vector) or ``"own"`` (each robot its
       own view, for a policy shared by the robots: :mod:`hmrc_env.agent_obs`);
     * ``max_cycles``: the horizon in steps (``horizon = max_cycles dt``), or None (the scenario's);
-    * ``normalize``: learner-friendly units (:mod:`hmrc_env.scaling`), with ``force_scale`` and
-      ``reward_unit``, which need it;
+    * ``normalize``: learner-friendly units (:mod:`hmrc_env.scaling`), with ``force_scale``,
+      ``reward_unit`` and ``obs_unit``, which need it;
     * ``optimum_info``: J* and J/J* in the infos (None: on unless costly, :meth:`resolve`);
     * ``info``: ``"full"`` (every quantity of the step) or ``"episode"`` (J, J*, J/J* only);
     * ``memory_budget_gib``: the estimated allocation above which construction is refused.
@@ -72,6 +72,7 @@ class EnvOptions:
     normalize: bool = False
     force_scale: float | Sequence[float] | str | None = None
     reward_unit: str = "step"
+    obs_unit: str = "start"
     optimum_info: bool | None = None
     info: str = "full"
     memory_budget_gib: float = DEFAULT_MEMORY_BUDGET_GIB
@@ -82,6 +83,9 @@ class EnvOptions:
         check_choice("reward_unit", self.reward_unit, REWARD_UNITS)
         if self.reward_unit != "step" and not self.normalize:
             raise ValueError(f"reward_unit={self.reward_unit!r} is only meaningful with normalize=True")
+        check_choice("obs_unit", self.obs_unit, OBS_UNITS)
+        if self.obs_unit != "start" and not self.normalize:
+            raise ValueError(f"obs_unit={self.obs_unit!r} is only meaningful with normalize=True")
         check_choice("info", self.info, INFOS)
         if not isinstance(self.normalize, bool):
             raise TypeError(f"normalize={self.normalize!r} is invalid: expected True or False")
@@ -114,7 +118,9 @@ class EnvOptions:
             optimum_info = p.randomization is None and p.n_steps <= OPTIMUM_INFO_MAX_STEPS
         else:
             optimum_info = self.optimum_info
-        scaling = Scaling.of(p, self.observation, self.force_scale, self.reward_unit) if self.normalize else None
+        scaling = None
+        if self.normalize:
+            scaling = Scaling.of(p, self.observation, self.force_scale, self.reward_unit, self.obs_unit)
         return Setup(self, p, optimum_info, scaling)
 
 

@@ -112,7 +112,9 @@ class HMRCParallelEnv(ParallelEnv):
       reported as ``force_clipped``; ``force_limit`` still applies;
     * observations are divided entrywise by ``env.scaling.obs``: velocities by ``x_scale`` per
       second, positions and reference states by ``x_scale = max |x_start - x_target|`` (0.2 m on
-      ``paper``), robot i's forces by ``s_i``;
+      ``paper``), robot i's forces by ``s_i``. ``obs_unit="rms"``: each motion entry by its RMS
+      along the nominal zero-force episode instead (``paper``: about 0.05), O(1) over the whole
+      episode rather than at its start (the SB3 baselines' choice);
     * rewards are the exact negative cost in units of ``env.scaling.cost_unit = J* / n_steps``
       (the nominal episode's optimum's mean cost per step), so on a fixed-system scenario an
       episode's mean reward per step is exactly ``-J/J*``. ``reward_unit="episode"``: in units of
@@ -175,8 +177,9 @@ class HMRCParallelEnv(ParallelEnv):
     ## Arguments
 
     ``parallel_env(scenario="paper", *, observation="output", agent_obs="common", render_mode=None,
-    max_cycles=None, normalize=False, force_scale=None, reward_unit="step", optimum_info=None, info="full",
-    memory_budget_gib=8.0, **overrides)``:
+    max_cycles=None, normalize=False, force_scale=None, reward_unit="step", obs_unit="start",
+    optimum_info=None, info="full", memory_budget_gib=8.0, **overrides)``: the keywords but
+    ``render_mode`` are :class:`hmrc_env.options.EnvOptions`, which every view takes;
     ``scenario`` names a preset (see ``hmrc_env.SCENARIOS``) or is an ``HMRCParams``;
     ``overrides`` are any ``HMRCParams`` fields, e.g. ``n_robots=4, dt=0.001``. Unknown names
     and values of the wrong type (``normalize="yes"``, ``info=None``) raise ``TypeError`` naming

@@ -21,7 +21,10 @@ force cost of random unit-scale actions swamps the task. The normalised view cha
   +-1 is clipped to +-1, then the scenario's ``force_limit`` applies as usual;
 * observations are divided entrywise by :attr:`Scaling.obs`: velocities by ``x_scale / (1 s)``,
   positions and reference states by ``x_scale = max |x_start - x_target|`` (the start distance,
-  0.2 m on ``paper``), robot i's forces by ``s_i``;
+  0.2 m on ``paper``), robot i's forces by ``s_i``. ``obs_unit="rms"`` divides each motion entry
+  by its RMS along the nominal zero-force episode instead (``paper``: 0.05 m for x, where most of
+  an episode is spent near the target), which gives the learner O(1) inputs over the whole
+  episode, not only at its start;
 * rewards are the exact negative cost in units of ``cost_unit = J*_nominal / n_steps``, the
   optimum's mean cost per step of the nominal episode. On a fixed-system scenario an episode's
   mean reward per step is then exactly ``-J/J*``. ``reward_unit="episode"`` takes ``cost_unit =
@@ -41,7 +44,16 @@ from hmrc_env import model
 from hmrc_env.optimum import cached_reference
 from hmrc_env.params import HMRCParams
 
-__all__ = ["FORCE_SCALES", "FORCE_UNIT", "REWARD_UNITS", "Scaling", "default_force_scale", "team_split_force_scale"]
+__all__ = [
+    "FORCE_SCALES",
+    "FORCE_UNIT",
+    "OBS_UNITS",
+    "REWARD_UNITS",
+    "Scaling",
+    "default_force_scale",
+    "team_split_force_scale",
+    "zero_force_rms",
+]
 
 FORCE_UNIT = 10.0  # N per action unit of the robot with the smallest force weight R_i
 
@@ -51,6 +63,10 @@ FORCE_SCALES = ("team_split",)
 #: ``reward_unit`` choices: the cost of one reward unit is ``J*/n_steps`` ("step", the default: an
 #: episode's mean reward per step is -J/J*) or ``J*`` ("episode": its return is -J/J*).
 REWARD_UNITS = ("step", "episode")
+
+#: ``obs_unit`` choices: the motion entries of the observation in units of the start distance
+#: ("start", the default) or each over its RMS along the nominal zero-force episode ("rms").
+OBS_UNITS = ("start", "rms")
 
 
 def default_force_scale(params: HMRCParams) -> np.ndarray:
@@ -115,12 +131,13 @@ class Scaling:
         observation: str,
         force_scale: float | Sequence[float] | str | None = None,
         reward_unit: str = "step",
+        obs_unit: str = "start",
     ) -> Scaling:
         """The scaling of ``params`` for observation kind ``"output"`` or ``"state"``.
 
         ``force_scale``: None (per robot, :func:`default_force_scale`), one number of newtons per
         action unit for every robot, one per robot, or ``"team_split"``. ``reward_unit``: one of
-        :data:`REWARD_UNITS`."""
+        :data:`REWARD_UNITS`; ``obs_unit``: one of :data:`OBS_UNITS`."""
         s = np.repeat(_robot_scales(params, force_scale), params.dim)
         s.flags.writeable = False
         L = model.layout(params)
@@ -131,9 +148,13 @@ class Scaling:
         obs = np.full(n_z + L.n_u, x_scale)
         obs[L.vel] = x_scale / 1.0  # metres per second over the 1 s time unit
         obs[n_z:] = s
+        nominal = params if params.randomization is None else params.replace(randomization=None)
+        if obs_unit == "rms":
+            rms = zero_force_rms(nominal)
+            rms = rms if observation == "state" else rms[L.y_index]
+            obs[:n_z] = np.where(rms > 0, rms, obs[:n_z])  # an entry that never moves keeps its unit
         obs = obs.astype(np.float32)
         obs.flags.writeable = False
-        nominal = params if params.randomization is None else params.replace(randomization=None)
         ref = cached_reference(nominal)
         return cls(s, obs, ref.J_star / (params.n_steps if reward_unit == "step" else 1))
 
@@ -141,3 +162,16 @@ class Scaling:
         """``(force * clip(a, -1, 1), |a| > 1)`` elementwise, for joint actions ``a`` of shape
         ``(N dim,)`` or ``(B, N dim)``."""
         return self.force * np.clip(a, -1.0, 1.0), np.abs(a) > 1.0
+
+
+def zero_force_rms(params: HMRCParams) -> np.ndarray:
+    """``(n,)`` the RMS of each state entry along one episode of ``params`` (no randomisation) with
+    every force zero, from :func:`~hmrc_env.model.initial_state`: ``sqrt(mean_k z_k^2)`` over the
+    samples ``k = 0 .. n_steps - 1`` of ``z_{k+1} = Ad_k z_k``."""
+    systems = model.sampled_systems(params)
+    z = model.initial_state(params)
+    sq = np.zeros_like(z)
+    for k in range(params.n_steps):
+        sq += z * z
+        z = systems[min(k, len(systems) - 1)].Ad @ z
+    return np.sqrt(sq / params.n_steps)

@@ -103,3 +103,32 @@ def test_vector_env_uses_the_same_units():
     o_par, r_par, *_ = par.step({"robot_0": a[0, :1], "robot_1": a[0, 1:]})
     np.testing.assert_allclose(o_vec[0], o_par["robot_0"], rtol=1e-6, atol=1e-9)
     assert r_vec[0] == pytest.approx(r_par["robot_0"], rel=1e-9)
+
+
+@pytest.mark.parametrize("scenario", ["paper", "spatial", "adaptive_human"])
+def test_rms_observation_unit_gives_unit_rms_along_the_zero_force_episode(scenario):
+    """``obs_unit="rms"``: every moving entry of y has RMS exactly 1 along the nominal zero-force
+    episode (its defining property); the physics and the rewards are those of the default unit."""
+    env = parallel_env(scenario, normalize=True, obs_unit="rms")
+    ref = parallel_env(scenario, normalize=True)
+    p = env.params
+    n_y = env.simulator.n_obs - p.n_robots * p.dim
+    obs, _ = env.reset(seed=0)
+    ref.reset(seed=0)
+    ys = []
+    while env.agents:
+        ys.append(obs["robot_0"][:n_y].astype(float))
+        zero = {a: np.zeros(p.dim, np.float32) for a in env.agents}
+        obs, rewards, *_ = env.step(zero)
+        assert rewards == ref.step(zero)[1]
+    rms = np.sqrt(np.mean(np.square(ys), axis=0))
+    moving = np.asarray(env.scaling.obs[:n_y]) != np.asarray(ref.scaling.obs[:n_y])
+    assert moving.any()
+    np.testing.assert_allclose(rms[moving], 1.0, rtol=1e-5)  # float32 observations
+
+
+def test_obs_unit_needs_normalize_and_a_known_name():
+    with pytest.raises(ValueError, match="obs_unit='rms' is only meaningful with normalize=True"):
+        parallel_env("paper", obs_unit="rms")
+    with pytest.raises(ValueError, match=r"obs_unit='median' is invalid: expected one of \('start', 'rms'\)"):
+        parallel_env("paper", normalize=True, obs_unit="median")

@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from hmrc_env.scaling import FORCE_SCALES, REWARD_UNITS
+from hmrc_env.scaling import FORCE_SCALES, OBS_UNITS, REWARD_UNITS
 
 __all__ = [
     "ALGOS",
@@ -47,6 +47,7 @@ COMMON_KEYS = (
     "n_envs",
     "force_scale",
     "reward_unit",
+    "obs_unit",
     "error_feature",
     "frame_stack",
     "norm_obs",
@@ -132,6 +133,7 @@ _COMMON_TYPES: dict[str, tuple[Any, float | None, bool]] = {
     "n_envs": ("int", 1, True),
     "force_scale": ("force_scale", None, True),
     "reward_unit": (REWARD_UNITS, None, True),
+    "obs_unit": (OBS_UNITS, None, True),
     "error_feature": ("bool", None, True),
     "frame_stack": ("int", 1, True),
     "norm_obs": ("bool", None, True),

@@ -15,6 +15,7 @@ common:
   n_envs: 16               # simulated envs collecting in parallel (one batched numpy simulator)
   force_scale: null        # the env's normalize=True force units: null = per robot, 10 N sqrt(R_min / R_i); N; [N, ...]; team_split
   reward_unit: step        # the env's reward unit: "step" (J*/n_steps: mean reward per step -J/J*) or "episode" (J*)
+  obs_unit: rms            # the env's observation unit: "rms" (each entry over its zero-force RMS) or "start" (start distance)
   error_feature: true      # append the tracking error x - V2 w1 (in the env's position unit) to the observation
   frame_stack: 1           # observation history (VecFrameStack); y hides the human's reference
   norm_obs: false          # VecNormalize running observation normalisation (saved with the model)

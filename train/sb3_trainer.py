@@ -38,6 +38,7 @@ from agents.sb3_common import (
 )
 from hmrc_env.batch import Episodes
 from hmrc_env.optimum import reference
+from hmrc_env.scaling import Scaling
 from hmrc_env.scenarios import make_params
 from train.common import atomic_dir, atomic_write, deferred_signals, remove_dir, remove_stale_temps
 from train.evaluate import run_batch
@@ -88,7 +89,12 @@ class Trainer:
         torch.use_deterministic_algorithms(True, warn_only=True)
 
         obs_kind = run.get("observation", "output")
-        self.error_feature = TrackingError(self.params, obs_kind) if self.cfg["error_feature"] else None
+        self.error_feature = None
+        if self.cfg["error_feature"]:
+            units = Scaling.of(
+                self.params, obs_kind, self.cfg["force_scale"], self.cfg["reward_unit"], self.cfg["obs_unit"]
+            )
+            self.error_feature = TrackingError(self.params, obs_kind, units)
         n_models = self.N if self.mode == "independent" else 1
         self.envs = [self._make_env(i) for i in range(n_models)]
         #: The env's learner units every model acts in (the Controllers convert with them).
@@ -125,6 +131,7 @@ class Trainer:
             "normalize": True,
             "force_scale": cfg["force_scale"],
             "reward_unit": cfg["reward_unit"],
+            "obs_unit": cfg["obs_unit"],
             **self.run["env"],
         }
         if self.mode == "centralised":
@@ -386,6 +393,7 @@ class Trainer:
             "scaling": {
                 "force_scale": self.cfg["force_scale"],
                 "reward_unit": self.cfg["reward_unit"],
+                "obs_unit": self.cfg["obs_unit"],
                 "force": self.scaling.force.tolist(),
                 "obs": self.scaling.obs.astype(float).tolist(),
             },
