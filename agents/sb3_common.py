@@ -53,7 +53,7 @@ from stable_baselines3.common.vec_env.stacked_observations import StackedObserva
 from hmrc_env import model
 from hmrc_env.agent_obs import AgentView
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import Scaling
+from hmrc_env.scaling import Scaling, zero_force_states
 
 __all__ = [
     "ALGOS",
@@ -89,8 +89,9 @@ LAYOUTS = {"centralised": "joint", "shared": "shared", "independent": "robot"}
 # ---------------------------------------------------------------------------------------------- features
 class TrackingError:
     """Append the tracking error ``x - V2 w1`` (the position error the robots pay for) to each row of
-    the env's observations (``normalize=True``, in the units of ``scaling``), computed from them and
-    expressed in the observation's unit of x. ``V2`` is the robots' own reference map (public in
+    the env's observations (``normalize=True``, in the units of ``scaling``), computed from them, in
+    units of its RMS along the nominal zero-force episode (:func:`hmrc_env.scaling.zero_force_states`),
+    so that it is O(1) like the rest of the input. ``V2`` is the robots' own reference map (public in
     ``EnvConfig``). Rows are the common vector or a robot's own view: both start with y (or z), so
     the slices are the same."""
 
@@ -98,15 +99,20 @@ class TrackingError:
         L = model.layout(params)
         w1 = L.w1 if observation == "state" else slice(2 * L.dim, L.n_y)
         self.pos, self.w1 = L.pos, w1
-        # e / s_x = x_n - w1_n diag(s_w1) V2' diag(1 / s_x), with x = s_x x_n and w1 = s_w1 w1_n
+        V2T = np.asarray(params.V2, dtype=np.float64).T
+        nominal = params if params.randomization is None else params.replace(randomization=None)
+        z = zero_force_states(nominal)
+        rms = np.sqrt(np.mean(np.square(z[:, L.pos] - z[:, L.w1] @ V2T), axis=0))
+        unit = np.where(rms > 0, rms, 1.0)
+        # x - V2 w1 = x_n s_x - w1_n diag(s_w1) V2', with x_n, w1_n the observation's entries
         s = np.asarray(scaling.obs, dtype=np.float64)
-        M = (s[w1][:, None] * np.asarray(params.V2, dtype=np.float64).T) / s[L.pos][None, :]
-        self.V2T = M.astype(np.float32)
+        self.x_gain = (s[L.pos] / unit).astype(np.float32)
+        self.w1_gain = (s[w1][:, None] * V2T / unit[None, :]).astype(np.float32)
         self.n = L.dim
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=np.float32)
-        e = obs[..., self.pos] - obs[..., self.w1] @ self.V2T
+        e = obs[..., self.pos] * self.x_gain - obs[..., self.w1] @ self.w1_gain
         return np.concatenate([obs, e], axis=-1)
 
 

@@ -53,6 +53,7 @@ __all__ = [
     "default_force_scale",
     "team_split_force_scale",
     "zero_force_rms",
+    "zero_force_states",
 ]
 
 FORCE_UNIT = 10.0  # N per action unit of the robot with the smallest force weight R_i
@@ -164,14 +165,19 @@ class Scaling:
         return self.force * np.clip(a, -1.0, 1.0), np.abs(a) > 1.0
 
 
-def zero_force_rms(params: HMRCParams) -> np.ndarray:
-    """``(n,)`` the RMS of each state entry along one episode of ``params`` (no randomisation) with
-    every force zero, from :func:`~hmrc_env.model.initial_state`: ``sqrt(mean_k z_k^2)`` over the
-    samples ``k = 0 .. n_steps - 1`` of ``z_{k+1} = Ad_k z_k``."""
+def zero_force_states(params: HMRCParams) -> np.ndarray:
+    """``(n_steps, n)``: the states ``z_0 .. z_{n_steps - 1}`` of one episode of ``params`` (no
+    randomisation) with every force zero, ``z_{k+1} = Ad_k z_k`` from
+    :func:`~hmrc_env.model.initial_state`."""
     systems = model.sampled_systems(params)
     z = model.initial_state(params)
-    sq = np.zeros_like(z)
+    out = np.empty((params.n_steps, z.size))
     for k in range(params.n_steps):
-        sq += z * z
+        out[k] = z
         z = systems[min(k, len(systems) - 1)].Ad @ z
-    return np.sqrt(sq / params.n_steps)
+    return out
+
+
+def zero_force_rms(params: HMRCParams) -> np.ndarray:
+    """``(n,)`` the RMS of each state entry along :func:`zero_force_states`."""
+    return np.sqrt(np.mean(np.square(zero_force_states(params)), axis=0))

@@ -301,3 +301,25 @@ def test_wall_clock_budget_stops_and_saves(tmp_path: Path) -> None:
     assert main([*argv, "--max-minutes", "0.02", *[x for s in [*FAST["ppo"], *SMALL] for x in ("--hp", s)]]) == 0
     meta = json.loads((tmp_path / "w" / "final" / "meta.json").read_text())
     assert 0 < meta["env_steps"] < 1_000_000 and meta["wall_time"] < 30
+
+
+@pytest.mark.parametrize("obs_unit", ["start", "rms"])
+def test_the_tracking_error_feature_is_x_minus_v2_w1_in_units_of_its_zero_force_rms(obs_unit) -> None:
+    from agents.sb3_common import TrackingError
+    from hmrc_env import parallel_env
+
+    env = parallel_env("paper", normalize=True, obs_unit=obs_unit)
+    si = parallel_env("paper")
+    feature = TrackingError(env.params, "output", env.scaling)
+    obs, _ = env.reset(seed=0)
+    raw, _ = si.reset(seed=0)
+    e, e_si = [], []
+    while env.agents:
+        e.append(float(feature(obs["robot_0"][None])[0, -1]))
+        y = raw["robot_0"].astype(float)
+        e_si.append(y[1] - float(np.asarray(env.params.V2).ravel()[0]) * y[2])  # x - V2 w1 [m]
+        zero = {a: np.zeros(1, np.float32) for a in env.agents}
+        obs, raw = env.step(zero)[0], si.step(zero)[0]
+    assert np.sqrt(np.mean(np.square(e))) == pytest.approx(1.0, rel=1e-5)
+    unit = np.sqrt(np.mean(np.square(e_si)))
+    np.testing.assert_allclose(np.array(e) * unit, e_si, rtol=1e-5, atol=1e-7)  # float32 inputs of ~0.2 m
