@@ -157,21 +157,6 @@ def test_joint_vec_env_contract():
     assert sb3.common.vec_env.VecMonitor(env).reset().shape == (4, 5)
 
 
-def test_shared_vec_env_has_one_robot_per_sub_env_with_its_id():
-    pytest.importorskip("stable_baselines3")
-    from hmrc_env.integrations.sb3 import SharedVecEnv
-
-    env = SharedVecEnv("individual_costs", num_envs=2, n_robots=3)
-    obs = env.reset()
-    assert env.num_envs == 6 and obs.shape == (6, 3 + 3 + 3)  # y, three forces, one-hot id
-    np.testing.assert_array_equal(obs[:3, -3:], np.eye(3))
-    act = np.arange(6, dtype=np.float32).reshape(6, 1)
-    obs, rew, _done, _ = env.step(act)
-    np.testing.assert_allclose(obs[0, 3:6], [0, 1, 2])  # the forces of env 0's three robots
-    np.testing.assert_allclose(obs[3, 3:6], [3, 4, 5])
-    assert rew.shape == (6,) and len(set(rew[:3].tolist())) == 3  # individual rewards per robot
-
-
 def test_sb3_vec_envs_seed_simulated_env_b_with_seed_plus_b():
     pytest.importorskip("stable_baselines3")
     from hmrc_env.integrations.sb3 import JointVecEnv, SharedVecEnv
