@@ -398,7 +398,7 @@ class HMRCParallelEnv(ParallelEnv):
             return {a: episode.copy() for a in self.agents}
         sim, N, d = self.simulator, self.params.n_robots, self.params.dim
         l1, xd, xd1 = quantities.reshape(3, 1, d).repeat(N, axis=1)
-        forces = sim.u_prev[0].astype(np.float32).reshape(N, d)
+        forces = sim.u_prev_one.astype(np.float32).reshape(N, d)
         base = self._info_template.copy()  # force_clipped is False in it
         base["cost_position"], base["cost_velocity"] = c_pos, c_vel
         team = not isinstance(cost, list)

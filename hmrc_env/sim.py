@@ -265,8 +265,11 @@ class Simulator:
         self._INFO_one = self._INFO[self._sys[0, 0]] if one else None
         self._xt2 = np.tile(params.x_target, 2)
         self._info_off = np.r_[np.zeros(lay.dim), self._xt2]  # info rows are from the target
-        # step_one's 1-D views of env 0's [z; u_prev], z and u_prev (fixed: XT is never reallocated)
-        self._x1, self._z1, self._uc1 = self.XT[:, 0], self.XT[:n, 0], self.XT[n:, 0]
+        # step_one's 1-D views of env 0's [z; u_prev] and z (fixed: XT is never reallocated)
+        self._x1, self._z1 = self.XT[:, 0], self.XT[:n, 0]
+        #: Env 0's forces of the last step ``(n_u,)`` [N], a fixed view (``u_prev[0]``; not to be written
+        #: to), without building the transposed view at each read: the ``ParallelEnv``'s infos read it.
+        self.u_prev_one = self.XT[n:, 0]
         self._obs_rows = np.r_[np.arange(2 * lay.dim), np.arange(n)[lay.w1], np.arange(n, n + m)]
         self.k = np.zeros(B, dtype=np.int64)
         # Sensor noise, drawn NOISE_CHUNK rows at a time from each env's generator (the same stream
@@ -502,7 +505,7 @@ class Simulator:
         operations on the same tables as :meth:`step`, in fewer NumPy calls (each one costs more than
         its arithmetic at this size): the outputs are bit-identical to :meth:`step`'s."""
         p, n, R, k = self.params, self._n, self._cost_end, self.k
-        uc = self._uc1
+        uc = self.u_prev_one
         # Saturation as np.clip computes it (max, then min); np.clip's Python wrapper would cost more
         # than the arithmetic on these few entries.
         np.minimum(np.maximum(u, -p.force_limit, out=uc), p.force_limit, out=uc)
