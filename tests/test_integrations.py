@@ -285,6 +285,42 @@ def test_benchmarl_configs_refuse_unknown_fields_and_the_cli_refuses_bad_budgets
     assert e.value.code == 2 and "--frames 0 is invalid" in capsys.readouterr().err
 
 
+def test_benchmarl_cli_passes_algorithm_and_experiment_options_and_refuses_bad_ones(capsys, monkeypatch):
+    need("benchmarl")
+    import hmrc_env.integrations.benchmarl as hb
+
+    built = {}
+
+    class BuiltError(Exception):
+        pass
+
+    def capture(algorithm, scenario, **kw):  # stops main before training
+        built.update(kw, algorithm=algorithm)
+        raise BuiltError
+
+    monkeypatch.setattr(hb, "experiment", capture)
+    argv = ["--algorithm", "ippo", "--algorithm-option", "entropy_coef=3e-4", "--algorithm-option",
+            "use_tanh_normal=False", "--experiment-option", "lr=2", "--experiment-option", "gamma=0.95"]  # fmt: skip
+    with pytest.raises(BuiltError):
+        hb.main(argv)
+    assert built["algorithm"] == "ippo"
+    assert built["algorithm_overrides"] == {"entropy_coef": 3e-4, "use_tanh_normal": False}
+    assert built["lr"] == 2.0 and isinstance(built["lr"], float) and built["gamma"] == 0.95
+    cfg = hb.algorithm_config("ippo", **built["algorithm_overrides"])
+    assert (cfg.entropy_coef, cfg.use_tanh_normal) == (3e-4, False)
+    for option, message in [
+        ("--algorithm-option=entropy_coef", "'entropy_coef' is invalid: expected FIELD=VALUE"),
+        ("--algorithm-option=lr=1e-4", "'lr=1e-4' is invalid: MappoConfig has no field 'lr'"),
+        ("--algorithm-option=use_tanh_normal=1", "expected type bool, like True"),
+        ("--experiment-option=lr=fast", "'lr=fast' is invalid: expected type float, like 5e-05"),
+        ("--experiment-option=on_policy_minibatch_size=1.5", "expected type int, like 400"),
+    ]:
+        with pytest.raises(SystemExit) as e:
+            hb.main([option])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and message in err and "Traceback" not in err
+
+
 def test_the_docs_benchmarl_python_example_runs_without_wandb(tmp_path, monkeypatch):
     """docs/integrations.md's BenchMARL example, as written but for a smaller budget."""
     need("benchmarl")

@@ -38,6 +38,7 @@ What is logged about J/J* (:class:`JRatioCallback` and :meth:`HMRCTaskClass.log_
 from __future__ import annotations
 
 import argparse
+import ast
 import copy
 import dataclasses
 import json
@@ -309,6 +310,35 @@ def _replace(config: Any, overrides: dict[str, Any], what: str) -> Any:
     return dataclasses.replace(config, **overrides)
 
 
+def _parse_options(items: list[str], config: Any, option: str) -> dict[str, Any]:
+    """``FIELD=VALUE`` strings as overrides of the dataclass ``config``: each value a Python literal
+    (a bare word is a string) of the type of the field's current value (an int for a float)."""
+    fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"{option} {item!r} is invalid: expected FIELD=VALUE")
+        if name not in fields:
+            raise ValueError(f"{option} {item!r} is invalid: {type(config).__name__} has no field {name!r}")
+        try:
+            value = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            value = text
+        current = fields[name]
+        if isinstance(current, bool) or isinstance(value, bool):
+            ok = isinstance(value, bool) and isinstance(current, bool)
+        elif isinstance(current, float):
+            ok = isinstance(value, (int, float))
+            value = float(value) if ok else value
+        else:
+            ok = current is None or isinstance(value, type(current))
+        if not ok:
+            raise ValueError(f"{option} {item!r} is invalid: expected type {type(current).__name__}, like {current!r}")
+        out[name] = value
+    return out
+
+
 def experiment(
     algorithm: str = "mappo",
     scenario: str = "paper",
@@ -359,6 +389,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reward-unit", choices=["step", "episode"], default=None, help="the env's reward_unit")
     ap.add_argument("--folder", default=".", help="BenchMARL's save folder (default: the current directory)")
     ap.add_argument("--tensorboard", action="store_true", help="log to TensorBoard too (beside the CSV)")
+    ap.add_argument(
+        "--algorithm-option",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a field of the algorithm's config, after HMRC's (e.g. entropy_coef=1e-4); repeatable",
+    )
+    ap.add_argument(
+        "--experiment-option",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a field of BenchMARL's ExperimentConfig (e.g. lr=1e-4); repeatable",
+    )
     args = ap.parse_args(argv)
     if args.frames < 1:
         ap.error(f"--frames {args.frames} is invalid: expected a positive number of frames")
@@ -366,6 +410,17 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--eval-every {args.eval_every} is invalid: expected a positive number of frames")
     if not algorithm_config_registry[args.algorithm].supports_continuous_actions():
         ap.error(f"--algorithm {args.algorithm} needs discrete actions; HMRC's are continuous")
+    from benchmarl.experiment import ExperimentConfig
+
+    try:
+        algorithm_overrides = _parse_options(
+            args.algorithm_option, algorithm_config(args.algorithm), "--algorithm-option"
+        )
+        experiment_options = _parse_options(
+            args.experiment_option, ExperimentConfig.get_from_yaml(), "--experiment-option"
+        )
+    except (TypeError, ValueError) as e:
+        ap.error(str(e))
     frames_per_batch = min(6_000, args.frames)  # BenchMARL's default batch, or the whole run
     overrides: dict[str, Any] = {
         "max_n_frames": args.frames,
@@ -376,6 +431,7 @@ def main(argv: list[str] | None = None) -> int:
         "evaluation_interval": max(frames_per_batch, args.eval_every // frames_per_batch * frames_per_batch),
         "loggers": ["csv", "tensorboard"] if args.tensorboard else ["csv"],
         "save_folder": args.folder,
+        **experiment_options,
     }
     task: dict[str, Any] = {} if args.env_defaults else dict(TASK_CONFIG)
     if args.normalize:
@@ -384,7 +440,9 @@ def main(argv: list[str] | None = None) -> int:
         task["max_cycles"] = args.max_cycles
     if args.reward_unit is not None:
         task["reward_unit"] = args.reward_unit
-    exp = experiment(args.algorithm, args.scenario, seed=args.seed, task=task, **overrides)
+    exp = experiment(
+        args.algorithm, args.scenario, seed=args.seed, task=task, algorithm_overrides=algorithm_overrides, **overrides
+    )
     exp.run()
     ratios = evaluate_policy(exp.task, exp.policy, seed=args.seed)
     print(
