@@ -285,6 +285,27 @@ def test_benchmarl_configs_refuse_unknown_fields_and_the_cli_refuses_bad_budgets
     assert e.value.code == 2 and "--frames 0 is invalid" in capsys.readouterr().err
 
 
+def test_benchmarl_hmrc_algorithm_configs_reach_the_experiments_loss_and_optimizers(tmp_path):
+    """HMRC's MAPPO entropy bonus and learning rate replace BenchMARL's defaults (0 and 5e-5) in the
+    built Experiment's PPO loss and Adam optimizers; a caller's overrides still win."""
+    need("benchmarl")
+    from benchmarl.algorithms import MappoConfig
+    from benchmarl.experiment import ExperimentConfig
+
+    import hmrc_env.integrations.benchmarl as hb
+
+    mappo, lr = hb.ALGORITHM_CONFIGS["mappo"], hb.ALGORITHM_EXPERIMENT_CONFIGS["mappo"]["lr"]
+    assert mappo["entropy_coef"] != MappoConfig.get_from_yaml().entropy_coef == 0
+    assert lr != ExperimentConfig.get_from_yaml().lr
+    assert hb.experiment_config().lr == ExperimentConfig.get_from_yaml().lr  # no algorithm: BenchMARL's
+    assert hb.experiment_config(algorithm="mappo").lr == lr and hb.experiment_config(algorithm="mappo", lr=1.0).lr == 1
+    assert hb.algorithm_config("mappo", entropy_coef=0.5).entropy_coef == 0.5
+    exp = _small(tmp_path)  # built, not run
+    loss, optimizers = exp.losses["robot"], exp.optimizers["robot"]
+    assert float(loss.entropy_coeff) == pytest.approx(mappo["entropy_coef"], rel=1e-6)  # a float32 buffer
+    assert {g["lr"] for opt in optimizers.values() for g in opt.param_groups} == {lr}
+
+
 def test_benchmarl_cli_passes_algorithm_and_experiment_options_and_refuses_bad_ones(capsys, monkeypatch):
     need("benchmarl")
     import hmrc_env.integrations.benchmarl as hb
@@ -312,7 +333,7 @@ def test_benchmarl_cli_passes_algorithm_and_experiment_options_and_refuses_bad_o
         ("--algorithm-option=entropy_coef", "'entropy_coef' is invalid: expected FIELD=VALUE"),
         ("--algorithm-option=lr=1e-4", "'lr=1e-4' is invalid: MappoConfig has no field 'lr'"),
         ("--algorithm-option=use_tanh_normal=1", "expected type bool, like True"),
-        ("--experiment-option=lr=fast", "'lr=fast' is invalid: expected type float, like 5e-05"),
+        ("--experiment-option=lr=fast", "'lr=fast' is invalid: expected type float, like 0.00015"),
         ("--experiment-option=on_policy_minibatch_size=1.5", "expected type int, like 400"),
     ]:
         with pytest.raises(SystemExit) as e:

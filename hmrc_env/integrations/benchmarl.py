@@ -10,9 +10,10 @@ TorchRL's ``PettingZooWrapper`` over one ``ParallelEnv`` per episode (BenchMARL 
 HMRC's configurations, BenchMARL's defaults with HMRC's overrides (Python, so they ship with the
 package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normalize``,
 ``force_scale="team_split"``, ``agent_obs="own"``, and ``reward_unit="episode"`` for the critic),
-:data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames) and
-:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac``; :func:`experiment` builds a
-BenchMARL ``Experiment`` from them::
+:data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames),
+:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac`` (an entropy bonus) and
+:data:`ALGORITHM_EXPERIMENT_CONFIGS` (their learning rates); :func:`experiment` builds a BenchMARL
+``Experiment`` from them::
 
     from hmrc_env.integrations.benchmarl import experiment
 
@@ -62,6 +63,7 @@ from hmrc_env.scenarios import scenario_names
 
 __all__ = [
     "ALGORITHM_CONFIGS",
+    "ALGORITHM_EXPERIMENT_CONFIGS",
     "EXPERIMENT_CONFIG",
     "TASK_CONFIG",
     "HMRCTask",
@@ -99,9 +101,22 @@ EXPERIMENT_CONFIG: dict[str, Any] = {
     "create_json": True,  # the marl-eval JSON, with J_ratio (JRatioCallback)
 }
 
-#: HMRC's overrides of BenchMARL's algorithm configs: none, BenchMARL's defaults on HMRC's task and
-#: experiment configs.
-ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {"mappo": {}, "ippo": {}, "masac": {}}
+#: HMRC's overrides of BenchMARL's algorithm configs (docs/integrations.md, "MAPPO's levers": one
+#: seed each, ``paper``, 300k frames). BenchMARL neither normalises advantages nor adds an entropy
+#: bonus by default (``entropy_coef: 0.0``); the per-step advantages are O(1e-2) in J* units.
+ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {
+    # with MAPPO_LR: best 1.140 J* (1.211 without), final 1.153 (1.35): no slow decline after the best
+    "mappo": {"entropy_coef": 3e-4},
+    "ippo": {},
+    "masac": {},
+}
+
+#: HMRC's per-algorithm overrides of :data:`EXPERIMENT_CONFIG` (the learning rate is an experiment field
+#: in BenchMARL, shared by the actor and the critic), applied by :func:`experiment`.
+ALGORITHM_EXPERIMENT_CONFIGS: dict[str, dict[str, Any]] = {
+    # BenchMARL's 5e-5, tripled: MAPPO reaches 1.217 J* after 48k frames instead of 120k (with entropy_coef)
+    "mappo": {"lr": 1.5e-4},
+}
 
 
 # Config keys that are not HMRCParams fields: the env's keyword-only arguments, and the task's own.
@@ -283,12 +298,14 @@ class JRatioCallback(Callback):
             json.dump(writer.data, f, indent=4)
 
 
-def experiment_config(**overrides: Any):
-    """BenchMARL's default ``ExperimentConfig`` with :data:`EXPERIMENT_CONFIG`, then ``overrides``
+def experiment_config(*, algorithm: str | None = None, **overrides: Any):
+    """BenchMARL's default ``ExperimentConfig`` with :data:`EXPERIMENT_CONFIG`, then HMRC's for
+    ``algorithm`` (:data:`ALGORITHM_EXPERIMENT_CONFIGS`; none for ``None``), then ``overrides``
     (any of its fields, e.g. ``max_n_frames=12_000``, ``loggers=["csv", "tensorboard"]``)."""
     from benchmarl.experiment import ExperimentConfig
 
-    return _replace(ExperimentConfig.get_from_yaml(), {**EXPERIMENT_CONFIG, **overrides}, "ExperimentConfig")
+    hmrc = {**EXPERIMENT_CONFIG, **ALGORITHM_EXPERIMENT_CONFIGS.get(algorithm or "", {})}
+    return _replace(ExperimentConfig.get_from_yaml(), {**hmrc, **overrides}, "ExperimentConfig")
 
 
 def algorithm_config(name: str, **overrides: Any):
@@ -350,7 +367,7 @@ def experiment(
 ):
     """A BenchMARL ``Experiment`` of ``algorithm`` on ``scenario`` with HMRC's configs: the task's
     config ``task`` (default :data:`TASK_CONFIG`; ``{}`` for the env's defaults),
-    :func:`algorithm_config`, :func:`experiment_config`
+    :func:`algorithm_config` (``algorithm_overrides``), :func:`experiment_config` for ``algorithm``
     (``experiment_overrides``), BenchMARL's default MLP for the policy and the critic, and
     :class:`JRatioCallback`."""
     from benchmarl.experiment import Experiment
@@ -363,7 +380,7 @@ def experiment(
         algorithm_config(algorithm, **(algorithm_overrides or {})),
         MlpConfig.get_from_yaml(),
         seed=seed,
-        config=experiment_config(**experiment_overrides),
+        config=experiment_config(algorithm=algorithm, **experiment_overrides),
         critic_model_config=MlpConfig.get_from_yaml(),
         callbacks=[JRatioCallback()],
     )
@@ -410,14 +427,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--eval-every {args.eval_every} is invalid: expected a positive number of frames")
     if not algorithm_config_registry[args.algorithm].supports_continuous_actions():
         ap.error(f"--algorithm {args.algorithm} needs discrete actions; HMRC's are continuous")
-    from benchmarl.experiment import ExperimentConfig
-
     try:
         algorithm_overrides = _parse_options(
             args.algorithm_option, algorithm_config(args.algorithm), "--algorithm-option"
         )
         experiment_options = _parse_options(
-            args.experiment_option, ExperimentConfig.get_from_yaml(), "--experiment-option"
+            args.experiment_option, experiment_config(algorithm=args.algorithm), "--experiment-option"
         )
     except (TypeError, ValueError) as e:
         ap.error(str(e))
