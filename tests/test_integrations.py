@@ -286,24 +286,27 @@ def test_benchmarl_configs_refuse_unknown_fields_and_the_cli_refuses_bad_budgets
 
 
 def test_benchmarl_hmrc_algorithm_configs_reach_the_experiments_loss_and_optimizers(tmp_path):
-    """HMRC's MAPPO entropy bonus and learning rate replace BenchMARL's defaults (0 and 5e-5) in the
-    built Experiment's PPO loss and Adam optimizers; a caller's overrides still win."""
+    """HMRC's MAPPO and IPPO entropy bonus and learning rate replace BenchMARL's defaults (0 and 5e-5)
+    in the built Experiment's PPO loss and Adam optimizers; a caller's overrides still win."""
     need("benchmarl")
-    from benchmarl.algorithms import MappoConfig
+    from benchmarl.algorithms import algorithm_config_registry
     from benchmarl.experiment import ExperimentConfig
 
     import hmrc_env.integrations.benchmarl as hb
 
-    mappo, lr = hb.ALGORITHM_CONFIGS["mappo"], hb.ALGORITHM_EXPERIMENT_CONFIGS["mappo"]["lr"]
-    assert mappo["entropy_coef"] != MappoConfig.get_from_yaml().entropy_coef == 0
-    assert lr != ExperimentConfig.get_from_yaml().lr
-    assert hb.experiment_config().lr == ExperimentConfig.get_from_yaml().lr  # no algorithm: BenchMARL's
-    assert hb.experiment_config(algorithm="mappo").lr == lr and hb.experiment_config(algorithm="mappo", lr=1.0).lr == 1
-    assert hb.algorithm_config("mappo", entropy_coef=0.5).entropy_coef == 0.5
-    exp = _small(tmp_path)  # built, not run
-    loss, optimizers = exp.losses["robot"], exp.optimizers["robot"]
-    assert float(loss.entropy_coeff) == pytest.approx(mappo["entropy_coef"], rel=1e-6)  # a float32 buffer
-    assert {g["lr"] for opt in optimizers.values() for g in opt.param_groups} == {lr}
+    default_lr = ExperimentConfig.get_from_yaml().lr
+    assert hb.experiment_config().lr == default_lr  # no algorithm: BenchMARL's
+    for name in ("mappo", "ippo"):
+        ours, lr = hb.ALGORITHM_CONFIGS[name], hb.ALGORITHM_EXPERIMENT_CONFIGS[name]["lr"]
+        assert ours["entropy_coef"] != algorithm_config_registry[name].get_from_yaml().entropy_coef == 0
+        assert lr != default_lr and hb.experiment_config(algorithm=name).lr == lr
+        assert hb.experiment_config(algorithm=name, lr=1.0).lr == 1.0
+        assert hb.algorithm_config(name, entropy_coef=0.5).entropy_coef == 0.5
+        (tmp_path / name).mkdir()
+        exp = _small(tmp_path / name, algorithm=name)  # built, not run
+        loss, optimizers = exp.losses["robot"], exp.optimizers["robot"]
+        assert float(loss.entropy_coeff) == pytest.approx(ours["entropy_coef"], rel=1e-6)  # a float32 buffer
+        assert {g["lr"] for opt in optimizers.values() for g in opt.param_groups} == {lr}
 
 
 def test_benchmarl_cli_passes_algorithm_and_experiment_options_and_refuses_bad_ones(capsys, monkeypatch):

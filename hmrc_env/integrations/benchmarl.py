@@ -105,17 +105,19 @@ EXPERIMENT_CONFIG: dict[str, Any] = {
 #: seed each, ``paper``, 300k frames). BenchMARL neither normalises advantages nor adds an entropy
 #: bonus by default (``entropy_coef: 0.0``); the per-step advantages are O(1e-2) in J* units.
 ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {
-    # with MAPPO_LR: best 1.140 J* (1.211 without), final 1.153 (1.35): no slow decline after the best
+    # with its lr below: best 1.140 J* (defaults: 1.211), final 1.153 (1.35): no decline after the best
     "mappo": {"entropy_coef": 3e-4},
-    "ippo": {},
+    # with its lr below: best 1.059 J*, final 1.065; BenchMARL's defaults collapse to a = (+1, +1), 5.5749
+    "ippo": {"entropy_coef": 3e-4},
     "masac": {},
 }
 
 #: HMRC's per-algorithm overrides of :data:`EXPERIMENT_CONFIG` (the learning rate is an experiment field
 #: in BenchMARL, shared by the actor and the critic), applied by :func:`experiment`.
 ALGORITHM_EXPERIMENT_CONFIGS: dict[str, dict[str, Any]] = {
-    # BenchMARL's 5e-5, tripled: MAPPO reaches 1.217 J* after 48k frames instead of 120k (with entropy_coef)
+    # BenchMARL's 5e-5, tripled (with entropy_coef): MAPPO's 1.22 J* after 48k frames instead of 120k
     "mappo": {"lr": 1.5e-4},
+    "ippo": {"lr": 1.5e-4},  # measured only together with IPPO's entropy_coef
 }
 
 
