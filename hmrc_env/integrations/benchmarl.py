@@ -11,7 +11,7 @@ HMRC's configurations, BenchMARL's defaults with HMRC's overrides (Python, so th
 package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normalize``,
 ``force_scale="team_split"``, ``agent_obs="own"``, and ``reward_unit="episode"`` for the critic),
 :data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames),
-:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac`` (an entropy bonus) and
+:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac`` (the PPOs' entropy bonus) and
 :data:`ALGORITHM_EXPERIMENT_CONFIGS` (their learning rates); :func:`experiment` builds a BenchMARL
 ``Experiment`` from them::
 
@@ -101,11 +101,12 @@ EXPERIMENT_CONFIG: dict[str, Any] = {
     "create_json": True,  # the marl-eval JSON, with J_ratio (JRatioCallback)
 }
 
-#: HMRC's overrides of BenchMARL's algorithm configs (docs/integrations.md, "MAPPO's levers": one
-#: seed each, ``paper``, 300k frames). BenchMARL neither normalises advantages nor adds an entropy
-#: bonus by default (``entropy_coef: 0.0``); the per-step advantages are O(1e-2) in J* units.
+#: HMRC's overrides of BenchMARL's algorithm configs (docs/integrations.md, "MAPPO's and IPPO's
+#: levers": ``paper``, 300k frames, seed 0 unless said). BenchMARL neither normalises advantages nor
+#: adds an entropy bonus by default (``entropy_coef: 0.0``); with ``reward_unit="episode"`` the
+#: per-step advantages are O(1e-2), so the bonus is sized against that.
 ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {
-    # with its lr below: best 1.140 J* (defaults: 1.211), final 1.153 (1.35): no decline after the best
+    # with its lr below: best 1.140 J* (defaults: 1.211), final 1.153 (1.35); seed 1: 1.118, 1.196 (1.396, 1.42)
     "mappo": {"entropy_coef": 3e-4},
     # with its lr below: best 1.059 J*, final 1.065; BenchMARL's defaults collapse to a = (+1, +1), 5.5749
     "ippo": {"entropy_coef": 3e-4},
