@@ -10,9 +10,10 @@ TorchRL's ``PettingZooWrapper`` over one ``ParallelEnv`` per episode (BenchMARL 
 HMRC's configurations, BenchMARL's defaults with HMRC's overrides (Python, so they ship with the
 package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normalize``,
 ``force_scale="team_split"``, ``agent_obs="own"``, and ``reward_unit="episode"`` for the critic),
-:data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames) and
-:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac``; :func:`experiment` builds a
-BenchMARL ``Experiment`` from them::
+:data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames),
+:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac`` (the PPOs' entropy bonus) and
+:data:`ALGORITHM_EXPERIMENT_CONFIGS` (their learning rates); :func:`experiment` builds a BenchMARL
+``Experiment`` from them::
 
     from hmrc_env.integrations.benchmarl import experiment
 
@@ -38,6 +39,7 @@ What is logged about J/J* (:class:`JRatioCallback` and :meth:`HMRCTaskClass.log_
 from __future__ import annotations
 
 import argparse
+import ast
 import copy
 import dataclasses
 import json
@@ -61,6 +63,7 @@ from hmrc_env.scenarios import scenario_names
 
 __all__ = [
     "ALGORITHM_CONFIGS",
+    "ALGORITHM_EXPERIMENT_CONFIGS",
     "EXPERIMENT_CONFIG",
     "TASK_CONFIG",
     "HMRCTask",
@@ -98,9 +101,25 @@ EXPERIMENT_CONFIG: dict[str, Any] = {
     "create_json": True,  # the marl-eval JSON, with J_ratio (JRatioCallback)
 }
 
-#: HMRC's overrides of BenchMARL's algorithm configs: none, BenchMARL's defaults on HMRC's task and
-#: experiment configs.
-ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {"mappo": {}, "ippo": {}, "masac": {}}
+#: HMRC's overrides of BenchMARL's algorithm configs (docs/integrations.md, "MAPPO's and IPPO's
+#: levers": ``paper``, 300k frames, seed 0 unless said). BenchMARL neither normalises advantages nor
+#: adds an entropy bonus by default (``entropy_coef: 0.0``); with ``reward_unit="episode"`` the
+#: per-step advantages are O(1e-2), so the bonus is sized against that.
+ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {
+    # with its lr below: best 1.140 J* (defaults: 1.211), final 1.153 (1.35); seed 1: 1.118, 1.196 (1.396, 1.42)
+    "mappo": {"entropy_coef": 3e-4},
+    # with its lr below: best 1.059 J*, final 1.065; BenchMARL's defaults collapse to a = (+1, +1), 5.5749
+    "ippo": {"entropy_coef": 3e-4},
+    "masac": {},
+}
+
+#: HMRC's per-algorithm overrides of :data:`EXPERIMENT_CONFIG` (the learning rate is an experiment field
+#: in BenchMARL, shared by the actor and the critic), applied by :func:`experiment`.
+ALGORITHM_EXPERIMENT_CONFIGS: dict[str, dict[str, Any]] = {
+    # BenchMARL's 5e-5, tripled (with entropy_coef): MAPPO's 1.22 J* after 48k frames instead of 120k
+    "mappo": {"lr": 1.5e-4},
+    "ippo": {"lr": 1.5e-4},  # measured only together with IPPO's entropy_coef
+}
 
 
 # Config keys that are not HMRCParams fields: the env's keyword-only arguments, and the task's own.
@@ -282,12 +301,14 @@ class JRatioCallback(Callback):
             json.dump(writer.data, f, indent=4)
 
 
-def experiment_config(**overrides: Any):
-    """BenchMARL's default ``ExperimentConfig`` with :data:`EXPERIMENT_CONFIG`, then ``overrides``
+def experiment_config(*, algorithm: str | None = None, **overrides: Any):
+    """BenchMARL's default ``ExperimentConfig`` with :data:`EXPERIMENT_CONFIG`, then HMRC's for
+    ``algorithm`` (:data:`ALGORITHM_EXPERIMENT_CONFIGS`; none for ``None``), then ``overrides``
     (any of its fields, e.g. ``max_n_frames=12_000``, ``loggers=["csv", "tensorboard"]``)."""
     from benchmarl.experiment import ExperimentConfig
 
-    return _replace(ExperimentConfig.get_from_yaml(), {**EXPERIMENT_CONFIG, **overrides}, "ExperimentConfig")
+    hmrc = {**EXPERIMENT_CONFIG, **ALGORITHM_EXPERIMENT_CONFIGS.get(algorithm or "", {})}
+    return _replace(ExperimentConfig.get_from_yaml(), {**hmrc, **overrides}, "ExperimentConfig")
 
 
 def algorithm_config(name: str, **overrides: Any):
@@ -309,6 +330,35 @@ def _replace(config: Any, overrides: dict[str, Any], what: str) -> Any:
     return dataclasses.replace(config, **overrides)
 
 
+def _parse_options(items: list[str], config: Any, option: str) -> dict[str, Any]:
+    """``FIELD=VALUE`` strings as overrides of the dataclass ``config``: each value a Python literal
+    (a bare word is a string) of the type of the field's current value (an int for a float)."""
+    fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name:
+            raise ValueError(f"{option} {item!r} is invalid: expected FIELD=VALUE")
+        if name not in fields:
+            raise ValueError(f"{option} {item!r} is invalid: {type(config).__name__} has no field {name!r}")
+        try:
+            value = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            value = text
+        current = fields[name]
+        if isinstance(current, bool) or isinstance(value, bool):
+            ok = isinstance(value, bool) and isinstance(current, bool)
+        elif isinstance(current, float):
+            ok = isinstance(value, (int, float))
+            value = float(value) if ok else value
+        else:
+            ok = current is None or isinstance(value, type(current))
+        if not ok:
+            raise ValueError(f"{option} {item!r} is invalid: expected type {type(current).__name__}, like {current!r}")
+        out[name] = value
+    return out
+
+
 def experiment(
     algorithm: str = "mappo",
     scenario: str = "paper",
@@ -320,7 +370,7 @@ def experiment(
 ):
     """A BenchMARL ``Experiment`` of ``algorithm`` on ``scenario`` with HMRC's configs: the task's
     config ``task`` (default :data:`TASK_CONFIG`; ``{}`` for the env's defaults),
-    :func:`algorithm_config`, :func:`experiment_config`
+    :func:`algorithm_config` (``algorithm_overrides``), :func:`experiment_config` for ``algorithm``
     (``experiment_overrides``), BenchMARL's default MLP for the policy and the critic, and
     :class:`JRatioCallback`."""
     from benchmarl.experiment import Experiment
@@ -333,7 +383,7 @@ def experiment(
         algorithm_config(algorithm, **(algorithm_overrides or {})),
         MlpConfig.get_from_yaml(),
         seed=seed,
-        config=experiment_config(**experiment_overrides),
+        config=experiment_config(algorithm=algorithm, **experiment_overrides),
         critic_model_config=MlpConfig.get_from_yaml(),
         callbacks=[JRatioCallback()],
     )
@@ -359,6 +409,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reward-unit", choices=["step", "episode"], default=None, help="the env's reward_unit")
     ap.add_argument("--folder", default=".", help="BenchMARL's save folder (default: the current directory)")
     ap.add_argument("--tensorboard", action="store_true", help="log to TensorBoard too (beside the CSV)")
+    ap.add_argument(
+        "--algorithm-option",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a field of the algorithm's config, after HMRC's (e.g. entropy_coef=1e-4); repeatable",
+    )
+    ap.add_argument(
+        "--experiment-option",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a field of BenchMARL's ExperimentConfig (e.g. lr=1e-4); repeatable",
+    )
     args = ap.parse_args(argv)
     if args.frames < 1:
         ap.error(f"--frames {args.frames} is invalid: expected a positive number of frames")
@@ -366,6 +430,15 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--eval-every {args.eval_every} is invalid: expected a positive number of frames")
     if not algorithm_config_registry[args.algorithm].supports_continuous_actions():
         ap.error(f"--algorithm {args.algorithm} needs discrete actions; HMRC's are continuous")
+    try:
+        algorithm_overrides = _parse_options(
+            args.algorithm_option, algorithm_config(args.algorithm), "--algorithm-option"
+        )
+        experiment_options = _parse_options(
+            args.experiment_option, experiment_config(algorithm=args.algorithm), "--experiment-option"
+        )
+    except (TypeError, ValueError) as e:
+        ap.error(str(e))
     frames_per_batch = min(6_000, args.frames)  # BenchMARL's default batch, or the whole run
     overrides: dict[str, Any] = {
         "max_n_frames": args.frames,
@@ -376,6 +449,7 @@ def main(argv: list[str] | None = None) -> int:
         "evaluation_interval": max(frames_per_batch, args.eval_every // frames_per_batch * frames_per_batch),
         "loggers": ["csv", "tensorboard"] if args.tensorboard else ["csv"],
         "save_folder": args.folder,
+        **experiment_options,
     }
     task: dict[str, Any] = {} if args.env_defaults else dict(TASK_CONFIG)
     if args.normalize:
@@ -384,7 +458,9 @@ def main(argv: list[str] | None = None) -> int:
         task["max_cycles"] = args.max_cycles
     if args.reward_unit is not None:
         task["reward_unit"] = args.reward_unit
-    exp = experiment(args.algorithm, args.scenario, seed=args.seed, task=task, **overrides)
+    exp = experiment(
+        args.algorithm, args.scenario, seed=args.seed, task=task, algorithm_overrides=algorithm_overrides, **overrides
+    )
     exp.run()
     ratios = evaluate_policy(exp.task, exp.policy, seed=args.seed)
     print(
