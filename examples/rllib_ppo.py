@@ -1,20 +1,29 @@
 """Train RLlib's PPO (its defaults) on one HMRC scenario and print the deterministic policy's J/J*.
 
     pip install -e ".[rllib]"
-    python examples/rllib_ppo.py --scenario paper --iterations 10 [--independent] [--normalize]
+    python examples/rllib_ppo.py --scenario paper --iterations 10 [--independent] [--normalize | --marl-options]
+        [--csv curve.csv]
 
 The configuration is :func:`hmrc_env.integrations.rllib.ppo_config`: one policy shared by the
 robots (``--independent``: one per robot), one local env runner, and the deterministic policy's
-J/J* in every result.
+J/J* in every result. ``--marl-options`` runs the env with
+:data:`hmrc_env.integrations.MARL_ENV_OPTIONS` (those of HMRC's BenchMARL task). Each iteration prints
+one line (env steps, the deterministic and the training policy's J/J*), also written to ``--csv``.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
+import math
 import sys
+import time
 
+from hmrc_env.integrations import MARL_ENV_OPTIONS
 from hmrc_env.integrations.rllib import evaluate, ppo_config
 from hmrc_env.scenarios import scenario_names
+
+FIELDS = ("iteration", "env_steps", "eval_J_ratio", "train_J_ratio", "wall_s")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,20 +32,45 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenario", default="paper", choices=scenario_names())
     ap.add_argument("--iterations", type=int, default=10, help="algo.train() calls (4000 env steps each)")
     ap.add_argument("--independent", action="store_true", help="one policy per robot (default: shared)")
-    ap.add_argument("--normalize", action="store_true", help="the env's learner-friendly units")
+    units = ap.add_mutually_exclusive_group()
+    units.add_argument("--normalize", action="store_true", help="the env's learner-friendly units")
+    units.add_argument(
+        "--marl-options", action="store_true", help="the env options of HMRC's BenchMARL task (MARL_ENV_OPTIONS)"
+    )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--csv", default=None, metavar="PATH", help="write the per-iteration curve to this CSV")
     args = ap.parse_args(argv)
     if args.iterations < 1:
         ap.error(f"--iterations {args.iterations} is invalid: expected a positive integer")
-    config = ppo_config(args.scenario, shared=not args.independent, normalize=args.normalize).debugging(seed=args.seed)
+    env_options = dict(MARL_ENV_OPTIONS) if args.marl_options else {"normalize": args.normalize}
+    config = ppo_config(args.scenario, shared=not args.independent, **env_options).debugging(seed=args.seed)
     algo = config.build_algo()
-    for _ in range(args.iterations):
+    rows, start = [], time.perf_counter()
+    for it in range(1, args.iterations + 1):
         result = algo.train()
-    steps = result["num_env_steps_sampled_lifetime"]
+        row = {
+            "iteration": it,
+            "env_steps": result["num_env_steps_sampled_lifetime"],
+            "eval_J_ratio": result.get("evaluation", {}).get("env_runners", {}).get("J_ratio", math.nan),
+            "train_J_ratio": result["env_runners"].get("J_ratio", math.nan),
+            "wall_s": round(time.perf_counter() - start, 1),
+        }
+        rows.append(row)
+        print(
+            f"iteration {it}, {row['env_steps']} env steps: J/J* {row['eval_J_ratio']:.4f} (deterministic), "
+            f"{row['train_J_ratio']:.4f} (training episodes), {row['wall_s']} s",
+            flush=True,
+        )
+        if args.csv:
+            with open(args.csv, "w", newline="") as f:
+                writer = csv.DictWriter(f, FIELDS)
+                writer.writeheader()
+                writer.writerows(rows)
     ratio = evaluate(algo, config, seed=args.seed)
     algo.stop()
     kind = "independent" if args.independent else "shared"
-    print(f"rllib ppo ({kind}) on {args.scenario} (normalize={args.normalize}), {steps} env steps: J/J* = {ratio:.4f}")
+    steps = rows[-1]["env_steps"]
+    print(f"rllib ppo ({kind}) on {args.scenario} ({env_options}), {steps} env steps: J/J* = {ratio:.4f}")
     return 0
 
 

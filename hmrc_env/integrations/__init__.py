@@ -8,3 +8,13 @@
 
 Each needs its framework (an extra of the package); importing this package loads none of them.
 """
+
+from types import MappingProxyType
+
+#: The env options for multi-agent learners whose robots share one policy (any ``parallel_env``
+#: keyword): learner units, forces scaled as the team optimum splits them (so one shared action can
+#: be optimal), each robot's own view, and rewards in units of J* per episode (a critic's targets of
+#: order one). BenchMARL's ``TASK_CONFIG`` and the RLlib example's ``--marl-options`` use them.
+MARL_ENV_OPTIONS = MappingProxyType(
+    {"normalize": True, "force_scale": "team_split", "agent_obs": "own", "reward_unit": "episode"}
+)

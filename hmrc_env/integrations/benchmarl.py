@@ -56,6 +56,7 @@ from tensordict import TensorDictBase
 from torchrl.data import Composite
 from torchrl.envs import EnvBase, PettingZooWrapper
 
+from hmrc_env.integrations import MARL_ENV_OPTIONS
 from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
 from hmrc_env.options import EnvOptions, env_params
 from hmrc_env.parallel import HMRCParallelEnv
@@ -75,19 +76,13 @@ __all__ = [
     "main",
 ]
 
-#: HMRC's task options (any ``parallel_env`` keyword, and ``batched``). With them one action shared
+#: HMRC's task options: :data:`~hmrc_env.integrations.MARL_ENV_OPTIONS` and ``batched``. With them one action shared
 #: by the robots can be optimal and each robot sees its own view (``hmrc_env.shared_policy``:
 #: BenchMARL's shared policy is capped at 1.1305 J* on ``paper`` with the default force scales, at
 #: 1.0000 with ``team_split``), and rewards are in units of J* (``reward_unit="episode"``: the
 #: return is -J/J*), so that BenchMARL's critic, which normalises nothing, sees O(1) targets
 #: (docs/integrations.md, the MAPPO diagnosis).
-TASK_CONFIG: dict[str, Any] = {
-    "normalize": True,
-    "force_scale": "team_split",
-    "agent_obs": "own",
-    "reward_unit": "episode",
-    "batched": True,
-}
+TASK_CONFIG: dict[str, Any] = {**MARL_ENV_OPTIONS, "batched": True}
 
 #: HMRC's overrides of BenchMARL's ``base_experiment.yaml``; every other field keeps its default.
 EXPERIMENT_CONFIG: dict[str, Any] = {
