@@ -386,17 +386,21 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
     check_multiagent_environments(make_env({"scenario": "spatial", "max_cycles": 30, "normalize": True}))
     for shared in (True, False):
         config = ppo_config("paper", shared=shared, max_cycles=30, normalize=True).training(
-            train_batch_size_per_learner=60, minibatch_size=30, num_epochs=1
+            train_batch_size_per_learner=60, minibatch_size=30, num_epochs=4, lr=3e-4
         )
         algo = config.build_algo()
         try:
-            result = algo.train()
-            assert result["num_env_steps_sampled_lifetime"] >= 60
-            assert result["env_runners"]["J_ratio"] > 0
+            dets = []
+            for _ in range(3):
+                result = algo.train()
+                assert result["env_runners"]["J_ratio"] > 0
+                # RLlib's own evaluation is the deterministic policy of this iteration (not a moving
+                # average of earlier ones): the same J/J* as evaluate()'s episode
+                dets.append(result["evaluation"]["env_runners"]["J_ratio"])
+                assert dets[-1] == pytest.approx(evaluate(algo, config), rel=1e-4)
+            assert result["num_env_steps_sampled_lifetime"] >= 180
+            assert max(dets) - min(dets) > 1e-3  # the policy moved, so the check above could fail
             assert sorted(algo.config.policies) == (["shared"] if shared else ["robot_0", "robot_1"])
-            # RLlib's own evaluation is the deterministic policy: the same J/J* as evaluate()'s episode
-            det = result["evaluation"]["env_runners"]["J_ratio"]
-            assert det == pytest.approx(evaluate(algo, config), rel=1e-4)
         finally:
             algo.stop()
 

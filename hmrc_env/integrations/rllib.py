@@ -44,13 +44,16 @@ def make_env(env_config: dict[str, Any]) -> ParallelPettingZooEnv:
 
 
 class JRatioCallback(RLlibCallback):
-    """Logs ``J_ratio`` (the final info's ``J/J*``) of each ended episode as an env-runner metric."""
+    """Logs ``J_ratio`` (the final info's ``J/J*``) of each ended episode as an env-runner metric:
+    each result holds the mean over the episodes that ended in its iteration (RLlib's default
+    reduction, an exponential moving average with coefficient 0.01, would hold the first
+    iterations' value for a hundred iterations)."""
 
     def on_episode_end(self, *, episode, metrics_logger=None, **kwargs) -> None:
         infos = episode.get_infos(-1)
         ratios = [i["J_ratio"] for i in infos.values() if isinstance(i, dict) and "J_ratio" in i]
         if ratios and metrics_logger is not None:
-            metrics_logger.log_value("J_ratio", float(np.mean(ratios)))
+            metrics_logger.log_value("J_ratio", float(np.mean(ratios)), reduce="mean")
 
 
 def ppo_config(
