@@ -114,6 +114,12 @@ class Episodes:
         obs = self.sim.observe(np.empty((self.num_envs, self.sim.n_obs), np.float32))
         return obs if self.scaling is None else obs / self.scaling.obs
 
+    def state(self) -> np.ndarray:
+        """Every env's centralised state ``[z, u_prev]``, ``(B, n + n_u)`` float32, in the env's units
+        (divided by ``scaling.state`` with ``normalize``)."""
+        state = self.sim.state()
+        return state if self.scaling is None else state / self.scaling.state
+
     def observe_agents(self) -> np.ndarray:
         """Every robot's observation ``(B, N, n_agent_obs)`` float32: the ``ParallelEnv``'s, robot by
         robot (the common vector repeated, or each robot's own view with ``agent_obs="own"``)."""

@@ -114,7 +114,8 @@ class HMRCParallelEnv(ParallelEnv):
       second, positions and reference states by ``x_scale = max |x_start - x_target|`` (0.2 m on
       ``paper``), robot i's forces by ``s_i``. ``obs_unit="rms"``: each motion entry by its RMS
       along the nominal zero-force episode instead (``paper``: about 0.05), O(1) over the whole
-      episode rather than at its start (the SB3 baselines' choice);
+      episode rather than at its start (the SB3 baselines' choice). ``state()`` is divided by
+      ``env.scaling.state``, the same units for ``z`` and the forces (a centralised critic's input);
     * rewards are the exact negative cost in units of ``env.scaling.cost_unit = J* / n_steps``
       (the nominal episode's optimum's mean cost per step), so on a fixed-system scenario an
       episode's mean reward per step is exactly ``-J/J*``. ``reward_unit="episode"``: in units of
@@ -334,8 +335,10 @@ class HMRCParallelEnv(ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
-        """The centralised view: ``[z, every robot's previous force]`` (float32)."""
-        return self.simulator.state()[0]
+        """The centralised view: ``[z, every robot's previous force]`` (float32; with ``normalize``
+        divided by ``scaling.state``, in the units of the observation)."""
+        state = self.simulator.state()[0]
+        return state if self.scaling is None else state / self.scaling.state
 
     def render(self):
         if self.render_mode is None:

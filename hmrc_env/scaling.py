@@ -24,7 +24,8 @@ force cost of random unit-scale actions swamps the task. The normalised view cha
   0.2 m on ``paper``), robot i's forces by ``s_i``. ``obs_unit="rms"`` divides each motion entry
   by its RMS along the nominal zero-force episode instead (``paper``: 0.05 m for x, where most of
   an episode is spent near the target), which gives the learner O(1) inputs over the whole
-  episode, not only at its start;
+  episode, not only at its start. The centralised state ``[z, u_prev]`` (``state()``, a
+  critic's input) is divided by :attr:`Scaling.state`, in the same units;
 * rewards are the exact negative cost in units of ``cost_unit = J*_nominal / n_steps``, the
   optimum's mean cost per step of the nominal episode. On a fixed-system scenario an episode's
   mean reward per step is then exactly ``-J/J*``. ``reward_unit="episode"`` takes ``cost_unit =
@@ -118,11 +119,14 @@ class Scaling:
 
     ``force``: ``(N dim,)`` newtons per action unit of each entry of the joint action (robot i's
     ``s_i`` repeated ``dim`` times); ``obs``: ``(n_obs,)`` divisors of the SI observation;
-    ``cost_unit``: the cost of one reward unit (reward = -cost / cost_unit).
+    ``state``: ``(n + n_u,)`` divisors of the SI centralised state ``[z, u_prev]`` (the same units:
+    a critic given the state sees O(1) inputs too); ``cost_unit``: the cost of one reward unit
+    (reward = -cost / cost_unit).
     """
 
     force: np.ndarray
     obs: np.ndarray
+    state: np.ndarray
     cost_unit: float
 
     @classmethod
@@ -141,28 +145,36 @@ class Scaling:
         :data:`REWARD_UNITS`; ``obs_unit``: one of :data:`OBS_UNITS`."""
         s = np.repeat(_robot_scales(params, force_scale), params.dim)
         s.flags.writeable = False
-        L = model.layout(params)
-        x_scale = float(np.max(np.abs(np.asarray(params.x_start - params.x_target, float))))
-        if x_scale == 0:
-            x_scale = 1.0  # started on the target: keep SI positions
-        n_z = L.n if observation == "state" else L.n_y
-        obs = np.full(n_z + L.n_u, x_scale)
-        obs[L.vel] = x_scale / 1.0  # metres per second over the 1 s time unit
-        obs[n_z:] = s
         nominal = params if params.randomization is None else params.replace(randomization=None)
-        if obs_unit == "rms":
-            rms = zero_force_rms(nominal)
-            rms = rms if observation == "state" else rms[L.y_index]
-            obs[:n_z] = np.where(rms > 0, rms, obs[:n_z])  # an entry that never moves keeps its unit
-        obs = obs.astype(np.float32)
-        obs.flags.writeable = False
+        state = _divisors(nominal, "state", s, obs_unit)
+        obs = state if observation == "state" else _divisors(nominal, observation, s, obs_unit)
         ref = cached_reference(nominal)
-        return cls(s, obs, ref.J_star / (params.n_steps if reward_unit == "step" else 1))
+        return cls(s, obs, state, ref.J_star / (params.n_steps if reward_unit == "step" else 1))
 
     def forces(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(force * clip(a, -1, 1), |a| > 1)`` elementwise, for joint actions ``a`` of shape
         ``(N dim,)`` or ``(B, N dim)``."""
         return self.force * np.clip(a, -1.0, 1.0), np.abs(a) > 1.0
+
+
+def _divisors(nominal: HMRCParams, observation: str, s: np.ndarray, obs_unit: str) -> np.ndarray:
+    """The read-only float32 divisors of the SI observation of kind ``observation`` (``"state"``:
+    the centralised state ``[z, u_prev]``) for the robots' scales ``s``."""
+    L = model.layout(nominal)
+    x_scale = float(np.max(np.abs(np.asarray(nominal.x_start - nominal.x_target, float))))
+    if x_scale == 0:
+        x_scale = 1.0  # started on the target: keep SI positions
+    n_z = L.n if observation == "state" else L.n_y
+    obs = np.full(n_z + L.n_u, x_scale)
+    obs[L.vel] = x_scale / 1.0  # metres per second over the 1 s time unit
+    obs[n_z:] = s
+    if obs_unit == "rms":
+        rms = zero_force_rms(nominal)
+        rms = rms if observation == "state" else rms[L.y_index]
+        obs[:n_z] = np.where(rms > 0, rms, obs[:n_z])  # an entry that never moves keeps its unit
+    obs = obs.astype(np.float32)
+    obs.flags.writeable = False
+    return obs
 
 
 def zero_force_states(params: HMRCParams) -> np.ndarray:

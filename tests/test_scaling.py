@@ -32,6 +32,30 @@ def test_normalised_env_is_the_si_env_in_the_documented_units(scenario):
             assert r_nz[ag] == pytest.approx(r_si[ag] / s.cost_unit, rel=1e-9)
             assert i_nz[ag]["force_clipped"] == bool(np.abs(a[ag]).max() > 1)
             assert i_nz[ag]["cost"] == pytest.approx(i_si[ag]["cost"], rel=1e-9)  # infos stay in SI units
+        np.testing.assert_allclose(nz.state(), si.state() / s.state, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("obs_unit", ["start", "rms"])
+def test_the_normalised_state_is_in_the_units_of_the_normalised_full_state_observation(obs_unit):
+    """``state()`` under ``normalize`` is ``[z, u_prev]`` in the observation's units: the
+    observation of kind ``"state"`` (z, then every robot's previous force) equals it, and it is O(1)
+    where the SI state's forces are 40 times its positions."""
+    kw = {"normalize": True, "force_scale": "team_split", "obs_unit": obs_unit}
+    env, full = parallel_env("paper", **kw), parallel_env("paper", observation="state", **kw)
+    si = parallel_env("paper")
+    env.reset(seed=0), full.reset(seed=0), si.reset(seed=0)
+    agent = OptimumAgent()
+    agent.reset(0, EnvConfig.from_env(si), si)
+    obs, peak_si, peak = si.reset(seed=0)[0], 0.0, 0.0
+    for _ in range(60):
+        f = agent.act(obs)
+        a = {ag: f[ag] / env.scaling.force[i] for i, ag in enumerate(env.possible_agents)}
+        obs = si.step(f)[0]
+        env.step(a)
+        o = full.step(a)[0]
+        np.testing.assert_allclose(env.state(), o["robot_0"], rtol=1e-6, atol=1e-7)
+        peak_si, peak = max(peak_si, np.abs(si.state()).max()), max(peak, np.abs(env.state()).max())
+    assert peak_si > 5.0 and peak < 5.0, (peak_si, peak)
 
 
 def test_every_robots_action_unit_costs_the_same():

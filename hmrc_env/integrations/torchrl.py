@@ -137,7 +137,7 @@ class HMRCTorchRLEnv(EnvBase):
             return torch.as_tensor(np.asarray(x, np.float32), device=dev)[:, None].expand(B, N).contiguous()
 
         obs = torch.as_tensor(e.observe_agents(), device=dev)
-        state = torch.as_tensor(e.sim.state(), device=dev)
+        state = torch.as_tensor(e.state(), device=dev)
         info = {k: per_robot(v) for k, v in e.infos().items()}
         trunc = torch.as_tensor(truncated, device=dev)[:, None]
         group = {
