@@ -7,6 +7,8 @@ runs them in a separate virtualenv (``.ci/run``) because RLlib pins an older Gym
 
 import importlib
 import os
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -247,6 +249,13 @@ def test_benchmarl_logs_the_evaluation_policys_j_ratio_to_csv_and_marl_eval_json
     collected = _csv(tmp_path, "collection_robot_info_J_ratio")
     assert len(collected) == 2 and all(np.isfinite(r) and r > 0 for _, r in collected)
     assert collected == _csv(tmp_path, "collection_info_J_ratio")
+    # benchmarks/benchmarl_runs.py reads the same logs: frames of each evaluation, best, final
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    import benchmarl_runs
+
+    (row,) = [benchmarl_runs.summarise(p.parent) for p in tmp_path.glob("**/scalars/eval_J_ratio_mean.csv")]
+    assert row["curve"] == [(200, evals[0][1]), (400, evals[1][1])] and row["seed"] == "0"
+    assert row["best"][1] == min(r for _, r in evals) and row["final"] == evals[-1][1] and row["frames"] == 400
 
 
 def test_benchmarl_collection_j_ratio_is_nan_without_an_ended_episode():
