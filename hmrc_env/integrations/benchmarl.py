@@ -101,9 +101,9 @@ EXPERIMENT_CONFIG: dict[str, Any] = {
 #: adds an entropy bonus by default (``entropy_coef: 0.0``); with ``reward_unit="episode"`` the
 #: per-step advantages are O(1e-2), so the bonus is sized against that.
 ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {
-    # with its lr below: best 1.140 J* (defaults: 1.211), final 1.153 (1.35); seed 1: 1.118, 1.196 (1.396, 1.42)
+    # with its lr below: best 1.054 J*, final 1.054; seed 1: 1.064, 1.083 (defaults: 1.211, 1.35; 1.396, 1.42)
     "mappo": {"entropy_coef": 3e-4},
-    # with its lr below: best 1.059 J*, final 1.065; BenchMARL's defaults collapse to a = (+1, +1), 5.5749
+    # with its lr below: best 1.059 J*, final 1.065; seed 1: 1.058, 1.076 (defaults: collapsed, 5.5749)
     "ippo": {"entropy_coef": 3e-4},
     "masac": {},
 }
