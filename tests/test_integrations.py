@@ -316,6 +316,16 @@ def test_benchmarl_hmrc_algorithm_configs_reach_the_experiments_loss_and_optimiz
         loss, optimizers = exp.losses["robot"], exp.optimizers["robot"]
         assert float(loss.entropy_coeff) == pytest.approx(ours["entropy_coef"], rel=1e-6)  # a float32 buffer
         assert {g["lr"] for opt in optimizers.values() for g in opt.param_groups} == {lr}
+    # MASAC's task: per-step rewards (the J*/n_steps unit), every other option TASK_CONFIG's
+    assert hb.task_config("masac") == {**hb.TASK_CONFIG, "reward_unit": "step"} != hb.task_config("mappo")
+    assert hb.task_config("mappo") == hb.TASK_CONFIG == hb.task_config()
+    exp = hb.experiment("masac", "paper", max_n_frames=200, loggers=[], save_folder=str(tmp_path))
+    env = exp.task._make(num_envs=1)
+    td = env.rand_step(env.reset())
+    n_steps = exp.task.max_steps(env)
+    J_star = float(td["next", "robot", "info", "J_star"][0, 0])
+    cost = float(td["next", "robot", "info", "J"][0, 0])
+    assert float(td["next", "robot", "reward"][0, 0, 0]) == pytest.approx(-cost / (J_star / n_steps), rel=1e-4)
 
 
 def test_benchmarl_cli_passes_algorithm_and_experiment_options_and_refuses_bad_ones(capsys, monkeypatch):

@@ -11,9 +11,9 @@ HMRC's configurations, BenchMARL's defaults with HMRC's overrides (Python, so th
 package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normalize``,
 ``force_scale="team_split"``, ``agent_obs="own"``, and ``reward_unit="episode"`` for the critic),
 :data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames),
-:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac`` (the PPOs' entropy bonus) and
-:data:`ALGORITHM_EXPERIMENT_CONFIGS` (their learning rates); :func:`experiment` builds a BenchMARL
-``Experiment`` from them::
+:data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac`` (the PPOs' entropy bonus),
+:data:`ALGORITHM_EXPERIMENT_CONFIGS` (their learning rates) and :data:`ALGORITHM_TASK_CONFIGS`
+(MASAC's reward unit); :func:`experiment` builds a BenchMARL ``Experiment`` from them::
 
     from hmrc_env.integrations.benchmarl import experiment
 
@@ -65,6 +65,7 @@ from hmrc_env.scenarios import scenario_names
 __all__ = [
     "ALGORITHM_CONFIGS",
     "ALGORITHM_EXPERIMENT_CONFIGS",
+    "ALGORITHM_TASK_CONFIGS",
     "EXPERIMENT_CONFIG",
     "TASK_CONFIG",
     "HMRCTask",
@@ -74,6 +75,7 @@ __all__ = [
     "experiment",
     "experiment_config",
     "main",
+    "task_config",
 ]
 
 #: HMRC's task options: :data:`~hmrc_env.integrations.MARL_ENV_OPTIONS` and ``batched``. With them one action shared
@@ -83,6 +85,12 @@ __all__ = [
 #: return is -J/J*), so that BenchMARL's critic, which normalises nothing, sees O(1) targets
 #: (docs/integrations.md, the MAPPO diagnosis).
 TASK_CONFIG: dict[str, Any] = {**MARL_ENV_OPTIONS, "batched": True}
+
+#: HMRC's per-algorithm overrides of :data:`TASK_CONFIG` (:func:`task_config`). SAC's entropy
+#: temperature starts at 1 and is learnt at BenchMARL's lr of 5e-5, so in J* units (rewards of
+#: ~1e-3 per step) the entropy term swamps the reward and MASAC stays at its maximum-entropy policy
+#: (2.2 to 2.4 J* over 96k frames); per-step rewards in J*/n_steps are O(1) (docs/integrations.md).
+ALGORITHM_TASK_CONFIGS: dict[str, dict[str, Any]] = {"masac": {"reward_unit": "step"}}
 
 #: HMRC's overrides of BenchMARL's ``base_experiment.yaml``; every other field keeps its default.
 EXPERIMENT_CONFIG: dict[str, Any] = {
@@ -296,6 +304,12 @@ class JRatioCallback(Callback):
             json.dump(writer.data, f, indent=4)
 
 
+def task_config(algorithm: str | None = None) -> dict[str, Any]:
+    """HMRC's task config for ``algorithm``: :data:`TASK_CONFIG`, then the algorithm's
+    :data:`ALGORITHM_TASK_CONFIGS` (none for ``None``)."""
+    return {**TASK_CONFIG, **ALGORITHM_TASK_CONFIGS.get(algorithm or "", {})}
+
+
 def experiment_config(*, algorithm: str | None = None, **overrides: Any):
     """BenchMARL's default ``ExperimentConfig`` with :data:`EXPERIMENT_CONFIG`, then HMRC's for
     ``algorithm`` (:data:`ALGORITHM_EXPERIMENT_CONFIGS`; none for ``None``), then ``overrides``
@@ -364,7 +378,7 @@ def experiment(
     **experiment_overrides: Any,
 ):
     """A BenchMARL ``Experiment`` of ``algorithm`` on ``scenario`` with HMRC's configs: the task's
-    config ``task`` (default :data:`TASK_CONFIG`; ``{}`` for the env's defaults),
+    config ``task`` (default :func:`task_config` of ``algorithm``; ``{}`` for the env's defaults),
     :func:`algorithm_config` (``algorithm_overrides``), :func:`experiment_config` for ``algorithm``
     (``experiment_overrides``), BenchMARL's default MLP for the policy and the critic, and
     :class:`JRatioCallback`."""
@@ -374,7 +388,7 @@ def experiment(
     if scenario not in scenario_names():
         raise ValueError(f"scenario={scenario!r} is invalid: expected one of {scenario_names()}")
     return Experiment(
-        HMRCTask[scenario.upper()].get_task(dict(TASK_CONFIG) if task is None else task),
+        HMRCTask[scenario.upper()].get_task(task_config(algorithm) if task is None else task),
         algorithm_config(algorithm, **(algorithm_overrides or {})),
         MlpConfig.get_from_yaml(),
         seed=seed,
@@ -446,7 +460,7 @@ def main(argv: list[str] | None = None) -> int:
         "save_folder": args.folder,
         **experiment_options,
     }
-    task: dict[str, Any] = {} if args.env_defaults else dict(TASK_CONFIG)
+    task: dict[str, Any] = {} if args.env_defaults else task_config(args.algorithm)
     if args.normalize:
         task["normalize"] = True
     if args.max_cycles is not None:
