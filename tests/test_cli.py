@@ -324,7 +324,7 @@ DAMAGED = {
         "model_0.zip: not a loadable SB3 model",
     ),
     "meta_json": (lambda d: (d / "meta.json").write_text("{not json"), True, "meta.json: not valid JSON"),
-    "meta_key": (lambda d: _drop_meta_key(d, "featurizer"), True, "meta.json has no 'featurizer' entry"),
+    "meta_key": (lambda d: _drop_meta_key(d, "models"), True, "meta.json has no 'models' entry"),
     "npz": (lambda d: (d / "vecnormalize_0.npz").write_bytes(b"PK\x03\x04junk"), True, "vecnormalize_0.npz"),
     "no_model": (lambda d: (d / "model_0.zip").unlink(), True, "model_0.zip: no such model file"),
 }
