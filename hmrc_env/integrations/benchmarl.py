@@ -89,7 +89,8 @@ TASK_CONFIG: dict[str, Any] = {**MARL_ENV_OPTIONS, "batched": True}
 #: HMRC's per-algorithm overrides of :data:`TASK_CONFIG` (:func:`task_config`). SAC's entropy
 #: temperature starts at 1 and is learnt at BenchMARL's lr of 5e-5, so in J* units (rewards of
 #: ~1e-3 per step) the entropy term swamps the reward and MASAC stays at its maximum-entropy policy
-#: (2.2 to 2.4 J* over 96k frames); per-step rewards in J*/n_steps are O(1) (docs/integrations.md).
+#: (2.2 to 2.4 J* over 96k frames); per-step rewards in J*/n_steps are O(1): 1.047 J* at 252k frames,
+#: seed 0 (docs/integrations.md).
 ALGORITHM_TASK_CONFIGS: dict[str, dict[str, Any]] = {"masac": {"reward_unit": "step"}}
 
 #: HMRC's overrides of BenchMARL's ``base_experiment.yaml``; every other field keeps its default.
