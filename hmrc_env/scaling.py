@@ -146,8 +146,13 @@ class Scaling:
         s = np.repeat(_robot_scales(params, force_scale), params.dim)
         s.flags.writeable = False
         nominal = params if params.randomization is None else params.replace(randomization=None)
-        state = _divisors(nominal, "state", s, obs_unit)
-        obs = state if observation == "state" else _divisors(nominal, observation, s, obs_unit)
+        state = _state_divisors(nominal, s, obs_unit)
+        if observation == "state":
+            obs = state
+        else:  # y is a selection of z's entries: the same units
+            n = len(state) - len(s)
+            obs = np.concatenate([state[model.layout(params).y_index], state[n:]])
+            obs.flags.writeable = False
         ref = cached_reference(nominal)
         return cls(s, obs, state, ref.J_star / (params.n_steps if reward_unit == "step" else 1))
 
@@ -157,24 +162,22 @@ class Scaling:
         return self.force * np.clip(a, -1.0, 1.0), np.abs(a) > 1.0
 
 
-def _divisors(nominal: HMRCParams, observation: str, s: np.ndarray, obs_unit: str) -> np.ndarray:
-    """The read-only float32 divisors of the SI observation of kind ``observation`` (``"state"``:
-    the centralised state ``[z, u_prev]``) for the robots' scales ``s``."""
+def _state_divisors(nominal: HMRCParams, s: np.ndarray, obs_unit: str) -> np.ndarray:
+    """The read-only float32 divisors of the SI centralised state ``[z, u_prev]`` for the robots'
+    scales ``s`` (an observation's are a selection of them)."""
     L = model.layout(nominal)
     x_scale = float(np.max(np.abs(np.asarray(nominal.x_start - nominal.x_target, float))))
     if x_scale == 0:
         x_scale = 1.0  # started on the target: keep SI positions
-    n_z = L.n if observation == "state" else L.n_y
-    obs = np.full(n_z + L.n_u, x_scale)
-    obs[L.vel] = x_scale / 1.0  # metres per second over the 1 s time unit
-    obs[n_z:] = s
+    out = np.full(L.n + L.n_u, x_scale)
+    out[L.vel] = x_scale / 1.0  # metres per second over the 1 s time unit
+    out[L.n :] = s
     if obs_unit == "rms":
         rms = zero_force_rms(nominal)
-        rms = rms if observation == "state" else rms[L.y_index]
-        obs[:n_z] = np.where(rms > 0, rms, obs[:n_z])  # an entry that never moves keeps its unit
-    obs = obs.astype(np.float32)
-    obs.flags.writeable = False
-    return obs
+        out[: L.n] = np.where(rms > 0, rms, out[: L.n])  # an entry that never moves keeps its unit
+    out = out.astype(np.float32)
+    out.flags.writeable = False
+    return out
 
 
 def zero_force_states(params: HMRCParams) -> np.ndarray:
