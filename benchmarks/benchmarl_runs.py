@@ -31,18 +31,24 @@ def _series(scalars: Path, name: str) -> dict[int, float]:
 def summarise(scalars: Path) -> dict:
     """The run whose CSV logs are in ``scalars``: its name, seed, evaluations and timings."""
     exp = scalars.parent
-    seed = "?"
-    for path in exp.parent.glob("*.json"):  # BenchMARL's marl-eval JSON: env / task / algorithm / seed_s
-        for task in json.loads(path.read_text()).values():
-            for algos in task.values():
-                for seeds in algos.values():
-                    seed = ",".join(k.removeprefix("seed_") for k in seeds)
+    seeds = []
+    for path in exp.parent.glob("*.json"):  # BenchMARL's marl-eval JSON: {env: {task: {algorithm: {seed_s: ...}}}}
+        (env,) = json.loads(path.read_text()).values()
+        (task,) = env.values()
+        (algorithm,) = task.values()
+        seeds += [k.removeprefix("seed_") for k in algorithm]
     frames = _series(scalars, "counters_total_frames")
     evals = _series(scalars, "eval_J_ratio_mean")
-    curve = [(int(frames.get(i, float("nan"))), j) for i, j in sorted(evals.items())]
+    curve = [(int(frames[i]), j) for i, j in sorted(evals.items()) if i in frames]
     wall = max(_series(scalars, "timers_total_time").values(), default=float("nan"))
     total = max(frames.values(), default=0)
-    row = {"run": exp.name.split("__")[0], "seed": seed, "frames": int(total), "wall": wall, "curve": curve}
+    row = {
+        "run": exp.name.split("__")[0],
+        "seed": ",".join(seeds) or "?",
+        "frames": int(total),
+        "wall": wall,
+        "curve": curve,
+    }
     if curve:
         best_at = min(range(len(curve)), key=lambda k: curve[k][1])
         row.update(best=curve[best_at], final=curve[-1][1], worst_after=max(j for _, j in curve[best_at:]))
