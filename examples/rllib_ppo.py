@@ -2,7 +2,7 @@
 
     pip install -e ".[rllib]"
     python examples/rllib_ppo.py --scenario paper --iterations 10 [--independent] [--normalize | --marl-options]
-        [--csv curve.csv]
+        [--csv curve.csv] [--train-option num_epochs=10 ...]
 
 The configuration is :func:`hmrc_env.integrations.rllib.ppo_config`: one policy shared by the
 robots (``--independent``: one per robot), one local env runner, and the deterministic policy's
@@ -20,7 +20,8 @@ import sys
 import time
 
 from hmrc_env.integrations import MARL_ENV_OPTIONS
-from hmrc_env.integrations.rllib import evaluate, ppo_config
+from hmrc_env.integrations.overrides import parse_overrides
+from hmrc_env.integrations.rllib import evaluate, ppo_config, training_fields
 from hmrc_env.scenarios import scenario_names
 
 FIELDS = ("iteration", "env_steps", "eval_J_ratio", "train_J_ratio", "wall_s")
@@ -39,11 +40,23 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--csv", default=None, metavar="PATH", help="write the per-iteration curve to this CSV")
+    ap.add_argument(
+        "--train-option",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override a PPOConfig.training keyword (e.g. num_epochs=10); repeatable",
+    )
     args = ap.parse_args(argv)
     if args.iterations < 1:
         ap.error(f"--iterations {args.iterations} is invalid: expected a positive integer")
+    try:
+        training = parse_overrides(args.train_option, training_fields(), "--train-option", "PPOConfig.training")
+    except ValueError as e:
+        ap.error(str(e))
     env_options = dict(MARL_ENV_OPTIONS) if args.marl_options else {"normalize": args.normalize}
-    config = ppo_config(args.scenario, shared=not args.independent, **env_options).debugging(seed=args.seed)
+    config = ppo_config(args.scenario, shared=not args.independent, training=training, **env_options)
+    config = config.debugging(seed=args.seed)
     algo = config.build_algo()
     rows, start = [], time.perf_counter()
     for it in range(1, args.iterations + 1):

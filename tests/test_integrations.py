@@ -404,9 +404,9 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
     check_multiagent_environments(make_env({"scenario": "paper", "max_cycles": 30}))
     check_multiagent_environments(make_env({"scenario": "spatial", "max_cycles": 30, "normalize": True}))
     for shared in (True, False):
-        config = ppo_config("paper", shared=shared, max_cycles=30, normalize=True).training(
-            train_batch_size_per_learner=60, minibatch_size=30, num_epochs=4, lr=3e-4
-        )
+        training = {"train_batch_size_per_learner": 60, "minibatch_size": 30, "num_epochs": 4, "lr": 3e-4}
+        config = ppo_config("paper", shared=shared, max_cycles=30, normalize=True, training=training)
+        assert (config.num_epochs, config.lr) == (4, 3e-4)
         algo = config.build_algo()
         try:
             dets = []
@@ -424,7 +424,23 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
             algo.stop()
 
 
-def test_the_rllib_example_script_refuses_a_bad_budget_in_one_line():
+def test_rllib_ppo_config_refuses_an_unknown_training_keyword():
+    need("ray.rllib")
+    from hmrc_env.integrations.rllib import ppo_config
+
+    with pytest.raises(TypeError, match=r"PPOConfig.training has no \['num_epoch'\]"):
+        ppo_config("paper", training={"num_epoch": 3})
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--iterations", "0"], "--iterations 0 is invalid"),
+        (["--train-option", "num_epoch=3"], "'num_epoch=3' is invalid: PPOConfig.training has no field 'num_epoch'"),
+        (["--train-option", "num_epochs=x"], "'num_epochs=x' is invalid: expected type int, like 30"),
+    ],
+)
+def test_the_rllib_example_script_refuses_a_bad_option_in_one_line(argv, message):
     need("ray.rllib")
     import os
     import subprocess
@@ -434,12 +450,9 @@ def test_the_rllib_example_script_refuses_a_bad_budget_in_one_line():
     root = Path(__file__).parents[1]
     env = {**os.environ, "PYTHONPATH": str(root)}  # this checkout's hmrc_env, whatever is installed
     out = subprocess.run(
-        [sys.executable, str(root / "examples" / "rllib_ppo.py"), "--iterations", "0"],
-        capture_output=True,
-        text=True,
-        env=env,
+        [sys.executable, str(root / "examples" / "rllib_ppo.py"), *argv], capture_output=True, text=True, env=env
     )
-    assert out.returncode == 2 and "--iterations 0 is invalid" in out.stderr
+    assert out.returncode == 2 and message in out.stderr
     assert "Traceback" not in out.stderr
 
 

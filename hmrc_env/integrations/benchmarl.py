@@ -39,7 +39,6 @@ What is logged about J/J* (:class:`JRatioCallback` and :meth:`HMRCTaskClass.log_
 from __future__ import annotations
 
 import argparse
-import ast
 import copy
 import dataclasses
 import json
@@ -57,6 +56,7 @@ from torchrl.data import Composite
 from torchrl.envs import EnvBase, PettingZooWrapper
 
 from hmrc_env.integrations import MARL_ENV_OPTIONS
+from hmrc_env.integrations.overrides import parse_overrides
 from hmrc_env.integrations.torchrl import HMRCTorchRLEnv
 from hmrc_env.options import EnvOptions, env_params
 from hmrc_env.parallel import HMRCParallelEnv
@@ -340,33 +340,9 @@ def _replace(config: Any, overrides: dict[str, Any], what: str) -> Any:
     return dataclasses.replace(config, **overrides)
 
 
-def _parse_options(items: list[str], config: Any, option: str) -> dict[str, Any]:
-    """``FIELD=VALUE`` strings as overrides of the dataclass ``config``: each value a Python literal
-    (a bare word is a string) of the type of the field's current value (an int for a float)."""
+def _cli_overrides(items: list[str], config: Any, option: str) -> dict[str, Any]:
     fields = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
-    out: dict[str, Any] = {}
-    for item in items:
-        name, sep, text = item.partition("=")
-        if not sep or not name:
-            raise ValueError(f"{option} {item!r} is invalid: expected FIELD=VALUE")
-        if name not in fields:
-            raise ValueError(f"{option} {item!r} is invalid: {type(config).__name__} has no field {name!r}")
-        try:
-            value = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            value = text
-        current = fields[name]
-        if isinstance(current, bool) or isinstance(value, bool):
-            ok = isinstance(value, bool) and isinstance(current, bool)
-        elif isinstance(current, float):
-            ok = isinstance(value, (int, float))
-            value = float(value) if ok else value
-        else:
-            ok = current is None or isinstance(value, type(current))
-        if not ok:
-            raise ValueError(f"{option} {item!r} is invalid: expected type {type(current).__name__}, like {current!r}")
-        out[name] = value
-    return out
+    return parse_overrides(items, fields, option, type(config).__name__)
 
 
 def experiment(
@@ -441,10 +417,10 @@ def main(argv: list[str] | None = None) -> int:
     if not algorithm_config_registry[args.algorithm].supports_continuous_actions():
         ap.error(f"--algorithm {args.algorithm} needs discrete actions; HMRC's are continuous")
     try:
-        algorithm_overrides = _parse_options(
+        algorithm_overrides = _cli_overrides(
             args.algorithm_option, algorithm_config(args.algorithm), "--algorithm-option"
         )
-        experiment_options = _parse_options(
+        experiment_options = _cli_overrides(
             args.experiment_option, experiment_config(algorithm=args.algorithm), "--experiment-option"
         )
     except (TypeError, ValueError) as e:

@@ -20,9 +20,12 @@ trains with RLlib's PPO defaults (one local env runner) and prints the determini
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from ray.rllib.algorithms.algorithm_config import AlgorithmConfig
 from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.callbacks.callbacks import RLlibCallback
 from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
@@ -33,7 +36,7 @@ from ray.tune.registry import register_env
 from hmrc_env.parallel import HMRCParallelEnv
 from hmrc_env.rollout import rollout
 
-__all__ = ["JRatioCallback", "evaluate", "make_env", "ppo_config"]
+__all__ = ["JRatioCallback", "evaluate", "make_env", "ppo_config", "training_fields"]
 
 ENV_NAME = "hmrc_v0"
 
@@ -56,12 +59,30 @@ class JRatioCallback(RLlibCallback):
             metrics_logger.log_value("J_ratio", float(np.mean(ratios)), reduce="mean")
 
 
+def training_fields() -> dict[str, Any]:
+    """The ``PPOConfig.training`` keywords (PPO's and every algorithm's) with RLlib's defaults."""
+    default = PPOConfig()
+    names = [n for k in (PPOConfig, AlgorithmConfig) for n in inspect.signature(k.training).parameters]
+    return {n: getattr(default, n) for n in names if hasattr(default, n) and n != "self"}
+
+
 def ppo_config(
-    scenario: str = "paper", *, shared: bool = True, evaluation_interval: int | None = 1, **env_kwargs: Any
+    scenario: str = "paper",
+    *,
+    shared: bool = True,
+    evaluation_interval: int | None = 1,
+    training: Mapping[str, Any] | None = None,
+    **env_kwargs: Any,
 ) -> PPOConfig:
     """RLlib's default PPO on ``scenario``: one policy for every robot (``shared``) or one per robot,
     with :class:`JRatioCallback`, and every ``evaluation_interval`` iterations (None: never) one
-    evaluation episode of the deterministic policy (``explore=False``) in the local env runner."""
+    evaluation episode of the deterministic policy (``explore=False``) in the local env runner.
+    ``training`` overrides ``PPOConfig.training`` keywords (:func:`training_fields`; e.g.
+    ``{"num_epochs": 10}``); an unknown one is a TypeError."""
+    fields = training_fields()
+    unknown = sorted(set(training or {}) - set(fields))
+    if unknown:
+        raise TypeError(f"training={dict(training or {})!r} is invalid: PPOConfig.training has no {unknown}")
     register_env(ENV_NAME, make_env)
     agents = HMRCParallelEnv(scenario, optimum_info=False, **env_kwargs).possible_agents
     policies = {"shared"} if shared else set(agents)
@@ -75,6 +96,7 @@ def ppo_config(
         )
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={p: RLModuleSpec() for p in policies}))
         .callbacks(JRatioCallback)
+        .training(**dict(training or {}))
     )
     if evaluation_interval is not None:
         config = config.evaluation(
