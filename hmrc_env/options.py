@@ -21,7 +21,7 @@ import numpy as np
 from hmrc_env.agent_obs import AGENT_OBS, AgentView
 from hmrc_env.limits import DEFAULT_MEMORY_BUDGET_GIB
 from hmrc_env.params import HMRCParams
-from hmrc_env.scaling import OBS_UNITS, REWARD_UNITS, Scaling
+from hmrc_env.scaling import OBS_UNITS, Scaling, check_reward_unit
 from hmrc_env.scenarios import make_params
 from hmrc_env.sim import OBSERVATIONS, check_choice
 
@@ -71,7 +71,7 @@ class EnvOptions:
     max_cycles: int | None = None
     normalize: bool = False
     force_scale: float | Sequence[float] | str | None = None
-    reward_unit: str = "step"
+    reward_unit: str | float = "step"
     obs_unit: str = "start"
     optimum_info: bool | None = None
     info: str = "full"
@@ -80,7 +80,7 @@ class EnvOptions:
     def __post_init__(self) -> None:
         check_choice("observation", self.observation, OBSERVATIONS)
         check_choice("agent_obs", self.agent_obs, AGENT_OBS)
-        check_choice("reward_unit", self.reward_unit, REWARD_UNITS)
+        check_reward_unit(self.reward_unit)
         if self.reward_unit != "step" and not self.normalize:
             raise ValueError(f"reward_unit={self.reward_unit!r} is only meaningful with normalize=True")
         check_choice("obs_unit", self.obs_unit, OBS_UNITS)

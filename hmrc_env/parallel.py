@@ -120,7 +120,8 @@ class HMRCParallelEnv(ParallelEnv):
       (the nominal episode's optimum's mean cost per step), so on a fixed-system scenario an
       episode's mean reward per step is exactly ``-J/J*``. ``reward_unit="episode"``: in units of
       ``J*`` instead, so an episode's return is exactly ``-J/J*`` and discounted returns (a
-      critic's targets) are O(1), not O(100) (``docs/integrations.md``, the MAPPO diagnosis).
+      critic's targets) are O(1), not O(100) (``docs/integrations.md``, the MAPPO diagnosis); a
+      number ``c > 0``: in units of ``c J*``.
 
     Infos stay in SI units.
 

@@ -30,7 +30,9 @@ force cost of random unit-scale actions swamps the task. The normalised view cha
   optimum's mean cost per step of the nominal episode. On a fixed-system scenario an episode's
   mean reward per step is then exactly ``-J/J*``. ``reward_unit="episode"`` takes ``cost_unit =
   J*_nominal`` instead (``n_steps`` times smaller rewards): an episode's return is then ``-J/J*``,
-  and discounted returns (a critic's targets) are O(1) instead of O(100).
+  and discounted returns (a critic's targets) are O(1) instead of O(100). A number ``c > 0`` takes
+  ``cost_unit = c J*_nominal`` (an episode's return is ``-J / (c J*)``), for a learner that wants
+  rewards of another size (SB3's SAC: ``c = 0.04``, docs/sb3.md).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ __all__ = [
     "OBS_UNITS",
     "REWARD_UNITS",
     "Scaling",
+    "check_reward_unit",
     "default_force_scale",
     "team_split_force_scale",
     "zero_force_rms",
@@ -62,9 +65,30 @@ FORCE_UNIT = 10.0  # N per action unit of the robot with the smallest force weig
 #: Named choices of ``force_scale`` (besides None, one number, or one per robot).
 FORCE_SCALES = ("team_split",)
 
-#: ``reward_unit`` choices: the cost of one reward unit is ``J*/n_steps`` ("step", the default: an
-#: episode's mean reward per step is -J/J*) or ``J*`` ("episode": its return is -J/J*).
+#: ``reward_unit`` names: the cost of one reward unit is ``J*/n_steps`` ("step", the default: an
+#: episode's mean reward per step is -J/J*) or ``J*`` ("episode": its return is -J/J*); a positive
+#: number ``c`` is ``c J*``.
 REWARD_UNITS = ("step", "episode")
+
+
+def check_reward_unit(value: object) -> None:
+    """``reward_unit``: one of :data:`REWARD_UNITS` or a finite number > 0 (a multiple of J*);
+    otherwise a ``TypeError`` (wrong type) or ``ValueError`` naming the value."""
+    expected = f"one of {REWARD_UNITS} or a number > 0 (the cost of one reward unit, in J*)"
+    if isinstance(value, str):
+        if value not in REWARD_UNITS:
+            raise ValueError(f"reward_unit={value!r} is invalid: expected {expected}")
+    elif not isinstance(value, numbers.Real) or isinstance(value, bool):
+        raise TypeError(f"reward_unit={value!r} is invalid: expected {expected}")
+    elif not (0 < value < np.inf):
+        raise ValueError(f"reward_unit={value!r} is invalid: expected {expected}")
+
+
+def _cost_unit(J_star: float, n_steps: int, reward_unit: str | float) -> float:
+    if reward_unit == "step":
+        return J_star / n_steps
+    return J_star if reward_unit == "episode" else J_star * float(reward_unit)
+
 
 #: ``obs_unit`` choices: the motion entries of the observation in units of the start distance
 #: ("start", the default) or each over its RMS along the nominal zero-force episode ("rms").
@@ -135,14 +159,14 @@ class Scaling:
         params: HMRCParams,
         observation: str,
         force_scale: float | Sequence[float] | str | None = None,
-        reward_unit: str = "step",
+        reward_unit: str | float = "step",
         obs_unit: str = "start",
     ) -> Scaling:
         """The scaling of ``params`` for observation kind ``"output"`` or ``"state"``.
 
         ``force_scale``: None (per robot, :func:`default_force_scale`), one number of newtons per
         action unit for every robot, one per robot, or ``"team_split"``. ``reward_unit``: one of
-        :data:`REWARD_UNITS`; ``obs_unit``: one of :data:`OBS_UNITS`."""
+        :data:`REWARD_UNITS` or a multiple of J* (:func:`check_reward_unit`); ``obs_unit``: one of :data:`OBS_UNITS`."""
         s = np.repeat(_robot_scales(params, force_scale), params.dim)
         s.flags.writeable = False
         nominal = params if params.randomization is None else params.replace(randomization=None)
@@ -154,7 +178,8 @@ class Scaling:
             obs = np.concatenate([state[model.layout(params).y_index], state[n:]])
             obs.flags.writeable = False
         ref = cached_reference(nominal)
-        return cls(s, obs, state, ref.J_star / (params.n_steps if reward_unit == "step" else 1))
+        check_reward_unit(reward_unit)
+        return cls(s, obs, state, _cost_unit(ref.J_star, params.n_steps, reward_unit))
 
     def forces(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(force * clip(a, -1, 1), |a| > 1)`` elementwise, for joint actions ``a`` of shape

@@ -363,6 +363,8 @@ BAD_TRAIN = [
     (["--hp", "n_envs=abc"], ["n_envs='abc'", "integer"]),
     (["--hp", "keep_checkpoints=0"], ["keep_checkpoints=0", ">= 1"]),
     (["--hp", "nonsense=1"], ["nonsense", "unknown"]),
+    (["--hp", "reward_unit=0"], ["reward_unit=0 is invalid", "a number > 0"]),
+    (["--hp", "reward_unit=true"], ["reward_unit=True is invalid", "a number > 0"]),
     (["--hp", "novalue"], ["novalue", "KEY=VALUE"]),
     (["--resume", "/nonexistent/run"], ["--resume", "not a directory"]),
 ]

@@ -343,10 +343,11 @@ def test_agent_obs_reaches_the_batched_views():
     assert vec.single_observation_space.shape == (3 * (3 + 3 + 3),)  # N (n_y + N dim + N)
 
 
-def test_reward_unit_episode_makes_the_return_minus_j_over_j_star():
+@pytest.mark.parametrize(("unit", "per_jstar"), [("episode", 1.0), (0.04, 0.04), (2, 2.0)])
+def test_reward_unit_episode_or_a_multiple_of_j_star_makes_the_return_minus_j_over_that(unit, per_jstar):
     step = parallel_env("paper", max_cycles=50, normalize=True)
-    episode = parallel_env("paper", max_cycles=50, normalize=True, reward_unit="episode")
-    assert episode.scaling.cost_unit == pytest.approx(step.scaling.cost_unit * 50, rel=1e-15)
+    episode = parallel_env("paper", max_cycles=50, normalize=True, reward_unit=unit)
+    assert episode.scaling.cost_unit == pytest.approx(step.scaling.cost_unit * 50 * per_jstar, rel=1e-15)
     step.reset(seed=0)
     episode.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -355,9 +356,23 @@ def test_reward_unit_episode_makes_the_return_minus_j_over_j_star():
         act = {a: rng.uniform(-1, 1, 1).astype(np.float32) for a in episode.agents}
         _, r1, *_ = step.step(act)
         _, r2, _, _, info = episode.step(act)
-        assert r2["robot_0"] == pytest.approx(r1["robot_0"] / 50, rel=1e-14)
+        assert r2["robot_0"] == pytest.approx(r1["robot_0"] / (50 * per_jstar), rel=1e-14)
         total += r2["robot_0"]
-    assert total == pytest.approx(-info["robot_0"]["J_ratio"], rel=1e-12)
+    assert total * per_jstar == pytest.approx(-info["robot_0"]["J_ratio"], rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("unit", "error"),
+    [(0, ValueError), (-0.5, ValueError), (float("nan"), ValueError), (True, TypeError), (None, TypeError)],
+)
+def test_a_reward_unit_that_is_not_a_name_or_a_positive_number_is_refused(unit, error):
+    with pytest.raises(
+        error, match=re.escape(f"reward_unit={unit!r} is invalid: expected one of ('step', 'episode') or a number > 0")
+    ):
+        parallel_env("paper", normalize=True, reward_unit=unit)
+
+
+def test_reward_unit_names_are_checked():
     with pytest.raises(ValueError, match=re.escape("reward_unit='episode' is only meaningful with normalize=True")):
         parallel_env("paper", reward_unit="episode")
     with pytest.raises(

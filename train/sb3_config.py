@@ -19,7 +19,7 @@ from typing import Any
 
 import yaml
 
-from hmrc_env.scaling import FORCE_SCALES, OBS_UNITS, REWARD_UNITS
+from hmrc_env.scaling import FORCE_SCALES, OBS_UNITS, check_reward_unit
 
 __all__ = [
     "ALGOS",
@@ -132,7 +132,7 @@ def load_config(
 _COMMON_TYPES: dict[str, tuple[Any, float | None, bool]] = {
     "n_envs": ("int", 1, True),
     "force_scale": ("force_scale", None, True),
-    "reward_unit": (REWARD_UNITS, None, True),
+    "reward_unit": ("reward_unit", None, True),
     "obs_unit": (OBS_UNITS, None, True),
     "error_feature": ("bool", None, True),
     "frame_stack": ("int", 1, True),
@@ -173,6 +173,9 @@ def _check_common(key: str, value: Any) -> None:
                 f"force_scale={value!r} is invalid: expected null (the env's per-robot default), newtons per "
                 f"action unit > 0 (one for every robot, or a list of one per robot), or one of {list(FORCE_SCALES)}"
             )
+        return
+    if kind == "reward_unit":
+        check_reward_unit(value)  # one of the env's names or a multiple of J*
         return
     if isinstance(kind, tuple):
         if value not in kind:
