@@ -272,12 +272,13 @@ def test_eval_csv_times_and_old_columns_on_resume(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_learning_improves_on_paper(tmp_path: Path) -> None:
     """The documented best configuration (SAC, centralised, defaults of sb3_config.yaml), on a CI budget
-    of 16k env steps (~11 s of CPU), must clearly beat its initial policy (measured: 2.24 -> 1.31)."""
-    run = train("sac", "centralised", "paper", 16_000, seed=0, out=tmp_path, hp=["eval_freq=4000"])
+    of 24k env steps (~30 s of CPU), must clearly beat its initial policy (measured: 2.23 -> 1.48
+    at 16k -> 1.09 at 24k)."""
+    run = train("sac", "centralised", "paper", 24_000, seed=0, out=tmp_path, hp=["eval_freq=4000"])
     rows = _rows(run)
     first, last = float(rows[0]["J_ratio"]), float(rows[-1]["J_ratio"])
     assert first > 2.0  # the untrained policy is about as bad as no help at all (J_zero/J* = 2.27)
-    assert last < 1.5 and last < first - 0.7, rows
+    assert last < 1.3 and last < first - 0.7, rows
     assert float(rows[-1]["score"]) > 0.5
 
 

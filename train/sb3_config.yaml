@@ -14,7 +14,7 @@
 common:
   n_envs: 16               # simulated envs collecting in parallel (one batched numpy simulator)
   force_scale: null        # the env's normalize=True force units: null = per robot, 10 N sqrt(R_min / R_i); N; [N, ...]; team_split
-  reward_unit: step        # the env's reward unit: "step" (J*/n_steps: mean reward per step -J/J*) or "episode" (J*)
+  reward_unit: step        # the env's reward unit: "step" (J*/n_steps: mean reward per step -J/J*), "episode" (J*), or c (c J*)
   obs_unit: rms            # the env's observation unit: "rms" (each entry over its zero-force RMS) or "start" (start distance)
   error_feature: true      # append the tracking error x - V2 w1 (in the env's position unit) to the observation
   frame_stack: 1           # observation history (VecFrameStack); y hides the human's reference
@@ -65,6 +65,7 @@ a2c:
 
 sac:
   n_envs: 8
+  reward_unit: 0.04        # in units of 0.04 J*: SAC 1.025 J* at 50k (8 seeds), 1.055 (4) with "step" (docs/sb3.md)
   hyperparams:
     learning_rate: 1.0e-3
     buffer_size: 300000
