@@ -1,12 +1,13 @@
-"""Train RLlib's PPO (its defaults) on one HMRC scenario and print the deterministic policy's J/J*.
+"""Train RLlib's PPO on one HMRC scenario and print the deterministic policy's J/J*.
 
     pip install -e ".[rllib]"
     python examples/rllib_ppo.py --scenario paper --iterations 10 [--independent] [--normalize | --marl-options]
-        [--csv curve.csv] [--train-option num_epochs=10 ...]
+        [--csv curve.csv] [--rllib-defaults] [--train-option num_epochs=10 ...]
 
-The configuration is :func:`hmrc_env.integrations.rllib.ppo_config`: one policy shared by the
-robots (``--independent``: one per robot), one local env runner, and the deterministic policy's
-J/J* in every result. ``--marl-options`` runs the env with
+The configuration is :func:`hmrc_env.integrations.rllib.ppo_config`: HMRC's training keywords
+(``TRAINING_CONFIG``; ``--rllib-defaults``: RLlib's own), one policy shared by the robots
+(``--independent``: one per robot), one local env runner, and the deterministic policy's J/J* in
+every result. ``--marl-options`` runs the env with
 :data:`hmrc_env.integrations.MARL_ENV_OPTIONS` (those of HMRC's BenchMARL task). Each iteration prints
 one line (env steps, the deterministic and the training policy's J/J*), also written to ``--csv``.
 """
@@ -28,7 +29,7 @@ FIELDS = ("iteration", "env_steps", "eval_J_ratio", "train_J_ratio", "wall_s")
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Train RLlib PPO (defaults) on one HMRC scenario and print the deterministic policy's J/J*."""
+    """Train RLlib PPO on one HMRC scenario and print the deterministic policy's J/J*."""
     ap = argparse.ArgumentParser(prog="python examples/rllib_ppo.py", description=main.__doc__)
     ap.add_argument("--scenario", default="paper", choices=scenario_names())
     ap.add_argument("--iterations", type=int, default=10, help="algo.train() calls (4000 env steps each)")
@@ -41,11 +42,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--csv", default=None, metavar="PATH", help="write the per-iteration curve to this CSV")
     ap.add_argument(
+        "--rllib-defaults", action="store_true", help="RLlib's PPO training defaults instead of HMRC's TRAINING_CONFIG"
+    )
+    ap.add_argument(
         "--train-option",
         action="append",
         default=[],
         metavar="FIELD=VALUE",
-        help="override a PPOConfig.training keyword (e.g. num_epochs=10); repeatable",
+        help="override a PPOConfig.training keyword, after HMRC's (e.g. num_epochs=5); repeatable",
     )
     args = ap.parse_args(argv)
     if args.iterations < 1:
@@ -55,7 +59,13 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         ap.error(str(e))
     env_options = dict(MARL_ENV_OPTIONS) if args.marl_options else {"normalize": args.normalize}
-    config = ppo_config(args.scenario, shared=not args.independent, training=training, **env_options)
+    config = ppo_config(
+        args.scenario,
+        shared=not args.independent,
+        training=training,
+        rllib_defaults=args.rllib_defaults,
+        **env_options,
+    )
     config = config.debugging(seed=args.seed)
     algo = config.build_algo()
     rows, start = [], time.perf_counter()
@@ -83,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     algo.stop()
     kind = "independent" if args.independent else "shared"
     steps = rows[-1]["env_steps"]
-    print(f"rllib ppo ({kind}) on {args.scenario} ({env_options}), {steps} env steps: J/J* = {ratio:.4f}")
+    what = f"{kind}, {'RLlib defaults' if args.rllib_defaults else 'HMRC TRAINING_CONFIG'}"
+    print(f"rllib ppo ({what}) on {args.scenario} ({env_options}), {steps} env steps: J/J* = {ratio:.4f}")
     return 0
 
 

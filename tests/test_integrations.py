@@ -424,10 +424,18 @@ def test_rllib_multi_agent_env_check_and_ppo_iteration():
             algo.stop()
 
 
-def test_rllib_ppo_config_refuses_an_unknown_training_keyword():
+def test_rllib_ppo_config_takes_hmrcs_training_keywords_then_the_callers():
     need("ray.rllib")
-    from hmrc_env.integrations.rllib import ppo_config
+    from ray.rllib.algorithms.ppo import PPOConfig
 
+    from hmrc_env.integrations.rllib import TRAINING_CONFIG, ppo_config
+
+    def keywords(config):
+        return {k: getattr(config, k) for k in TRAINING_CONFIG}
+
+    assert keywords(ppo_config("paper")) == dict(TRAINING_CONFIG) != keywords(PPOConfig())
+    assert keywords(ppo_config("paper", rllib_defaults=True)) == keywords(PPOConfig())
+    assert keywords(ppo_config("paper", training={"lr": 1e-3})) == {**TRAINING_CONFIG, "lr": 1e-3}
     with pytest.raises(TypeError, match=r"PPOConfig.training has no \['num_epoch'\]"):
         ppo_config("paper", training={"num_epoch": 3})
 

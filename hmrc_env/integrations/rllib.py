@@ -14,14 +14,16 @@ the mean action), so every result holds the deterministic policy's J/J* under
 ``result["evaluation"]["env_runners"]["J_ratio"]``, beside the training episodes' under
 ``result["env_runners"]["J_ratio"]`` (a smoothed mean over the episodes that ended).
 
-``python examples/rllib_ppo.py --scenario paper --iterations 10 [--independent] [--normalize]``
-trains with RLlib's PPO defaults (one local env runner) and prints the deterministic policy's J/J*.
+``python examples/rllib_ppo.py --scenario paper --iterations 10 [--independent] [--marl-options]``
+trains with HMRC's PPO config (:data:`TRAINING_CONFIG`; ``--rllib-defaults``: RLlib's; one local env
+runner) and prints the deterministic policy's J/J*.
 """
 
 from __future__ import annotations
 
 import inspect
 from collections.abc import Mapping
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -36,9 +38,15 @@ from ray.tune.registry import register_env
 from hmrc_env.parallel import HMRCParallelEnv
 from hmrc_env.rollout import rollout
 
-__all__ = ["JRatioCallback", "evaluate", "make_env", "ppo_config", "training_fields"]
+__all__ = ["TRAINING_CONFIG", "JRatioCallback", "evaluate", "make_env", "ppo_config", "training_fields"]
 
 ENV_NAME = "hmrc_v0"
+
+#: HMRC's PPO training keywords over RLlib's defaults (30 epochs of minibatches of 128 at lr 5e-5:
+#: about 1,900 gradient steps per 4,000-step iteration, 17 CPU-ms per env step here). A tenth of the
+#: gradient steps at a larger learning rate learns as fast per env step and costs a fraction of the
+#: time (docs/integrations.md, "MASAC and RLlib PPO").
+TRAINING_CONFIG = MappingProxyType({"num_epochs": 10, "minibatch_size": 512, "lr": 3e-4})
 
 
 def make_env(env_config: dict[str, Any]) -> ParallelPettingZooEnv:
@@ -72,17 +80,18 @@ def ppo_config(
     shared: bool = True,
     evaluation_interval: int | None = 1,
     training: Mapping[str, Any] | None = None,
+    rllib_defaults: bool = False,
     **env_kwargs: Any,
 ) -> PPOConfig:
-    """RLlib's default PPO on ``scenario``: one policy for every robot (``shared``) or one per robot,
-    with :class:`JRatioCallback`, and every ``evaluation_interval`` iterations (None: never) one
-    evaluation episode of the deterministic policy (``explore=False``) in the local env runner.
-    ``training`` overrides ``PPOConfig.training`` keywords (:func:`training_fields`; e.g.
-    ``{"num_epochs": 10}``); an unknown one is a TypeError."""
-    fields = training_fields()
-    unknown = sorted(set(training or {}) - set(fields))
+    """RLlib's PPO on ``scenario`` with HMRC's :data:`TRAINING_CONFIG` (``rllib_defaults``: RLlib's
+    own), then ``training``'s ``PPOConfig.training`` keywords (:func:`training_fields`; an unknown one
+    is a TypeError): one policy for every robot (``shared``) or one per robot, with
+    :class:`JRatioCallback`, and every ``evaluation_interval`` iterations (None: never) one
+    evaluation episode of the deterministic policy (``explore=False``) in the local env runner."""
+    unknown = sorted(set(training or {}) - set(training_fields()))
     if unknown:
         raise TypeError(f"training={dict(training or {})!r} is invalid: PPOConfig.training has no {unknown}")
+    training = {**({} if rllib_defaults else TRAINING_CONFIG), **(training or {})}
     register_env(ENV_NAME, make_env)
     agents = HMRCParallelEnv(scenario, optimum_info=False, **env_kwargs).possible_agents
     policies = {"shared"} if shared else set(agents)
@@ -96,7 +105,7 @@ def ppo_config(
         )
         .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={p: RLModuleSpec() for p in policies}))
         .callbacks(JRatioCallback)
-        .training(**dict(training or {}))
+        .training(**training)
     )
     if evaluation_interval is not None:
         config = config.evaluation(
