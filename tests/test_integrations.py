@@ -316,6 +316,15 @@ def test_benchmarl_hmrc_algorithm_configs_reach_the_experiments_loss_and_optimiz
         loss, optimizers = exp.losses["robot"], exp.optimizers["robot"]
         assert float(loss.entropy_coeff) == pytest.approx(ours["entropy_coef"], rel=1e-6)  # a float32 buffer
         assert {g["lr"] for opt in optimizers.values() for g in opt.param_groups} == {lr}
+    # a scenario's overrides apply on that scenario only, under the caller's
+    assert hb.SCENARIO_ALGORITHM_CONFIGS["many_robots"]["mappo"] == {"scale_mapping": "biased_softplus_0.3"}
+    assert hb.algorithm_config("mappo", "many_robots").scale_mapping == "biased_softplus_0.3"
+    assert hb.algorithm_config("mappo", "paper").scale_mapping == hb.algorithm_config("mappo").scale_mapping
+    assert hb.algorithm_config("mappo").scale_mapping == "biased_softplus_1.0"  # BenchMARL's
+    assert hb.algorithm_config("mappo", "many_robots", scale_mapping="exp").scale_mapping == "exp"
+    assert hb.algorithm_config("ippo", "many_robots").scale_mapping == "biased_softplus_1.0"
+    many = hb.experiment("mappo", "many_robots", max_n_frames=200, loggers=[], save_folder=str(tmp_path))
+    assert many.algorithm_config.scale_mapping == "biased_softplus_0.3"
     # MASAC's task: per-step rewards (the J*/n_steps unit), every other option TASK_CONFIG's
     assert hb.task_config("masac") == {**hb.TASK_CONFIG, "reward_unit": "step"} != hb.task_config("mappo")
     assert hb.task_config("mappo") == hb.TASK_CONFIG == hb.task_config()

@@ -12,6 +12,7 @@ package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normaliz
 ``force_scale="team_split"``, ``agent_obs="own"``, and ``reward_unit="episode"`` for the critic),
 :data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames),
 :data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac`` (the PPOs' entropy bonus),
+:data:`SCENARIO_ALGORITHM_CONFIGS` (MAPPO's initial sigma on ``many_robots``),
 :data:`ALGORITHM_EXPERIMENT_CONFIGS` (their learning rates) and :data:`ALGORITHM_TASK_CONFIGS`
 (MASAC's reward unit); :func:`experiment` builds a BenchMARL ``Experiment`` from them::
 
@@ -67,6 +68,7 @@ __all__ = [
     "ALGORITHM_EXPERIMENT_CONFIGS",
     "ALGORITHM_TASK_CONFIGS",
     "EXPERIMENT_CONFIG",
+    "SCENARIO_ALGORITHM_CONFIGS",
     "TASK_CONFIG",
     "HMRCTask",
     "HMRCTaskClass",
@@ -115,6 +117,15 @@ ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {
     # with its lr below: best 1.059 J*, final 1.065; seed 1: 1.058, 1.076 (defaults: collapsed, 5.5749)
     "ippo": {"entropy_coef": 3e-4},
     "masac": {},
+}
+
+#: HMRC's per-scenario overrides of :data:`ALGORITHM_CONFIGS` (scenario -> algorithm -> fields),
+#: as RL Zoo keeps hyperparameters per env. ``many_robots`` (N = 8): with BenchMARL's initial
+#: sigma of 1 the exploring team's episodes cost 13 to 25 J* (the optimum's actions stay within
+#: +-0.36 there) and MAPPO collapsed to the action bound (46 J* at 84k frames); starting at sigma
+#: 0.3 it learns (docs/integrations.md, "MAPPO on many_robots").
+SCENARIO_ALGORITHM_CONFIGS: dict[str, dict[str, dict[str, Any]]] = {
+    "many_robots": {"mappo": {"scale_mapping": "biased_softplus_0.3"}},
 }
 
 #: HMRC's per-algorithm overrides of :data:`EXPERIMENT_CONFIG` (the learning rate is an experiment field
@@ -321,15 +332,17 @@ def experiment_config(*, algorithm: str | None = None, **overrides: Any):
     return _replace(ExperimentConfig.get_from_yaml(), {**hmrc, **overrides}, "ExperimentConfig")
 
 
-def algorithm_config(name: str, **overrides: Any):
+def algorithm_config(name: str, scenario: str | None = None, **overrides: Any):
     """BenchMARL's default config of algorithm ``name`` with HMRC's (:data:`ALGORITHM_CONFIGS`, for
-    ``mappo``, ``ippo`` and ``masac``; none for the others), then ``overrides``."""
+    ``mappo``, ``ippo`` and ``masac``; none for the others), then the ``scenario``'s
+    (:data:`SCENARIO_ALGORITHM_CONFIGS`), then ``overrides``."""
     from benchmarl.algorithms import algorithm_config_registry
 
     if name not in algorithm_config_registry:
         raise ValueError(f"algorithm={name!r} is invalid: expected one of {sorted(algorithm_config_registry)}")
     cls = algorithm_config_registry[name]
-    return _replace(cls.get_from_yaml(), {**ALGORITHM_CONFIGS.get(name, {}), **overrides}, cls.__name__)
+    hmrc = {**ALGORITHM_CONFIGS.get(name, {}), **SCENARIO_ALGORITHM_CONFIGS.get(scenario or "", {}).get(name, {})}
+    return _replace(cls.get_from_yaml(), {**hmrc, **overrides}, cls.__name__)
 
 
 def _replace(config: Any, overrides: dict[str, Any], what: str) -> Any:
@@ -356,7 +369,8 @@ def experiment(
 ):
     """A BenchMARL ``Experiment`` of ``algorithm`` on ``scenario`` with HMRC's configs: the task's
     config ``task`` (default :func:`task_config` of ``algorithm``; ``{}`` for the env's defaults),
-    :func:`algorithm_config` (``algorithm_overrides``), :func:`experiment_config` for ``algorithm``
+    :func:`algorithm_config` of ``algorithm`` on ``scenario`` (``algorithm_overrides``),
+    :func:`experiment_config` for ``algorithm``
     (``experiment_overrides``), BenchMARL's default MLP for the policy and the critic, and
     :class:`JRatioCallback`."""
     from benchmarl.experiment import Experiment
@@ -366,7 +380,7 @@ def experiment(
         raise ValueError(f"scenario={scenario!r} is invalid: expected one of {scenario_names()}")
     return Experiment(
         HMRCTask[scenario.upper()].get_task(task_config(algorithm) if task is None else task),
-        algorithm_config(algorithm, **(algorithm_overrides or {})),
+        algorithm_config(algorithm, scenario, **(algorithm_overrides or {})),
         MlpConfig.get_from_yaml(),
         seed=seed,
         config=experiment_config(algorithm=algorithm, **experiment_overrides),
@@ -418,7 +432,7 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--algorithm {args.algorithm} needs discrete actions; HMRC's are continuous")
     try:
         algorithm_overrides = _cli_overrides(
-            args.algorithm_option, algorithm_config(args.algorithm), "--algorithm-option"
+            args.algorithm_option, algorithm_config(args.algorithm, args.scenario), "--algorithm-option"
         )
         experiment_options = _cli_overrides(
             args.experiment_option, experiment_config(algorithm=args.algorithm), "--experiment-option"
