@@ -5,8 +5,10 @@
 Each folder is a ``--folder`` of ``python -m hmrc_env.integrations.benchmarl`` (or any folder holding
 BenchMARL experiment folders). A row gives the deterministic policy's J/J* (``eval/J_ratio_mean``,
 logged by ``JRatioCallback``): the best and its frame, the final, the worst evaluation at or after
-the best (the no-collapse check: at most 1.5 times the best), the frames, the run's wall time and
-its frames per second of wall. ``--curves`` adds each run's evaluations as ``frames: J/J*``.
+the best (the no-collapse check: at most 1.5 times the best), the frames, the run's wall time, its
+frames per second of wall, and the shares of the wall spent training, collecting (the env and the
+policy's forward passes) and evaluating (BenchMARL's ``timers/*``). ``--curves`` adds each run's
+evaluations as ``frames: J/J*``.
 Needs only the standard library.
 """
 
@@ -28,6 +30,9 @@ def _series(scalars: Path, name: str) -> dict[int, float]:
         return {int(float(row[0])): float(row[1]) for row in csv.reader(f) if row}
 
 
+_PHASES = ("training", "collection", "evaluation")
+
+
 def summarise(scalars: Path) -> dict:
     """The run whose CSV logs are in ``scalars``: its name, seed, evaluations and timings."""
     exp = scalars.parent
@@ -41,12 +46,14 @@ def summarise(scalars: Path) -> dict:
     evals = _series(scalars, "eval_J_ratio_mean")
     curve = [(int(frames[i]), j) for i, j in sorted(evals.items()) if i in frames]
     wall = max(_series(scalars, "timers_total_time").values(), default=float("nan"))
+    shares = {k: sum(_series(scalars, f"timers_{k}_time").values()) / wall for k in _PHASES}
     total = max(frames.values(), default=0)
     row = {
         "run": exp.name.split("__")[0],
         "seed": ",".join(seeds) or "?",
         "frames": int(total),
         "wall": wall,
+        "shares": shares,
         "curve": curve,
     }
     if curve:
@@ -68,17 +75,21 @@ def main(argv: list[str] | None = None) -> int:
         runs += [summarise(p.parent) for p in sorted(folder.glob("**/scalars/eval_J_ratio_mean.csv"))]
     if not runs:
         ap.error(f"no BenchMARL run with eval/J_ratio_mean under {', '.join(map(str, args.folders))}")
-    print("| run | seed | frames | best J/J* (frame) | final | worst after best | wall (s) | frames/s |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    print(
+        "| run | seed | frames | best J/J* (frame) | final | worst after best | wall (s) | frames/s "
+        "| training / collection / evaluation (% of wall) |"
+    )
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in runs:
         if "best" not in r:
-            print(f"| {r['run']} | {r['seed']} | {r['frames']:,} | no evaluation | | | | |")
+            print(f"| {r['run']} | {r['seed']} | {r['frames']:,} | no evaluation | | | | | |")
             continue
         (f_best, j_best), fps = r["best"], r["frames"] / r["wall"]
         ratio = r["worst_after"] / j_best
+        shares = " / ".join(f"{100 * r['shares'][k]:.0f}" for k in _PHASES)
         print(
             f"| {r['run']} | {r['seed']} | {r['frames']:,} | {j_best:.4f} ({f_best // 1000}k) | {r['final']:.4f} "
-            f"| {r['worst_after']:.4f} ({ratio:.2f}x) | {r['wall']:,.0f} | {fps:.0f} |"
+            f"| {r['worst_after']:.4f} ({ratio:.2f}x) | {r['wall']:,.0f} | {fps:.0f} | {shares} |"
         )
     if args.curves:
         for r in runs:

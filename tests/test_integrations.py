@@ -256,6 +256,9 @@ def test_benchmarl_logs_the_evaluation_policys_j_ratio_to_csv_and_marl_eval_json
     (row,) = [benchmarl_runs.summarise(p.parent) for p in tmp_path.glob("**/scalars/eval_J_ratio_mean.csv")]
     assert row["curve"] == [(200, evals[0][1]), (400, evals[1][1])] and row["seed"] == "0"
     assert row["best"][1] == min(r for _, r in evals) and row["final"] == evals[-1][1] and row["frames"] == 400
+    wall = max(t for _, t in _csv(tmp_path, "timers_total_time"))
+    assert row["wall"] == wall and 0.5 < sum(row["shares"].values()) <= 1 + 1e-9
+    assert row["shares"]["training"] == pytest.approx(sum(t for _, t in _csv(tmp_path, "timers_training_time")) / wall)
 
 
 def test_benchmarl_collection_j_ratio_is_nan_without_an_ended_episode():
