@@ -8,7 +8,9 @@ logged by ``JRatioCallback``): the best and its frame, the final, the worst eval
 the best (the no-collapse check: at most 1.5 times the best), the frames, the run's wall time, its
 frames per second of wall, and the shares of the wall spent training, collecting (the env and the
 policy's forward passes) and evaluating (BenchMARL's ``timers/*``). ``--curves`` adds each run's
-evaluations as ``frames: J/J*``.
+evaluations as ``frames: J/J*``. ``--upto FRAMES`` reads only a run's iterations up to that many
+frames, so a run twice as long also gives the row of the shorter run it began with (BenchMARL's runs
+are deterministic, and nothing in them depends on ``max_n_frames``).
 Needs only the standard library.
 """
 
@@ -21,20 +23,23 @@ import sys
 from pathlib import Path
 
 
-def _series(scalars: Path, name: str) -> dict[int, float]:
-    """BenchMARL's ``scalars/<name>.csv``: ``{iteration: value}`` (empty if the file is missing)."""
+def _series(scalars: Path, name: str, iterations: int | None = None) -> dict[int, float]:
+    """BenchMARL's ``scalars/<name>.csv``: ``{iteration: value}``, the first ``iterations`` only if
+    given (empty if the file is missing)."""
     path = scalars / f"{name}.csv"
     if not path.exists():
         return {}
     with path.open() as f:
-        return {int(float(row[0])): float(row[1]) for row in csv.reader(f) if row}
+        series = {int(float(row[0])): float(row[1]) for row in csv.reader(f) if row}
+    return {i: v for i, v in series.items() if iterations is None or i < iterations}
 
 
 _PHASES = ("training", "collection", "evaluation")
 
 
-def summarise(scalars: Path) -> dict:
-    """The run whose CSV logs are in ``scalars``: its name, seed, evaluations and timings."""
+def summarise(scalars: Path, upto: int | None = None) -> dict:
+    """The run whose CSV logs are in ``scalars``: its name, seed, evaluations and timings, over its
+    iterations up to ``upto`` frames (all if None)."""
     exp = scalars.parent
     seeds = []
     for path in exp.parent.glob("*.json"):  # BenchMARL's marl-eval JSON: {env: {task: {algorithm: {seed_s: ...}}}}
@@ -43,10 +48,12 @@ def summarise(scalars: Path) -> dict:
         (algorithm,) = task.values()
         seeds += [k.removeprefix("seed_") for k in algorithm]
     frames = _series(scalars, "counters_total_frames")
-    evals = _series(scalars, "eval_J_ratio_mean")
+    n = sum(1 for f in frames.values() if upto is None or f <= upto)  # iterations 0 .. n-1
+    frames = _series(scalars, "counters_total_frames", n)
+    evals = _series(scalars, "eval_J_ratio_mean", n)
     curve = [(int(frames[i]), j) for i, j in sorted(evals.items()) if i in frames]
-    wall = max(_series(scalars, "timers_total_time").values(), default=float("nan"))
-    shares = {k: sum(_series(scalars, f"timers_{k}_time").values()) / wall for k in _PHASES}
+    wall = max(_series(scalars, "timers_total_time", n).values(), default=float("nan"))
+    shares = {k: sum(_series(scalars, f"timers_{k}_time", n).values()) / wall for k in _PHASES}
     total = max(frames.values(), default=0)
     row = {
         "run": exp.name.split("__")[0],
@@ -67,12 +74,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python benchmarks/benchmarl_runs.py", description=main.__doc__)
     ap.add_argument("folders", nargs="+", type=Path)
     ap.add_argument("--curves", action="store_true", help="also print every evaluation as frames: J/J*")
+    ap.add_argument("--upto", type=int, default=None, metavar="FRAMES", help="read each run up to this many frames")
     args = ap.parse_args(argv)
+    if args.upto is not None and args.upto <= 0:
+        ap.error(f"--upto must be a positive number of frames, got {args.upto}")
     runs = []
     for folder in args.folders:
         if not folder.is_dir():
             ap.error(f"{folder} is not a folder")
-        runs += [summarise(p.parent) for p in sorted(folder.glob("**/scalars/eval_J_ratio_mean.csv"))]
+        runs += [summarise(p.parent, args.upto) for p in sorted(folder.glob("**/scalars/eval_J_ratio_mean.csv"))]
     if not runs:
         ap.error(f"no BenchMARL run with eval/J_ratio_mean under {', '.join(map(str, args.folders))}")
     print(

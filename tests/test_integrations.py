@@ -259,6 +259,10 @@ def test_benchmarl_logs_the_evaluation_policys_j_ratio_to_csv_and_marl_eval_json
     wall = max(t for _, t in _csv(tmp_path, "timers_total_time"))
     assert row["wall"] == wall and 0.5 < sum(row["shares"].values()) <= 1 + 1e-9
     assert row["shares"]["training"] == pytest.approx(sum(t for _, t in _csv(tmp_path, "timers_training_time")) / wall)
+    # --upto: the same run read as if it had stopped after its first batch
+    (first,) = [benchmarl_runs.summarise(p.parent, upto=200) for p in tmp_path.glob("**/scalars/eval_J_ratio_mean.csv")]
+    assert first["curve"] == [(200, evals[0][1])] and first["frames"] == 200
+    assert first["wall"] == _csv(tmp_path, "timers_total_time")[0][1] < wall
 
 
 def test_benchmarl_collection_j_ratio_is_nan_without_an_ended_episode():
