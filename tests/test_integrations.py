@@ -301,6 +301,24 @@ def test_benchmarl_configs_refuse_unknown_fields_and_the_cli_refuses_bad_budgets
     assert e.value.code == 2 and "--frames 0 is invalid" in capsys.readouterr().err
 
 
+def test_benchmarl_creates_a_missing_save_folder_and_refuses_a_file(tmp_path, capsys):
+    need("benchmarl")
+    from hmrc_env.integrations.benchmarl import experiment, main
+
+    folder = tmp_path / "runs" / "mappo"
+    exp = experiment("mappo", "paper", max_n_frames=200, loggers=[], save_folder=str(folder))
+    assert exp.folder_name.parent == folder and exp.folder_name.is_dir()
+    afile = tmp_path / "notes.txt"
+    afile.write_text("kept")
+    with pytest.raises(ValueError, match=r"save_folder='.*notes.txt' is invalid: it is a file"):
+        experiment("mappo", "paper", save_folder=str(afile))
+    with pytest.raises(SystemExit) as e:
+        main(["--folder", str(afile)])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "it is a file, expected a directory" in err and "Traceback" not in err
+    assert afile.read_text() == "kept"
+
+
 def test_benchmarl_hmrc_algorithm_configs_reach_the_experiments_loss_and_optimizers(tmp_path):
     """HMRC's MAPPO and IPPO entropy bonus and learning rate replace BenchMARL's defaults (0 and 5e-5)
     in the built Experiment's PPO loss and Adam optimizers; a caller's overrides still win."""

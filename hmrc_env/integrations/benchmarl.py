@@ -46,6 +46,7 @@ import json
 import math
 import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -378,12 +379,18 @@ def experiment(
 
     if scenario not in scenario_names():
         raise ValueError(f"scenario={scenario!r} is invalid: expected one of {scenario_names()}")
+    config = experiment_config(algorithm=algorithm, **experiment_overrides)
+    if config.save_folder is not None:  # BenchMARL needs it to exist; create it, as `mkdir -p` would
+        folder = Path(config.save_folder)
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"save_folder={str(folder)!r} is invalid: it is a file, expected a directory")
+        folder.mkdir(parents=True, exist_ok=True)
     return Experiment(
         HMRCTask[scenario.upper()].get_task(task_config(algorithm) if task is None else task),
         algorithm_config(algorithm, scenario, **(algorithm_overrides or {})),
         MlpConfig.get_from_yaml(),
         seed=seed,
-        config=experiment_config(algorithm=algorithm, **experiment_overrides),
+        config=config,
         critic_model_config=MlpConfig.get_from_yaml(),
         callbacks=[JRatioCallback()],
     )
@@ -407,7 +414,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--normalize", action="store_true", help="normalize=True (already in TASK_CONFIG)")
     ap.add_argument("--max-cycles", type=int, default=None, help="episode length in steps")
     ap.add_argument("--reward-unit", choices=["step", "episode"], default=None, help="the env's reward_unit")
-    ap.add_argument("--folder", default=".", help="BenchMARL's save folder (default: the current directory)")
+    ap.add_argument(
+        "--folder", default=".", help="BenchMARL's save folder, created if missing (default: the current directory)"
+    )
     ap.add_argument("--tensorboard", action="store_true", help="log to TensorBoard too (beside the CSV)")
     ap.add_argument(
         "--algorithm-option",
@@ -458,9 +467,17 @@ def main(argv: list[str] | None = None) -> int:
         task["max_cycles"] = args.max_cycles
     if args.reward_unit is not None:
         task["reward_unit"] = args.reward_unit
-    exp = experiment(
-        args.algorithm, args.scenario, seed=args.seed, task=task, algorithm_overrides=algorithm_overrides, **overrides
-    )
+    try:
+        exp = experiment(
+            args.algorithm,
+            args.scenario,
+            seed=args.seed,
+            task=task,
+            algorithm_overrides=algorithm_overrides,
+            **overrides,
+        )
+    except (TypeError, ValueError) as e:
+        ap.error(str(e))
     exp.run()
     ratios = evaluate_policy(exp.task, exp.policy, seed=args.seed)
     print(
