@@ -9,8 +9,8 @@ the best (the no-collapse check: at most 1.5 times the best), the frames, the ru
 frames per second of wall, and the shares of the wall spent training, collecting (the env and the
 policy's forward passes) and evaluating (BenchMARL's ``timers/*``). ``--curves`` adds each run's
 evaluations as ``frames: J/J*``. ``--upto FRAMES`` reads only a run's iterations up to that many
-frames, so a run twice as long also gives the row of the shorter run it began with (BenchMARL's runs
-are deterministic, and nothing in them depends on ``max_n_frames``).
+frames, so a run twice as long also gives the row of the shorter run it began with (nothing in a
+BenchMARL run's first iterations depends on ``max_n_frames``).
 Needs only the standard library.
 """
 
@@ -49,7 +49,7 @@ def summarise(scalars: Path, upto: int | None = None) -> dict:
         seeds += [k.removeprefix("seed_") for k in algorithm]
     frames = _series(scalars, "counters_total_frames")
     n = sum(1 for f in frames.values() if upto is None or f <= upto)  # iterations 0 .. n-1
-    frames = _series(scalars, "counters_total_frames", n)
+    frames = {i: f for i, f in frames.items() if i < n}
     evals = _series(scalars, "eval_J_ratio_mean", n)
     curve = [(int(frames[i]), j) for i, j in sorted(evals.items()) if i in frames]
     wall = max(_series(scalars, "timers_total_time", n).values(), default=float("nan"))
@@ -77,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--upto", type=int, default=None, metavar="FRAMES", help="read each run up to this many frames")
     args = ap.parse_args(argv)
     if args.upto is not None and args.upto <= 0:
-        ap.error(f"--upto must be a positive number of frames, got {args.upto}")
+        ap.error(f"--upto {args.upto} is invalid: expected a positive number of frames")
     runs = []
     for folder in args.folders:
         if not folder.is_dir():
