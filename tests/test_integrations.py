@@ -362,6 +362,36 @@ def test_benchmarl_hmrc_algorithm_configs_reach_the_experiments_loss_and_optimiz
     assert float(td["next", "robot", "reward"][0, 0, 0]) == pytest.approx(-cost / (J_star / n_steps), rel=1e-4)
 
 
+def test_benchmarl_linear_lr_decay_sets_every_optimisers_rate_from_the_frames_collected(tmp_path, capsys):
+    need("benchmarl")
+    from hmrc_env.integrations.benchmarl import ALGORITHM_EXPERIMENT_CONFIGS, LinearLRDecay, main
+
+    decay = LinearLRDecay(600_000, 0.1)
+    assert (decay.factor(0), decay.factor(300_000), decay.factor(600_000), decay.factor(10**7)) == pytest.approx(
+        (1.0, 0.55, 0.1, 0.1), abs=1e-12
+    )
+    for kw, message in [
+        ({"frames": 0, "end_factor": 0.1}, "frames=0 is invalid"),
+        ({"frames": 1.5, "end_factor": 0.1}, "frames=1.5 is invalid"),
+        ({"frames": 10, "end_factor": 1.5}, "end_factor=1.5 is invalid: expected a number in"),
+        ({"frames": 10, "end_factor": float("nan")}, "end_factor=nan is invalid"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            LinearLRDecay(**kw)
+    # 2 batches of 200 frames: the first at the full rate, the second at 0.25x (200 frames before it)
+    exp = _small(tmp_path, callbacks=[LinearLRDecay(200, 0.25)])
+    exp.run()
+    lr = ALGORITHM_EXPERIMENT_CONFIGS["mappo"]["lr"]
+    assert [r for _, r in _csv(tmp_path, "train_lr")] == pytest.approx([lr, 0.25 * lr], rel=1e-12)
+    rates = [g["lr"] for opts in exp.optimizers.values() for opt in opts.values() for g in opt.param_groups]
+    assert rates == pytest.approx([0.25 * lr] * 2, rel=1e-12) and len(exp.optimizers["robot"]) == 2  # actor, critic
+    for bad in ["600000", "x:0.1", "600000:2"]:
+        with pytest.raises(SystemExit) as e:
+            main(["--lr-decay", bad, "--folder", str(tmp_path)])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and f"--lr-decay {bad} is invalid" in err and "Traceback" not in err
+
+
 def test_benchmarl_cli_passes_algorithm_and_experiment_options_and_refuses_bad_ones(capsys, monkeypatch):
     need("benchmarl")
     import hmrc_env.integrations.benchmarl as hb

@@ -74,6 +74,7 @@ __all__ = [
     "HMRCTask",
     "HMRCTaskClass",
     "JRatioCallback",
+    "LinearLRDecay",
     "algorithm_config",
     "experiment",
     "experiment_config",
@@ -317,6 +318,36 @@ class JRatioCallback(Callback):
             json.dump(writer.data, f, indent=4)
 
 
+class LinearLRDecay(Callback):
+    """Scales the learning rate of every optimiser linearly from ``config.lr`` at frame 0 to
+    ``end_factor * config.lr`` at ``frames`` collected frames, and holds it there (each batch is
+    trained at the rate for the frames collected before it). It depends on the
+    frames collected, not on the run's length, so a longer run continues a shorter one, and a
+    restored run resumes at the right rate. BenchMARL's optimisers have a fixed rate."""
+
+    def __init__(self, frames: int, end_factor: float) -> None:
+        super().__init__()
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames < 1:
+            raise ValueError(f"frames={frames!r} is invalid: expected a positive integer")
+        if not (isinstance(end_factor, (int, float)) and 0.0 <= end_factor <= 1.0):
+            raise ValueError(f"end_factor={end_factor!r} is invalid: expected a number in [0, 1]")
+        self.frames = frames
+        self.end_factor = float(end_factor)
+
+    def factor(self, total_frames: int) -> float:
+        """The learning rate's factor after ``total_frames`` collected frames."""
+        return 1.0 - (1.0 - self.end_factor) * min(1.0, total_frames / self.frames)
+
+    def on_batch_collected(self, batch: TensorDictBase) -> None:
+        exp = self.experiment
+        lr = exp.config.lr * self.factor(exp.total_frames - batch.numel())  # the frames before this batch
+        for optimizers in exp.optimizers.values():
+            for optimizer in optimizers.values():
+                for param_group in optimizer.param_groups:
+                    param_group["lr"] = lr
+        exp.logger.log({"train/lr": lr}, step=exp.n_iters_performed)
+
+
 def task_config(algorithm: str | None = None) -> dict[str, Any]:
     """HMRC's task config for ``algorithm``: :data:`TASK_CONFIG`, then the algorithm's
     :data:`ALGORITHM_TASK_CONFIGS` (none for ``None``)."""
@@ -366,6 +397,7 @@ def experiment(
     seed: int = 0,
     task: dict[str, Any] | None = None,
     algorithm_overrides: dict[str, Any] | None = None,
+    callbacks: list[Callback] | None = None,
     **experiment_overrides: Any,
 ):
     """A BenchMARL ``Experiment`` of ``algorithm`` on ``scenario`` with HMRC's configs: the task's
@@ -392,7 +424,7 @@ def experiment(
         seed=seed,
         config=config,
         critic_model_config=MlpConfig.get_from_yaml(),
-        callbacks=[JRatioCallback()],
+        callbacks=[JRatioCallback(), *(callbacks or [])],
     )
 
 
@@ -432,6 +464,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="FIELD=VALUE",
         help="override a field of BenchMARL's ExperimentConfig (e.g. lr=1e-4); repeatable",
     )
+    ap.add_argument(
+        "--lr-decay",
+        default=None,
+        metavar="FRAMES:END_FACTOR",
+        help="decay the learning rate linearly to END_FACTOR times its value at FRAMES frames (LinearLRDecay)",
+    )
     args = ap.parse_args(argv)
     if args.frames < 1:
         ap.error(f"--frames {args.frames} is invalid: expected a positive number of frames")
@@ -448,6 +486,16 @@ def main(argv: list[str] | None = None) -> int:
         )
     except (TypeError, ValueError) as e:
         ap.error(str(e))
+    callbacks: list[Callback] = []
+    if args.lr_decay is not None:
+        frames, _, end = args.lr_decay.partition(":")
+        try:
+            callbacks.append(LinearLRDecay(int(frames), float(end)))
+        except ValueError:
+            ap.error(
+                f"--lr-decay {args.lr_decay} is invalid: expected FRAMES:END_FACTOR, a positive integer and a "
+                "number in [0, 1], e.g. 600000:0.1"
+            )
     frames_per_batch = min(6_000, args.frames)  # BenchMARL's default batch, or the whole run
     overrides: dict[str, Any] = {
         "max_n_frames": args.frames,
@@ -474,6 +522,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             task=task,
             algorithm_overrides=algorithm_overrides,
+            callbacks=callbacks,
             **overrides,
         )
     except (TypeError, ValueError) as e:
