@@ -405,7 +405,7 @@ def experiment(
     :func:`algorithm_config` of ``algorithm`` on ``scenario`` (``algorithm_overrides``),
     :func:`experiment_config` for ``algorithm``
     (``experiment_overrides``), BenchMARL's default MLP for the policy and the critic, and
-    :class:`JRatioCallback`."""
+    :class:`JRatioCallback`, then ``callbacks`` (e.g. :class:`LinearLRDecay`)."""
     from benchmarl.experiment import Experiment
     from benchmarl.models.mlp import MlpConfig
 
