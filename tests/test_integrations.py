@@ -195,24 +195,21 @@ def test_benchmarl_runs_mappo_on_paper_and_logs_j_ratio(tmp_path, monkeypatch, b
 
 
 def _small(tmp_path, **kw):
-    """A BenchMARL run of HMRC's configs sized for a test: 2 envs, 20-step episodes, 200 frames."""
+    """A BenchMARL run of HMRC's configs sized for a test: 2 envs, 20-step episodes, 400 frames."""
     from hmrc_env.integrations.benchmarl import TASK_CONFIG, experiment
 
-    return experiment(
-        kw.pop("algorithm", "mappo"),
-        "paper",
-        seed=0,
-        task={**TASK_CONFIG, "max_cycles": 20},
-        max_n_frames=400,
-        on_policy_collected_frames_per_batch=200,
-        on_policy_n_envs_per_worker=2,
-        on_policy_n_minibatch_iters=1,
-        on_policy_minibatch_size=100,
-        evaluation_interval=200,
-        evaluation_episodes=3,
-        save_folder=str(tmp_path),
-        **kw,
-    )
+    sizes = {
+        "max_n_frames": 400,
+        "on_policy_collected_frames_per_batch": 200,
+        "on_policy_n_envs_per_worker": 2,
+        "on_policy_n_minibatch_iters": 1,
+        "on_policy_minibatch_size": 100,
+        "evaluation_interval": 200,
+        "evaluation_episodes": 3,
+    }
+    algorithm = kw.pop("algorithm", "mappo")
+    task = {**TASK_CONFIG, "max_cycles": 20}
+    return experiment(algorithm, "paper", seed=0, task=task, save_folder=str(tmp_path), **{**sizes, **kw})
 
 
 def _csv(folder, name):
@@ -385,6 +382,20 @@ def test_benchmarl_linear_lr_decay_sets_every_optimisers_rate_from_the_frames_co
     assert [r for _, r in _csv(tmp_path, "train_lr")] == pytest.approx([lr, 0.25 * lr], rel=1e-12)
     rates = [g["lr"] for opts in exp.optimizers.values() for opt in opts.values() for g in opt.param_groups]
     assert rates == pytest.approx([0.25 * lr] * 2, rel=1e-12) and len(exp.optimizers["robot"]) == 2  # actor, critic
+    # a run restored from its checkpoint after the first batch trains the second at the decayed rate
+    from benchmarl.experiment import Experiment
+
+    (tmp_path / "restored").mkdir()
+    first = _small(
+        tmp_path / "restored", callbacks=[LinearLRDecay(200, 0.25)], max_n_frames=200, checkpoint_interval=200
+    )
+    first.run()
+    (checkpoint,) = (tmp_path / "restored").rglob("checkpoint_200.pt")
+    restored = Experiment.reload_from_file(str(checkpoint), experiment_patch={"max_n_frames": 400})
+    assert restored.total_frames == 200 and isinstance(restored.callbacks[-1], LinearLRDecay)
+    restored.run()
+    rates = [g["lr"] for opts in restored.optimizers.values() for opt in opts.values() for g in opt.param_groups]
+    assert restored.total_frames == 400 and rates == pytest.approx([0.25 * lr] * 2, rel=1e-12)
     for bad in ["600000", "x:0.1", "600000:2"]:
         with pytest.raises(SystemExit) as e:
             main(["--lr-decay", bad, "--folder", str(tmp_path)])
