@@ -396,6 +396,21 @@ def test_benchmarl_linear_lr_decay_sets_every_optimisers_rate_from_the_frames_co
     restored.run()
     rates = [g["lr"] for opts in restored.optimizers.values() for opt in opts.values() for g in opt.param_groups]
     assert restored.total_frames == 400 and rates == pytest.approx([0.25 * lr] * 2, rel=1e-12)
+    # HMRC's decays: MAPPO on many_robots only, unless the caller says otherwise
+    from hmrc_env.integrations.benchmarl import SCENARIO_LR_DECAYS, experiment
+
+    def decays(*args, **kw):
+        exp = experiment(*args, max_n_frames=200, loggers=[], save_folder=str(tmp_path), **kw)
+        return [(c.frames, c.end_factor) for c in exp.callbacks if isinstance(c, LinearLRDecay)]
+
+    assert SCENARIO_LR_DECAYS == {"many_robots": {"mappo": (600_000, 0.1)}}
+    assert decays("mappo", "many_robots") == [(600_000, 0.1)]
+    assert (
+        decays("mappo", "paper") == decays("ippo", "many_robots") == decays("mappo", "many_robots", lr_decay=None) == []
+    )
+    assert decays("mappo", "paper", lr_decay=(1000, 0.5)) == [(1000, 0.5)]
+    with pytest.raises(TypeError, match=r"lr_decay=0.1 is invalid: expected \(frames, end_factor\)"):
+        experiment("mappo", "paper", lr_decay=0.1)
     for bad in ["600000", "x:0.1", "600000:2"]:
         with pytest.raises(SystemExit) as e:
             main(["--lr-decay", bad, "--folder", str(tmp_path)])
@@ -426,6 +441,11 @@ def test_benchmarl_cli_passes_algorithm_and_experiment_options_and_refuses_bad_o
     assert built["lr"] == 2.0 and isinstance(built["lr"], float) and built["gamma"] == 0.95
     cfg = hb.algorithm_config("ippo", **built["algorithm_overrides"])
     assert (cfg.entropy_coef, cfg.use_tanh_normal) == (3e-4, False)
+    assert built["lr_decay"] == "hmrc"  # HMRC's decay, if the scenario has one
+    for value, expected in [("none", None), ("1000:0.5", (1000, 0.5))]:
+        with pytest.raises(BuiltError):
+            hb.main(["--lr-decay", value])
+        assert built["lr_decay"] == expected
     for option, message in [
         ("--algorithm-option=entropy_coef", "'entropy_coef' is invalid: expected FIELD=VALUE"),
         ("--algorithm-option=lr=1e-4", "'lr=1e-4' is invalid: MappoConfig has no field 'lr'"),

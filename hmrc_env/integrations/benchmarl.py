@@ -13,6 +13,7 @@ package): :data:`TASK_CONFIG` (the env options a shared policy needs: ``normaliz
 :data:`EXPERIMENT_CONFIG` (CSV logging, evaluation every 12,000 frames, 300,000 frames),
 :data:`ALGORITHM_CONFIGS` for ``mappo``, ``ippo`` and ``masac`` (the PPOs' entropy bonus),
 :data:`SCENARIO_ALGORITHM_CONFIGS` (MAPPO's initial sigma on ``many_robots``),
+:data:`SCENARIO_LR_DECAYS` (its learning rate's decay there, :class:`LinearLRDecay`),
 :data:`ALGORITHM_EXPERIMENT_CONFIGS` (their learning rates) and :data:`ALGORITHM_TASK_CONFIGS`
 (MASAC's reward unit); :func:`experiment` builds a BenchMARL ``Experiment`` from them::
 
@@ -47,7 +48,7 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import torch
 from benchmarl.environments.common import Task
@@ -70,6 +71,7 @@ __all__ = [
     "ALGORITHM_TASK_CONFIGS",
     "EXPERIMENT_CONFIG",
     "SCENARIO_ALGORITHM_CONFIGS",
+    "SCENARIO_LR_DECAYS",
     "TASK_CONFIG",
     "HMRCTask",
     "HMRCTaskClass",
@@ -128,6 +130,15 @@ ALGORITHM_CONFIGS: dict[str, dict[str, Any]] = {
 #: 0.3 it learns (docs/integrations.md, "MAPPO on many_robots").
 SCENARIO_ALGORITHM_CONFIGS: dict[str, dict[str, dict[str, Any]]] = {
     "many_robots": {"mappo": {"scale_mapping": "biased_softplus_0.3"}},
+}
+
+#: HMRC's learning-rate decays (scenario -> algorithm -> ``(frames, end_factor)`` of
+#: :class:`LinearLRDecay`), applied by :func:`experiment`; elsewhere the rate is fixed.
+#: ``many_robots``: at a fixed rate MAPPO's policy steps grow late in the run (approximate KL
+#: 0.002 -> 0.03) and it swung from 1.118 J* (360k frames) to 2.097 (444k), seed 0; falling to a
+#: tenth by 600k it holds (docs/integrations.md, "Runs twice as long").
+SCENARIO_LR_DECAYS: dict[str, dict[str, tuple[int, float]]] = {
+    "many_robots": {"mappo": (600_000, 0.1)},
 }
 
 #: HMRC's per-algorithm overrides of :data:`EXPERIMENT_CONFIG` (the learning rate is an experiment field
@@ -397,6 +408,7 @@ def experiment(
     seed: int = 0,
     task: dict[str, Any] | None = None,
     algorithm_overrides: dict[str, Any] | None = None,
+    lr_decay: tuple[int, float] | Literal["hmrc"] | None = "hmrc",
     callbacks: list[Callback] | None = None,
     **experiment_overrides: Any,
 ):
@@ -405,12 +417,19 @@ def experiment(
     :func:`algorithm_config` of ``algorithm`` on ``scenario`` (``algorithm_overrides``),
     :func:`experiment_config` for ``algorithm``
     (``experiment_overrides``), BenchMARL's default MLP for the policy and the critic, and
-    :class:`JRatioCallback`, then ``callbacks`` (e.g. :class:`LinearLRDecay`)."""
+    :class:`JRatioCallback`, a :class:`LinearLRDecay` of ``lr_decay`` (``(frames, end_factor)``;
+    ``"hmrc"``: :data:`SCENARIO_LR_DECAYS`' for the scenario and algorithm, if any; ``None``: a
+    fixed rate), then ``callbacks``."""
     from benchmarl.experiment import Experiment
     from benchmarl.models.mlp import MlpConfig
 
     if scenario not in scenario_names():
         raise ValueError(f"scenario={scenario!r} is invalid: expected one of {scenario_names()}")
+    if lr_decay == "hmrc":
+        lr_decay = SCENARIO_LR_DECAYS.get(scenario, {}).get(algorithm)
+    if lr_decay is not None and not (isinstance(lr_decay, tuple) and len(lr_decay) == 2):
+        raise TypeError(f"lr_decay={lr_decay!r} is invalid: expected (frames, end_factor), 'hmrc' or None")
+    decay = [] if lr_decay is None else [LinearLRDecay(*lr_decay)]
     config = experiment_config(algorithm=algorithm, **experiment_overrides)
     if config.save_folder is not None:  # BenchMARL needs it to exist; create it, as `mkdir -p` would
         folder = Path(config.save_folder)
@@ -424,7 +443,7 @@ def experiment(
         seed=seed,
         config=config,
         critic_model_config=MlpConfig.get_from_yaml(),
-        callbacks=[JRatioCallback(), *(callbacks or [])],
+        callbacks=[JRatioCallback(), *decay, *(callbacks or [])],
     )
 
 
@@ -466,9 +485,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument(
         "--lr-decay",
-        default=None,
+        default="hmrc",
         metavar="FRAMES:END_FACTOR",
-        help="decay the learning rate linearly to END_FACTOR times its value at FRAMES frames (LinearLRDecay)",
+        help="decay the learning rate linearly to END_FACTOR times its value at FRAMES frames (LinearLRDecay); "
+        "'none' for a fixed rate (default: HMRC's, SCENARIO_LR_DECAYS)",
     )
     args = ap.parse_args(argv)
     if args.frames < 1:
@@ -486,11 +506,12 @@ def main(argv: list[str] | None = None) -> int:
         )
     except (TypeError, ValueError) as e:
         ap.error(str(e))
-    callbacks: list[Callback] = []
-    if args.lr_decay is not None:
+    lr_decay: tuple[int, float] | Literal["hmrc"] | None = None if args.lr_decay == "none" else "hmrc"
+    if args.lr_decay not in ("hmrc", "none"):
         frames, _, end = args.lr_decay.partition(":")
         try:
-            callbacks.append(LinearLRDecay(int(frames), float(end)))
+            lr_decay = (int(frames), float(end))
+            LinearLRDecay(*lr_decay)
         except ValueError:
             ap.error(
                 f"--lr-decay {args.lr_decay} is invalid: expected FRAMES:END_FACTOR, a positive integer and a "
@@ -522,7 +543,7 @@ def main(argv: list[str] | None = None) -> int:
             seed=args.seed,
             task=task,
             algorithm_overrides=algorithm_overrides,
-            callbacks=callbacks,
+            lr_decay=lr_decay,
             **overrides,
         )
     except (TypeError, ValueError) as e:
