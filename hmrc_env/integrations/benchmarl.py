@@ -135,8 +135,9 @@ SCENARIO_ALGORITHM_CONFIGS: dict[str, dict[str, dict[str, Any]]] = {
 #: HMRC's learning-rate decays (scenario -> algorithm -> ``(frames, end_factor)`` of
 #: :class:`LinearLRDecay`), applied by :func:`experiment`; elsewhere the rate is fixed.
 #: ``many_robots``: at a fixed rate MAPPO's policy steps grow late in the run (approximate KL
-#: 0.002 -> 0.03) and it swung from 1.118 J* (360k frames) to 2.097 (444k), seed 0; falling to a
-#: tenth by 600k it holds (docs/integrations.md, "Runs twice as long").
+#: 0.002 -> 0.03) and it swung from 1.118 J* (360k frames) to 2.097 (444k), seed 0; with the rate
+#: falling to a tenth by 600k it reaches 1.064 and 1.032 (seeds 0, 1) and stays within 1.20x of
+#: its best (docs/integrations.md, "Runs twice as long").
 SCENARIO_LR_DECAYS: dict[str, dict[str, tuple[int, float]]] = {
     "many_robots": {"mappo": (600_000, 0.1)},
 }
