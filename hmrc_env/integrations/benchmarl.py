@@ -36,6 +36,9 @@ What is logged about J/J* (:class:`JRatioCallback` and :meth:`HMRCTaskClass.log_
 ``python -m hmrc_env.integrations.benchmarl --algorithm mappo --scenario paper`` trains with these configs
 (12,000 frames by default, a few minutes), logs to CSV (``--tensorboard`` adds TensorBoard) in
 ``--folder`` and prints the deterministic policy's ``J/J*``.
+
+The module is about 560 lines: the task, HMRC's configs, the two callbacks that log J/J* and decay
+the learning rate, and the runner that applies them are one integration, read together.
 """
 
 from __future__ import annotations
