@@ -396,8 +396,16 @@ def test_benchmarl_linear_lr_decay_sets_every_optimisers_rate_from_the_frames_co
     restored.run()
     rates = [g["lr"] for opts in restored.optimizers.values() for opt in opts.values() for g in opt.param_groups]
     assert restored.total_frames == 400 and rates == pytest.approx([0.25 * lr] * 2, rel=1e-12)
-    # HMRC's decays: MAPPO on many_robots only, unless the caller says otherwise
-    from hmrc_env.integrations.benchmarl import SCENARIO_LR_DECAYS, experiment
+    for bad in ["600000", "x:0.1", "600000:2"]:
+        with pytest.raises(SystemExit) as e:
+            main(["--lr-decay", bad, "--folder", str(tmp_path)])
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and f"--lr-decay {bad} is invalid" in err and "Traceback" not in err
+
+
+def test_benchmarl_hmrc_decays_the_rate_of_mappo_on_many_robots_only(tmp_path):
+    need("benchmarl")
+    from hmrc_env.integrations.benchmarl import SCENARIO_LR_DECAYS, LinearLRDecay, experiment
 
     def decays(*args, **kw):
         exp = experiment(*args, max_n_frames=200, loggers=[], save_folder=str(tmp_path), **kw)
@@ -411,11 +419,6 @@ def test_benchmarl_linear_lr_decay_sets_every_optimisers_rate_from_the_frames_co
     assert decays("mappo", "paper", lr_decay=(1000, 0.5)) == [(1000, 0.5)]
     with pytest.raises(TypeError, match=r"lr_decay=0.1 is invalid: expected \(frames, end_factor\)"):
         experiment("mappo", "paper", lr_decay=0.1)
-    for bad in ["600000", "x:0.1", "600000:2"]:
-        with pytest.raises(SystemExit) as e:
-            main(["--lr-decay", bad, "--folder", str(tmp_path)])
-        err = capsys.readouterr().err
-        assert e.value.code == 2 and f"--lr-decay {bad} is invalid" in err and "Traceback" not in err
 
 
 def test_benchmarl_cli_passes_algorithm_and_experiment_options_and_refuses_bad_ones(capsys, monkeypatch):
